@@ -1,0 +1,30 @@
+# Two commands do everything on a fresh machine: `make figures` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+PROFILE ?= quick
+
+.PHONY: figures test env bench clean
+
+# (Re)create the environment when it is missing or older than the lock.
+$(STAMP): environment.lock pyproject.toml
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -r environment.lock
+	touch $(STAMP)
+
+env: $(STAMP)
+
+figures: $(STAMP)
+	$(PY) -m rfstudy regenerate --profile $(PROFILE)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) -m rfstudy.bench all
+
+clean:
+	rm -rf results/ci .pytest_cache

@@ -1,0 +1,133 @@
+# rfstudy: the paper's parameters (Section IV, Tables I-II) and every study decision.
+# This file is the single source of defaults AND the schema: other profiles inherit from it and
+# may only override keys that exist here, with values of the same type.
+# Units: powers in dBm (key says so), angles in degrees in this file (key says so), distances in m.
+# "STUDY DECISION" marks a value the paper leaves open (../shared/DESIGN.md, "Study decisions").
+
+profile: paper
+seeds: [0, 1, 2]            # STUDY DECISION: seeds for the confidence bands over scenes (paper: unstated)
+
+system:
+  carrier_hz: 2.8e+10       # f = 28 GHz
+  n_tx: 32                  # N_t transmit antennas (ULA, lambda/2)
+  n_rx: 32                  # N_r receive antennas (ULA, lambda/2)
+  n_slots: 64               # N slots per block
+  slot_duration_s: 1.0e-3   # T_s; T_blk = N T_s = 64 ms
+  n_blocks: 5000            # L
+  n_train_blocks: 400       # L_train
+  n_beams: 8                # M_s probing beams per block
+  codebook_size: 32         # N_s, DFT codebook (STUDY DECISION 1: beam k steers to sin(theta_k) = -1 + 2k/N_s)
+  tx_power_dbm: 43.0        # P_Tx
+  noise_power_dbm: -90.0    # sigma_r^2 per receive antenna per slot
+  r_min_m: 10.0             # r_min
+  r_cell_m: 50.0            # R_cell
+  sector_half_width_deg: 60.0   # targets and clutter live in theta in [-pi/3, pi/3]
+  symbols: qpsk             # STUDY DECISION 2: unit-modulus QPSK, independent over beams, slots, blocks (qpsk | gaussian)
+  reflectivity_offset_db: 0.0   # STUDY DECISION (beyond the paper): scales every target coefficient by 10^(dB/20); 0 = paper's link budget
+  initial_beams: spread     # STUDY DECISION: first block's beams (spread = M_s codebook beams evenly over the sector | random)
+
+scene:
+  n_targets: 9              # Q of the over-blocks figure (Fig. 2)
+  q_values: [3, 6, 9, 12, 15]   # Q values of the over-Q figure (Fig. 3); STUDY DECISION (paper's axis is unlabelled)
+  acceleration_std_mps2: 1.0    # zero-mean, unit-variance Gaussian acceleration per axis (nearly-constant velocity)
+  turn_duration_blocks: 4       # STUDY DECISION 4: a random turn is spread evenly over this many blocks
+  heading_jitter_deg: 1.0       # STUDY DECISION 5: per-block jitter of the body heading around the velocity direction
+  log_amp_ar: 0.995             # AR(1) coefficient of the log-amplitude around its nominal level
+  glint_aspect_deg: 20.0        # STUDY DECISION 5: glints are gated to aspect angles within this of broadside
+  types:                        # Table II; Q split evenly over the types (as even as possible)
+    pedestrian:
+      speed_mps: 1.5
+      turn_prob: 0.3
+      turn_std_deg: 20.0
+      log_amp_std_db: 0.8
+      glint_prob: 0.02
+      glint_db: 4.0
+      phase_ar: 0.985
+      phase_velocity_std_deg: 0.8
+      sign_flip_prob: 0.02
+    car:
+      speed_mps: 15.0
+      turn_prob: 0.1
+      turn_std_deg: 5.0
+      log_amp_std_db: 0.3
+      glint_prob: 0.01
+      glint_db: 6.0
+      phase_ar: 0.995
+      phase_velocity_std_deg: 0.15
+      sign_flip_prob: 0.005
+    drone:
+      speed_mps: 20.0
+      turn_prob: 0.2
+      turn_std_deg: 10.0
+      log_amp_std_db: 1.0
+      glint_prob: 0.08
+      glint_db: 10.0
+      phase_ar: 0.975
+      phase_velocity_std_deg: 1.2
+      sign_flip_prob: 0.05
+
+clutter:
+  n_patches: 100            # N_c rank-one static patches, angle U[-pi/3, pi/3], distance U[r_min, R_cell]
+  total_power_dbm: -55.0    # STUDY DECISION 3: mean received clutter power per rx antenna per slot, summed over patches
+  ar_coef: 0.99             # STUDY DECISION 3: rho_c of alpha_p (paper: not given)
+  doppler_std_hz: 5.0       # sigma_f of the per-patch Doppler f'_p ~ N(0, sigma_f^2)
+
+features:
+  ema_rate: 0.01            # STUDY DECISION: EMA rate of Norm_c and Norm_x (mu <- (1-r) mu + r x)
+  ema_eps: 1.0e-6           # epsilon of eq:cond_norm_sinonly
+
+vae:
+  latent_dim: 128           # d_z (Table I)
+  hidden: 256               # hidden size (Table I)
+  lr: 1.0e-3                # Table I
+  epochs_per_block: 8       # Table I
+  buffer_size: 256          # STUDY DECISION: replay buffer of recent echoes for the online ELBO steps
+  batch_size: 64            # STUDY DECISION
+  update_in_inference: true # STUDY DECISION: the ELBO needs no labels, so Algorithm 1 line 7 runs in every block
+
+ddpm:
+  hidden: 512               # U-Net base width (Table I)
+  n_levels: 2               # STUDY DECISION: U-Net depth; widths hidden, hidden/2, ... on the down path
+  lr: 2.0e-4                # Table I
+  epochs_per_block: 8       # Table I
+  n_steps: 200              # T_d (Table I)
+  n_samples: 128            # K (Table I)
+  guidance_weight: 3.0      # w (Table I)
+  tau_start: 1.0e-4         # linear variance schedule (Table I)
+  tau_end: 1.0e-2
+  p_drop: 0.05              # conditioner-drop probability (Table I)
+  buffer_size: 4096         # replay buffer B (Section IV)
+  batch_size: 256           # STUDY DECISION: minibatch size
+  sigma: beta               # STUDY DECISION: reverse-step variance sigma_t^2 = tau_t (beta) | posterior tilde-tau_t
+  time_embed_dim: 128       # STUDY DECISION: sinusoidal time-embedding size
+  device: auto              # auto | cpu | cuda
+
+cnn:
+  lr: 1.0e-3                # STUDY DECISION (paper: unstated)
+  epochs_per_block: 8       # STUDY DECISION: same as the DDPM
+  batch_size: 256           # STUDY DECISION
+  buffer_size: 4096         # STUDY DECISION: same replay buffer as the DDPM
+
+kf:
+  mode: correct             # STUDY DECISION 8: correct (MUSIC+LS updates in inference) | predict (prediction only)
+  accel_std_angle_deg_s2: 10.0    # STUDY DECISION: CV process noise, angular acceleration std
+  accel_std_distance_mps2: 2.0    # STUDY DECISION: CV process noise, radial acceleration std
+  meas_std_angle_deg: 2.0         # STUDY DECISION: measurement noise of the MUSIC angle
+  meas_std_distance_m: 10.0       # STUDY DECISION: measurement noise of the LS distance
+  truth_meas_std_angle_deg: 0.1   # STUDY DECISION: measurement noise assumed for truth corrections in training
+  truth_meas_std_distance_m: 0.1
+
+doa:
+  music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid over (-pi/2, pi/2) before local refinement
+  esprit: tls               # STUDY DECISION: tls | ls
+
+metrics:
+  eta: 1.0e-3               # STUDY DECISION: eta of eq:per-target-loss-split (rad^2 per m^2)
+  gospa_c_deg: 10.0         # STUDY DECISION: GOSPA cut-off, in the per-target loss expressed in degrees
+  gospa_p: 2                # GOSPA order p (alpha = 2)
+
+run:
+  methods: [ddpm, cnn, kf, music, esprit]   # trackers driven by the one closed-loop runner
+  checkpoint_every: 250     # blocks between checkpoints
+  keep_checkpoints: 2       # newest checkpoints kept per run
+  torch_threads: 0          # 0 = torch default

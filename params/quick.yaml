@@ -1,0 +1,22 @@
+# Quick profile: every figure of notebooks 01-05 on a 2-core CPU in minutes. Inherits params/paper.yaml.
+inherit: paper
+profile: quick
+seeds: [0, 1]
+system:
+  n_blocks: 300
+  n_train_blocks: 150
+scene:
+  q_values: [3, 9]
+vae:
+  epochs_per_block: 2
+ddpm:
+  hidden: 128
+  n_steps: 50
+  n_samples: 32
+  epochs_per_block: 2
+  buffer_size: 1024
+cnn:
+  epochs_per_block: 2
+  buffer_size: 1024
+run:
+  checkpoint_every: 50

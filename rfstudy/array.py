@@ -1,0 +1,40 @@
+"""Uniform linear arrays with lambda/2 spacing: steering vectors, DFT codebook, beampatterns."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def steering(theta, n: int) -> np.ndarray:
+    r"""ULA steering vector(s) a(theta) of an ``n``-element lambda/2 array (Section II).
+
+    .. math:: [\mathbf a(\theta)]_k = e^{j\pi k \sin\theta}/\sqrt{n},\quad k = 0..n-1
+
+    Returns a complex array of shape ``theta.shape + (n,)``; used for both a_t and a_r.
+    """
+    theta = np.asarray(theta, dtype=float)
+    k = np.arange(n)
+    return np.exp(1j * np.pi * np.sin(theta)[..., None] * k) / np.sqrt(n)
+
+
+def codebook_angles(n: int) -> np.ndarray:
+    """Directions of the ``n`` DFT beams: sin(theta_k) = -1 + 2k/n, k = 0..n-1 (study decision 1)."""
+    return np.arcsin(-1.0 + 2.0 * np.arange(n) / n)
+
+
+def dft_codebook(n: int) -> np.ndarray:
+    """The ``n``-point DFT codebook C_s: complex ``(n, n)``, row k is beam k = a(theta_k).
+
+    Rows are unit-norm and orthonormal (sin theta_k are spaced by 2/n, the array's null spacing).
+    """
+    return steering(codebook_angles(n), n)
+
+
+def beampattern(weights, theta, n: int | None = None) -> np.ndarray:
+    """Power gain |a(theta)^H w|^2 of beam(s) ``weights`` (..., n) on the angles ``theta`` (G,).
+
+    Returns ``weights.shape[:-1] + theta.shape``.
+    """
+    weights = np.asarray(weights)
+    n = weights.shape[-1] if n is None else n
+    a = steering(theta, n)                       # (G, n)
+    return np.abs(weights @ a.conj().T) ** 2     # a^H w for every beam and angle

@@ -1,0 +1,27 @@
+"""The one ordered list of notebooks, read by the regeneration command and by the tests."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
+
+
+@dataclass(frozen=True)
+class Notebook:
+    name: str                     # file stem in notebooks/
+    figures: tuple[str, ...]      # figure stems it must save under <out>/figures/ (PNG and PDF)
+
+    @property
+    def path(self) -> Path:
+        return NOTEBOOK_DIR / f"{self.name}.ipynb"
+
+
+NOTEBOOKS: tuple[Notebook, ...] = (
+    Notebook("01_system_model", ()),
+)
+
+
+def existing() -> tuple[Notebook, ...]:
+    """The notebooks of the ordered list that exist so far."""
+    return tuple(nb for nb in NOTEBOOKS if nb.path.exists())

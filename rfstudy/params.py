@@ -1,0 +1,349 @@
+"""Parameter profiles: loading, inheritance, overrides and validation.
+
+``params/paper.yaml`` is both the source of every default and the schema: a profile may only
+set keys that exist there, with values of the same type. Other profiles name their parent with
+``inherit: paper`` and override only what they change.
+
+>>> p = load("ci", **{"system.n_blocks": 30})
+>>> p.system.n_blocks
+30
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import yaml
+
+PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
+SCHEMA_PROFILE = "paper"
+_META_KEYS = {"inherit"}
+
+
+class ParamsError(ValueError):
+    """A bad parameter file or override; the message names the file and the key."""
+
+    def __init__(self, source: str, key: str | None, message: str):
+        self.source, self.key = str(source), key
+        where = f"{self.source}: " + (f"key '{key}': " if key else "")
+        super().__init__(where + message)
+
+
+class Params(Mapping):
+    """Read-only nested parameters with attribute access (``p.system.n_tx``)."""
+
+    def __init__(self, data: Mapping[str, Any], source: str = "<dict>", _prefix: str = ""):
+        object.__setattr__(self, "_data", dict(data))
+        object.__setattr__(self, "source", str(source))
+        object.__setattr__(self, "_prefix", _prefix)
+
+    # Mapping protocol -------------------------------------------------------------------------
+    def __getitem__(self, key: str) -> Any:
+        value = self._data[key]
+        if isinstance(value, Mapping):
+            return Params(value, self.source, f"{self._prefix}{key}.")
+        return value
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self[key]
+        except KeyError:
+            raise AttributeError(f"no parameter '{self._prefix}{key}' (from {self.source})") from None
+
+    def __setattr__(self, key, value):
+        raise AttributeError("Params are read-only; use rfstudy.params.load(..., **overrides)")
+
+    def __repr__(self) -> str:
+        return f"Params({self._prefix or 'root'} from {self.source}: {json.dumps(self.to_dict())[:200]}...)"
+
+    def get_path(self, dotted: str) -> Any:
+        node: Any = self
+        for part in dotted.split("."):
+            node = node[part]
+        return node
+
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self._data)
+
+    def digest(self, *, exclude: tuple[str, ...] = ("profile",)) -> str:
+        """Hash of the effective parameters (the profile's name excluded by default)."""
+        data = {k: v for k, v in self._data.items() if k not in exclude}
+        blob = json.dumps(data, sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def with_overrides(self, **overrides: Any) -> "Params":
+        """A validated copy with dotted-key overrides applied."""
+        data = self.to_dict()
+        _apply_overrides(data, overrides, "<overrides>")
+        _validate(data, self.source)
+        return Params(data, self.source)
+
+    # Derived quantities used throughout the library (SI units) ---------------------------------
+    @property
+    def wavelength(self) -> float:
+        """lambda = c / f in metres."""
+        return 299_792_458.0 / self._data["system"]["carrier_hz"]
+
+    @property
+    def tx_power_w(self) -> float:
+        return dbm_to_w(self._data["system"]["tx_power_dbm"])
+
+    @property
+    def noise_power_w(self) -> float:
+        return dbm_to_w(self._data["system"]["noise_power_dbm"])
+
+    @property
+    def sector_half_width(self) -> float:
+        """Half width of the sector in radians (pi/3 for the paper)."""
+        return math.radians(self._data["system"]["sector_half_width_deg"])
+
+
+def dbm_to_w(dbm: float) -> float:
+    return 10.0 ** ((dbm - 30.0) / 10.0)
+
+
+def w_to_dbm(w: float) -> float:
+    return 10.0 * math.log10(w) + 30.0
+
+
+# Loading ---------------------------------------------------------------------------------------
+def _resolve(source: str | Path) -> Path:
+    s = str(source)
+    if s.endswith((".yaml", ".yml")) or "/" in s:
+        return Path(s)
+    return PARAMS_DIR / f"{s}.yaml"
+
+
+def _read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
+        raise ParamsError(path, None, f"no such parameter file (profiles in params/: {known})")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ParamsError(path, None, f"invalid YAML{at}: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ParamsError(path, None, "a parameter file must be a YAML mapping")
+    return data
+
+
+def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """The merged raw mapping of ``path`` and its ``inherit`` chain."""
+    if path.resolve() in seen:
+        raise ParamsError(path, "inherit", "inheritance cycle")
+    data = _read_yaml(path)
+    parent = data.pop("inherit", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ParamsError(path, "inherit", "must name a profile or a file")
+    if parent.endswith((".yaml", ".yml")) or "/" in parent:
+        ppath = Path(parent) if Path(parent).is_absolute() else path.parent / parent
+    else:
+        ppath = PARAMS_DIR / f"{parent}.yaml"
+    base = _load_raw(ppath, seen + (path.resolve(),))
+    _merge(base, data, path, schema=_schema())
+    return base
+
+
+_SCHEMA_CACHE: dict | None = None
+
+
+def _schema() -> dict:
+    global _SCHEMA_CACHE
+    if _SCHEMA_CACHE is None:
+        _SCHEMA_CACHE = _read_yaml(PARAMS_DIR / f"{SCHEMA_PROFILE}.yaml")
+    return _SCHEMA_CACHE
+
+
+def _type_ok(default: Any, value: Any) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, int):
+        return isinstance(value, int)
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            return False
+        if default:
+            return all(_type_ok(default[0], v) for v in value)
+        return True
+    return isinstance(value, type(default))
+
+
+def _type_name(default: Any) -> str:
+    if isinstance(default, list):
+        return f"a list of {_type_name(default[0]) if default else 'values'}"
+    return {bool: "true/false", int: "an integer", float: "a number", str: "a string"}.get(
+        type(default), type(default).__name__)
+
+
+def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, prefix: str = "") -> None:
+    """Merge ``update`` into ``base`` in place, checking keys and types against ``schema``."""
+    for key, value in update.items():
+        dotted = f"{prefix}{key}"
+        if key not in schema:
+            close = [k for k in schema if k.lower()[:4] == str(key).lower()[:4]]
+            hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
+            raise ParamsError(source, dotted, f"unknown parameter{hint}")
+        default = schema[key]
+        if isinstance(default, dict):
+            if not isinstance(value, Mapping):
+                raise ParamsError(source, dotted, "must be a mapping of parameters")
+            _merge(base.setdefault(key, {}), value, source, default, dotted + ".")
+            continue
+        if not _type_ok(default, value):
+            raise ParamsError(source, dotted, f"must be {_type_name(default)}, got {value!r}")
+        base[key] = float(value) if isinstance(default, float) else copy.deepcopy(value)
+
+
+def _apply_overrides(data: dict, overrides: Mapping[str, Any], source: str) -> None:
+    nested: dict = {}
+    for dotted, value in overrides.items():
+        parts = dotted.replace("__", ".").split(".")
+        node = nested
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    _merge(data, nested, source, _schema())
+
+
+# Validation of ranges and relations -------------------------------------------------------------
+def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
+    s, sc, cl = d["system"], d["scene"], d["clutter"]
+    yield "system.n_tx", s["n_tx"] >= 2, "must be at least 2"
+    yield "system.n_rx", s["n_rx"] >= 2, "must be at least 2"
+    yield "system.n_slots", s["n_slots"] >= 1, "must be at least 1"
+    yield "system.carrier_hz", s["carrier_hz"] > 0, "must be positive"
+    yield "system.slot_duration_s", s["slot_duration_s"] > 0, "must be positive"
+    yield "system.n_blocks", s["n_blocks"] >= 2, "must be at least 2"
+    yield "system.n_train_blocks", 1 <= s["n_train_blocks"], "must be at least 1"
+    yield "system.n_train_blocks", s["n_train_blocks"] <= s["n_blocks"], \
+        f"L_train = {s['n_train_blocks']} exceeds L = system.n_blocks = {s['n_blocks']}"
+    yield "system.n_beams", 1 <= s["n_beams"] <= s["n_tx"], "M_s must be in [1, n_tx]"
+    yield "system.codebook_size", s["codebook_size"] >= s["n_beams"], \
+        f"codebook of {s['codebook_size']} beams is smaller than M_s = system.n_beams = {s['n_beams']}"
+    yield "system.r_min_m", s["r_min_m"] > 0, "must be positive"
+    yield "system.r_min_m", s["r_min_m"] < s["r_cell_m"], \
+        f"r_min = {s['r_min_m']} m must be below R_cell = system.r_cell_m = {s['r_cell_m']} m"
+    yield "system.sector_half_width_deg", 0 < s["sector_half_width_deg"] < 90, "must be in (0, 90)"
+    yield "system.symbols", s["symbols"] in ("qpsk", "gaussian"), "must be qpsk or gaussian"
+    yield "system.initial_beams", s["initial_beams"] in ("spread", "random"), "must be spread or random"
+    yield "scene.n_targets", sc["n_targets"] >= 1, "Q must be at least 1"
+    yield "scene.q_values", len(sc["q_values"]) >= 1 and all(q >= 1 for q in sc["q_values"]), \
+        "every Q must be at least 1"
+    yield "scene.q_values", all(q < s["n_rx"] for q in sc["q_values"] + [sc["n_targets"]]), \
+        "subspace methods need Q < n_rx"
+    yield "scene.log_amp_ar", 0 <= sc["log_amp_ar"] < 1, "must be in [0, 1)"
+    yield "scene.turn_duration_blocks", sc["turn_duration_blocks"] >= 1, "must be at least 1"
+    for name, t in sc["types"].items():
+        for key in ("turn_prob", "glint_prob", "sign_flip_prob"):
+            yield f"scene.types.{name}.{key}", 0 <= t[key] <= 1, "a probability must be in [0, 1]"
+        yield f"scene.types.{name}.phase_ar", 0 <= t["phase_ar"] < 1, "must be in [0, 1)"
+        for key in ("speed_mps", "turn_std_deg", "log_amp_std_db", "phase_velocity_std_deg"):
+            yield f"scene.types.{name}.{key}", t[key] >= 0, "must not be negative"
+    yield "clutter.n_patches", cl["n_patches"] >= 0, "must not be negative"
+    yield "clutter.ar_coef", 0 <= cl["ar_coef"] < 1, "must be in [0, 1)"
+    yield "clutter.doppler_std_hz", cl["doppler_std_hz"] >= 0, "must not be negative"
+    yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
+    for model in ("vae", "ddpm", "cnn"):
+        m = d[model]
+        yield f"{model}.lr", m["lr"] > 0, "must be positive"
+        yield f"{model}.epochs_per_block", m["epochs_per_block"] >= 0, "must not be negative"
+        yield f"{model}.buffer_size", m["buffer_size"] >= 1, "must be at least 1"
+        yield f"{model}.batch_size", m["batch_size"] >= 1, "must be at least 1"
+    dd = d["ddpm"]
+    yield "vae.latent_dim", d["vae"]["latent_dim"] >= 1, "must be at least 1"
+    yield "ddpm.n_steps", dd["n_steps"] >= 1, "T_d must be at least 1"
+    yield "ddpm.n_samples", dd["n_samples"] >= 1, "K must be at least 1"
+    yield "ddpm.guidance_weight", dd["guidance_weight"] >= 0, "w must not be negative"
+    yield "ddpm.tau_start", 0 < dd["tau_start"] < 1, "must be in (0, 1)"
+    yield "ddpm.tau_end", dd["tau_start"] <= dd["tau_end"] < 1, "must be in [tau_start, 1)"
+    yield "ddpm.p_drop", 0 <= dd["p_drop"] <= 1, "must be in [0, 1]"
+    yield "ddpm.sigma", dd["sigma"] in ("beta", "posterior"), "must be beta or posterior"
+    yield "ddpm.device", dd["device"] in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"
+    yield "ddpm.hidden", dd["hidden"] >= 2 ** dd["n_levels"], "too small for n_levels halvings"
+    yield "kf.mode", d["kf"]["mode"] in ("correct", "predict"), "must be correct or predict"
+    yield "doa.esprit", d["doa"]["esprit"] in ("tls", "ls"), "must be tls or ls"
+    yield "doa.music_grid", d["doa"]["music_grid"] >= 16, "must be at least 16"
+    yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
+    yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
+    yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
+    from rfstudy.trackers import METHODS  # late import: trackers import params
+    unknown = [m for m in d["run"]["methods"] if m not in METHODS]
+    yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
+    yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
+    yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
+
+
+def _validate(data: dict, source: str | Path) -> None:
+    for key, ok, message in _checks(data):
+        if not ok:
+            raise ParamsError(source, key, message)
+
+
+def load(source: str | Path = "paper", **overrides: Any) -> Params:
+    """Load a profile name (``"paper"``, ``"quick"``, ``"ci"``) or a YAML path, with overrides.
+
+    Overrides are dotted keys (``**{"system.n_blocks": 100}``) or double-underscore keys
+    (``system__n_blocks=100``). Raises :class:`ParamsError` naming the file and the key on a
+    missing file, invalid YAML, an unknown key, a wrong type or a value out of range.
+    """
+    path = _resolve(source)
+    data = _load_raw(path)
+    # Every profile is a full tree: start from the schema, so a file that does not inherit
+    # still gets the defaults, and then re-merge (keys were already checked above).
+    full = copy.deepcopy(_schema())
+    _merge(full, data, path, _schema())
+    _apply_overrides(full, overrides, f"{path} (overrides)")
+    _validate(full, f"{path} (overrides)" if overrides else path)
+    full.setdefault("profile", path.stem)
+    return Params(full, str(path))
+
+
+def parse_overrides(spec: str | Mapping[str, Any] | None) -> dict[str, Any]:
+    """Overrides from a notebook or command line: a mapping, or ``"a.b=1; c.d=[3, 9]"``.
+
+    Values are parsed as YAML scalars/lists. A YAML flow mapping (``"{a.b: 1}"``) works too.
+    """
+    if not spec:
+        return {}
+    if isinstance(spec, Mapping):
+        return dict(spec)
+    text = spec.strip()
+    if text.startswith("{"):
+        parsed = yaml.safe_load(text)
+        if not isinstance(parsed, dict):
+            raise ParamsError("<overrides>", None, f"cannot parse {spec!r}")
+        return parsed
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(";"))):
+        if "=" not in item:
+            raise ParamsError("<overrides>", item, "an override must read key=value")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ParamsError("<overrides>", key.strip(), f"cannot parse value {value!r}") from None
+    return out
+
+
+def from_notebook(profile: str, params_file: str = "", overrides: Any = None) -> Params:
+    """What every notebook's validation cell calls after papermill injects its parameters."""
+    return load(params_file or profile, **parse_overrides(overrides))

@@ -14,6 +14,7 @@ import copy
 import hashlib
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -22,6 +23,20 @@ import yaml
 PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
 SCHEMA_PROFILE = "paper"
 _META_KEYS = {"inherit"}
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``28e9`` as numbers."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                  |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                  |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                  |[-+]?\.(?:inf|Inf|INF)
+                  |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
 
 
 class ParamsError(ValueError):
@@ -129,7 +144,7 @@ def _read_yaml(path: Path) -> dict:
         known = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
         raise ParamsError(path, None, f"no such parameter file (profiles in params/: {known})")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -328,7 +343,7 @@ def parse_overrides(spec: str | Mapping[str, Any] | None) -> dict[str, Any]:
         return dict(spec)
     text = spec.strip()
     if text.startswith("{"):
-        parsed = yaml.safe_load(text)
+        parsed = yaml.load(text, Loader=_Loader)
         if not isinstance(parsed, dict):
             raise ParamsError("<overrides>", None, f"cannot parse {spec!r}")
         return parsed
@@ -338,7 +353,7 @@ def parse_overrides(spec: str | Mapping[str, Any] | None) -> dict[str, Any]:
             raise ParamsError("<overrides>", item, "an override must read key=value")
         key, value = item.split("=", 1)
         try:
-            out[key.strip()] = yaml.safe_load(value)
+            out[key.strip()] = yaml.load(value, Loader=_Loader)
         except yaml.YAMLError:
             raise ParamsError("<overrides>", key.strip(), f"cannot parse value {value!r}") from None
     return out

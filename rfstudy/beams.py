@@ -1,0 +1,133 @@
+"""Beam selection from predicted target states (Section III-C, eq:beam-score; Algorithm 1 lines 15-16).
+
+Every tracker's prediction of block l+1 -- K samples of the Q angles and distances -- scores each
+beam of the DFT codebook C_s by its path-loss-compensated array gain towards the predicted
+targets, averaged over the K samples; the top-M_s beams are probed in block l+1 with equal power
+P_Tx / M_s. All methods use this same rule (DESIGN.md study decision 6).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rfstudy.array import dft_codebook, steering
+
+WEIGHTS = ("d4", "none")
+POLICIES = ("predicted", "fixed", "random", "oracle")
+
+
+def path_loss_weight(distances, *, weight: str = "d4") -> np.ndarray:
+    r"""The weight factor varrho_q of eq:beam-score.
+
+    ``d4`` (the paper, Section IV): :math:`\varrho_q = \hat d_q^4`, compensating the round-trip
+    amplitude attenuation :math:`\beta_q \propto 1/d_q^2`. ``none``: :math:`\varrho_q = 1`.
+    """
+    d = np.asarray(distances, dtype=float)
+    if weight == "d4":
+        return d ** 4
+    if weight == "none":
+        return np.ones_like(d)
+    raise ValueError(f"unknown beam-score weight {weight!r}; known: {WEIGHTS}")
+
+
+def beam_scores(angles, distances, codebook, *, weight: str = "d4") -> np.ndarray:
+    r"""Score of every codebook beam, eq:beam-score averaged over the K predicted samples.
+
+    .. math:: \mathrm{Score}(\mathbf v) = \frac1K \sum_{k=1}^K \sum_{q=1}^Q \varrho^{(k)}_q
+              \left|\mathbf a_t(\hat\theta^{(k)}_q)^H \mathbf v\right|^2
+
+    Vectorised over beams, targets and samples.
+
+    Parameters
+    ----------
+    angles, distances : (K, Q) or (Q,) predicted angles [rad] and distances [m] of block l+1.
+    codebook : (N_s, N_t) complex, row s is beam v_s (``rfstudy.array.dft_codebook``).
+    weight : ``"d4"`` (varrho = d^4, the paper) or ``"none"``.
+
+    Returns
+    -------
+    (N_s,) float scores.
+    """
+    angles = np.atleast_2d(np.asarray(angles, dtype=float))
+    distances = np.atleast_2d(np.asarray(distances, dtype=float))
+    if angles.shape != distances.shape:
+        raise ValueError(f"angles {angles.shape} and distances {distances.shape} differ")
+    codebook = np.asarray(codebook)
+    a_t = steering(angles, codebook.shape[1])                  # a_t(theta_kq): (K, Q, Nt)
+    gain = np.abs(a_t.conj() @ codebook.T) ** 2                # |a_t^H v_s|^2: (K, Q, N_s)
+    rho = path_loss_weight(distances, weight=weight)           # varrho_kq: (K, Q)
+    return np.einsum("kq,kqs->s", rho, gain) / angles.shape[0]  # sum over q, mean over k
+
+
+def top_beams(scores, n_beams: int) -> np.ndarray:
+    """Indices of the ``n_beams`` highest scores, best first (ties broken by the lower index)."""
+    scores = np.asarray(scores, dtype=float)
+    if not 1 <= n_beams <= scores.shape[-1]:
+        raise ValueError(f"cannot pick {n_beams} beams out of {scores.shape[-1]}")
+    return np.argsort(-scores, kind="stable")[:n_beams]
+
+
+def equal_powers(n_beams: int, tx_power_w: float) -> np.ndarray:
+    """P_{m,l+1} = P_Tx / M_s for every selected beam (Algorithm 1, line 16)."""
+    return np.full(int(n_beams), float(tx_power_w) / int(n_beams))
+
+
+def spread_beams(n_beams: int, codebook_size: int, sector_half_width: float) -> np.ndarray:
+    """M_s codebook indices spread evenly over the sector [-w, w] (nearest DFT beam to each of
+    M_s evenly spaced angles), sorted ascending; the "fixed" policy of notebook 04."""
+    from rfstudy.array import codebook_angles
+
+    grid = np.linspace(-sector_half_width, sector_half_width, int(n_beams))
+    ca = codebook_angles(codebook_size)
+    idx = np.abs(np.sin(grid)[:, None] - np.sin(ca)[None, :]).argmin(axis=1)
+    # distinct beams even when two grid angles share a nearest beam: fill from the sector's beams
+    out = list(dict.fromkeys(idx.tolist()))
+    if len(out) < n_beams:
+        inside = np.argsort(np.abs(ca))
+        out += [int(i) for i in inside if int(i) not in out][: n_beams - len(out)]
+    return np.sort(np.asarray(out, dtype=int))
+
+
+@dataclass(frozen=True)
+class BeamChoice:
+    """The beams of the next block: codebook indices (M_s,), powers [W] (M_s,), scores (N_s,)."""
+
+    beams: np.ndarray
+    powers: np.ndarray
+    scores: np.ndarray
+
+
+class BeamSelector:
+    r"""The selection rule shared by every method: eq:beam-score, top-M_s, equal power.
+
+    Parameters
+    ----------
+    params : rfstudy.params.Params (system.codebook_size N_s, n_tx N_t, n_beams M_s, tx_power_dbm).
+    weight : ``"d4"`` (paper) or ``"none"``.
+    """
+
+    def __init__(self, params, *, weight: str = "d4"):
+        path_loss_weight(np.ones(1), weight=weight)            # validates the option
+        self.weight = weight
+        self.n_beams = int(params.system.n_beams)
+        self.tx_power_w = float(params.tx_power_w)
+        self.codebook = dft_codebook(int(params.system.codebook_size))
+        if self.codebook.shape[1] != params.system.n_tx:
+            # the DFT codebook has as many beams as antennas; a smaller or larger codebook is
+            # the N_s-point DFT directions steered with the N_t-element array
+            from rfstudy.array import codebook_angles
+            self.codebook = steering(codebook_angles(int(params.system.codebook_size)), int(params.system.n_tx))
+
+    def scores(self, angles, distances) -> np.ndarray:
+        """eq:beam-score of every codebook beam, averaged over the K samples."""
+        return beam_scores(angles, distances, self.codebook, weight=self.weight)
+
+    def select(self, angles, distances) -> BeamChoice:
+        """The top-M_s beams for the predicted samples, with equal powers P_Tx/M_s."""
+        s = self.scores(angles, distances)
+        return BeamChoice(top_beams(s, self.n_beams), equal_powers(self.n_beams, self.tx_power_w), s)
+
+    def vectors(self, beams) -> np.ndarray:
+        """The beam vectors v_m of codebook indices ``beams``: (M_s, N_t)."""
+        return self.codebook[np.asarray(beams, dtype=int)]

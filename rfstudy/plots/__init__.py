@@ -1,0 +1,45 @@
+"""Figures as functions of tidy tables. Sub-modules hold each notebook's figures; this module
+holds what they share: the output folder, the style and saving a figure as PNG and PDF."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+if not os.environ.get("DISPLAY") and "inline" not in matplotlib.get_backend():
+    matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit": "C4"}
+METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "esprit": "ESPRIT"}
+TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
+
+
+def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
+    """The results folder of a run: ``out_dir`` or ``results/<profile>/``, with ``figures/`` and ``tables/``."""
+    root = Path(out_dir) if out_dir else Path(__file__).resolve().parents[2] / "results" / params.profile
+    for sub in ("figures", "tables"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    return root
+
+
+def savefig(fig, out: Path, name: str) -> list[Path]:
+    """Save ``fig`` as ``<out>/figures/<name>.png`` and ``.pdf`` (atomically: temp file, then rename)."""
+    paths = []
+    for ext in ("png", "pdf"):
+        path = Path(out) / "figures" / f"{name}.{ext}"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+        os.replace(tmp, path)
+        paths.append(path)
+    return paths
+
+
+def style() -> None:
+    """The study's plotting style (seaborn whitegrid, readable sizes)."""
+    import seaborn as sns
+
+    sns.set_theme(style="whitegrid", context="notebook")
+    plt.rcParams.update({"figure.dpi": 100, "savefig.dpi": 150, "axes.titlesize": "medium"})

@@ -1,0 +1,49 @@
+"""Notebook tests: every notebook of the ordered list runs headless with papermill on the ci profile.
+
+The notebooks share one results folder, as `python -m rfstudy regenerate` does, so later
+notebooks may reuse the closed-loop runs of earlier ones. A notebook that raises fails the suite;
+every figure it must save exists as PNG and PDF.
+"""
+from __future__ import annotations
+
+import json
+
+import papermill as pm
+import pytest
+
+from rfstudy.notebooks import NOTEBOOKS
+
+
+@pytest.mark.notebooks
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=[nb.name for nb in NOTEBOOKS])
+def test_notebook_runs_on_ci(nb, session_results):
+    assert nb.path.exists(), f"{nb.path} is in rfstudy.notebooks.NOTEBOOKS but missing"
+    out_nb = session_results / "notebooks" / f"{nb.name}.ipynb"
+    out_nb.parent.mkdir(parents=True, exist_ok=True)
+    pm.execute_notebook(str(nb.path), str(out_nb), kernel_name="python3", cwd=str(nb.path.parent),
+                        progress_bar=False,
+                        parameters={"profile": "ci", "out_dir": str(session_results)})
+    for stem in nb.figures:
+        for ext in ("png", "pdf"):
+            fig = session_results / "figures" / f"{stem}.{ext}"
+            assert fig.is_file() and fig.stat().st_size > 0, f"{nb.name} did not save {fig.name}"
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=[nb.name for nb in NOTEBOOKS])
+def test_notebook_committed_clean(nb):
+    """Committed without outputs; the first code cell is the papermill parameters cell of literals."""
+    data = json.loads(nb.path.read_text())
+    code = [c for c in data["cells"] if c["cell_type"] == "code"]
+    assert all(not c.get("outputs") and c.get("execution_count") is None for c in code), \
+        f"{nb.name} carries outputs"
+    first = code[0]
+    assert "parameters" in first.get("metadata", {}).get("tags", []), f"{nb.name}: no parameters cell"
+    src = "".join(first["source"])
+    for name in ("profile", "params_file", "overrides", "out_dir"):
+        assert f"{name} =" in src, f"{nb.name}: parameters cell lacks {name}"
+    import ast
+
+    for node in ast.parse(src).body:   # literals only: papermill does not recompute derived values
+        assert isinstance(node, ast.Assign) and isinstance(node.value, (ast.Constant, ast.List, ast.Dict, ast.Tuple, ast.UnaryOp)), \
+            f"{nb.name}: parameters cell must hold literal assignments only"
+        ast.literal_eval(node.value)

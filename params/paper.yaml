@@ -32,7 +32,9 @@ scene:
   acceleration_std_mps2: 1.0    # zero-mean, unit-variance Gaussian acceleration per axis (nearly-constant velocity)
   turn_duration_blocks: 4       # STUDY DECISION 4: a random turn is spread evenly over this many blocks
   heading_jitter_deg: 1.0       # STUDY DECISION 5: per-block jitter of the body heading around the velocity direction
+  heading_follow: 0.5           # STUDY DECISION 5: body heading psi <- psi + k*wrap(velocity direction - psi) + jitter, k in (0, 1]
   log_amp_ar: 0.995             # AR(1) coefficient of the log-amplitude around its nominal level
+  log_amp_noise: stationary    # STUDY DECISION 5: sigma_A,dB is the stationary std of the log-amplitude ("small RCS fluctuations") | the per-block innovation std (innovation)
   glint_aspect_deg: 20.0        # STUDY DECISION 5: glints are gated to aspect angles within this of broadside
   types:                        # Table II; Q split evenly over the types (as even as possible)
     pedestrian:
@@ -71,6 +73,7 @@ clutter:
   total_power_dbm: -55.0    # STUDY DECISION 3: mean received clutter power per rx antenna per slot, summed over patches
   ar_coef: 0.99             # STUDY DECISION 3: rho_c of alpha_p (paper: not given)
   doppler_std_hz: 5.0       # sigma_f of the per-patch Doppler f'_p ~ N(0, sigma_f^2)
+  power_reference: block    # STUDY DECISION 3: scale to total_power_dbm under each block's transmit X (block) | once under an isotropic transmit of P_Tx (isotropic)
 
 features:
   ema_rate: 0.01            # STUDY DECISION: EMA rate of Norm_c and Norm_x (mu <- (1-r) mu + r x)
@@ -78,7 +81,7 @@ features:
 
 vae:
   latent_dim: 128           # d_z (Table I)
-  hidden: 256               # hidden size (Table I)
+  hidden: 256               # hidden size (Table I); STUDY DECISION: MLP encoder 2*N_r*N -> hidden -> hidden -> 2*d_z, mirrored decoder, SiLU, unit-variance Gaussian decoder
   lr: 1.0e-3                # Table I
   epochs_per_block: 8       # Table I
   buffer_size: 256          # STUDY DECISION: replay buffer of recent echoes for the online ELBO steps
@@ -107,24 +110,32 @@ cnn:
   epochs_per_block: 8       # STUDY DECISION: same as the DDPM
   batch_size: 256           # STUDY DECISION
   buffer_size: 4096         # STUDY DECISION: same replay buffer as the DDPM
+  kernel_size: 3            # STUDY DECISION: Conv1d kernel ('same' padding; paper: unstated)
 
 kf:
   mode: correct             # STUDY DECISION 8: correct (MUSIC+LS updates in inference) | predict (prediction only)
-  accel_std_angle_deg_s2: 10.0    # STUDY DECISION: CV process noise, angular acceleration std
-  accel_std_distance_mps2: 2.0    # STUDY DECISION: CV process noise, radial acceleration std
+  accel_std_angle_deg_s2: 30.0    # STUDY DECISION: CV process noise, angular acceleration std (straight motion at 15 m/s, 30 m: |theta''| = 2|d'theta'|/d ~ 30 deg/s^2)
+  accel_std_distance_mps2: 5.0    # STUDY DECISION: CV process noise, radial acceleration std (d theta'^2 + 1 m/s^2 random acceleration ~ 5 m/s^2)
   meas_std_angle_deg: 2.0         # STUDY DECISION: measurement noise of the MUSIC angle
   meas_std_distance_m: 10.0       # STUDY DECISION: measurement noise of the LS distance
   truth_meas_std_angle_deg: 0.1   # STUDY DECISION: measurement noise assumed for truth corrections in training
   truth_meas_std_distance_m: 0.1
+  init_rate_std_angle_deg_s: 60.0   # STUDY DECISION: prior std of the angular rate when a track starts (a car at 15 m/s crossing at 10 m: ~86 deg/s)
+  init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track starts
 
 doa:
-  music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid over (-pi/2, pi/2) before local refinement
+  music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid, uniform in sin(theta) over [-1, 1), before Newton refinement
   esprit: tls               # STUDY DECISION: tls | ls
+  restrict_to_sector: true  # STUDY DECISION: MUSIC searches (ESPRIT clips to) |theta| <= sector_half_width_deg, where targets live; false = full (-pi/2, pi/2)
 
 metrics:
   eta: 1.0e-3               # STUDY DECISION: eta of eq:per-target-loss-split (rad^2 per m^2)
   gospa_c_deg: 10.0         # STUDY DECISION: GOSPA cut-off, in the per-target loss expressed in degrees
   gospa_p: 2                # GOSPA order p (alpha = 2)
+
+beams:                      # beam selection (Section III-C, eq:beam-score; Algorithm 1 lines 15-16)
+  weight: d4                # varrho_q of eq:beam-score: d4 = d_q^4 (Section IV) | none (varrho_q = 1)
+  policy: predicted         # beams probed in block l+1: predicted (eq:beam-score on the tracker's own K samples, Algorithm 1) | fixed (the initial beams, never changed) | random (M_s distinct random codebook beams per block) | oracle (eq:beam-score on the true next state: an upper bound); STUDY DECISION: the non-predicted policies exist only for the comparison of notebook 04
 
 run:
   methods: [ddpm, cnn, kf, music, esprit]   # trackers driven by the one closed-loop runner

@@ -11,10 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rfstudy.array import dft_codebook, steering
+from rfstudy.array import codebook_angles, dft_codebook, steering
 
 WEIGHTS = ("d4", "none")
-POLICIES = ("predicted", "fixed", "random", "oracle")
+POLICIES = ("predicted", "fixed", "random", "oracle")   # params.beams.policy (used by rfstudy.runner)
+
+
+def random_beams(n_beams: int, codebook_size: int, rng: np.random.Generator) -> np.ndarray:
+    """M_s distinct codebook indices drawn uniformly (the "random" policy of notebook 04), ascending."""
+    return np.sort(rng.choice(int(codebook_size), size=int(n_beams), replace=False))
 
 
 def path_loss_weight(distances, *, weight: str = "d4") -> np.ndarray:
@@ -73,22 +78,6 @@ def equal_powers(n_beams: int, tx_power_w: float) -> np.ndarray:
     return np.full(int(n_beams), float(tx_power_w) / int(n_beams))
 
 
-def spread_beams(n_beams: int, codebook_size: int, sector_half_width: float) -> np.ndarray:
-    """M_s codebook indices spread evenly over the sector [-w, w] (nearest DFT beam to each of
-    M_s evenly spaced angles), sorted ascending; the "fixed" policy of notebook 04."""
-    from rfstudy.array import codebook_angles
-
-    grid = np.linspace(-sector_half_width, sector_half_width, int(n_beams))
-    ca = codebook_angles(codebook_size)
-    idx = np.abs(np.sin(grid)[:, None] - np.sin(ca)[None, :]).argmin(axis=1)
-    # distinct beams even when two grid angles share a nearest beam: fill from the sector's beams
-    out = list(dict.fromkeys(idx.tolist()))
-    if len(out) < n_beams:
-        inside = np.argsort(np.abs(ca))
-        out += [int(i) for i in inside if int(i) not in out][: n_beams - len(out)]
-    return np.sort(np.asarray(out, dtype=int))
-
-
 @dataclass(frozen=True)
 class BeamChoice:
     """The beams of the next block: codebook indices (M_s,), powers [W] (M_s,), scores (N_s,)."""
@@ -103,21 +92,21 @@ class BeamSelector:
 
     Parameters
     ----------
-    params : rfstudy.params.Params (system.codebook_size N_s, n_tx N_t, n_beams M_s, tx_power_dbm).
-    weight : ``"d4"`` (paper) or ``"none"``.
+    params : rfstudy.params.Params (system.codebook_size N_s, n_tx N_t, n_beams M_s, tx_power_dbm,
+        beams.weight).
+    weight : ``"d4"`` (paper) or ``"none"``; default ``params.beams.weight``.
     """
 
-    def __init__(self, params, *, weight: str = "d4"):
+    def __init__(self, params, *, weight: str | None = None):
+        weight = params.beams.weight if weight is None else weight
         path_loss_weight(np.ones(1), weight=weight)            # validates the option
         self.weight = weight
         self.n_beams = int(params.system.n_beams)
         self.tx_power_w = float(params.tx_power_w)
-        self.codebook = dft_codebook(int(params.system.codebook_size))
-        if self.codebook.shape[1] != params.system.n_tx:
-            # the DFT codebook has as many beams as antennas; a smaller or larger codebook is
-            # the N_s-point DFT directions steered with the N_t-element array
-            from rfstudy.array import codebook_angles
-            self.codebook = steering(codebook_angles(int(params.system.codebook_size)), int(params.system.n_tx))
+        n_s, n_t = int(params.system.codebook_size), int(params.system.n_tx)
+        # C_s: the N_s DFT directions (study decision 1) steered with the N_t-element array;
+        # equals dft_codebook(n_t) when N_s = N_t (the paper's 32-point codebook)
+        self.codebook = dft_codebook(n_t) if n_s == n_t else steering(codebook_angles(n_s), n_t)
 
     def scores(self, angles, distances) -> np.ndarray:
         """eq:beam-score of every codebook beam, averaged over the K samples."""

@@ -68,3 +68,34 @@ def echo(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noise_p
         scale = np.sqrt(noise_power / 2.0)
         R = R + scale * (rng.standard_normal((n_rx, n_slots)) + 1j * rng.standard_normal((n_rx, n_slots)))
     return R
+
+
+def equal_powers(params, n_beams: int | None = None) -> np.ndarray:
+    """Equal beam powers P_m = P_Tx / M_s [W], shape ``(M_s,)``: meets sum_m P_m <= P_Tx with equality."""
+    m = int(params.system.n_beams if n_beams is None else n_beams)
+    return np.full(m, params.tx_power_w / m)
+
+
+def angle_doppler_map(R, X, *, noise_power: float, slot_duration: float, n_angles: int = 181,
+                      n_doppler: int | None = None, sector=np.pi / 2):
+    r"""Monostatic matched filter of one block over angle and Doppler, normalised to the noise.
+
+    .. math:: y(\theta, f) = \sum_n \mathbf a_r(\theta)^H \mathbf r[n]\;
+              \overline{\mathbf a_t(\theta)^H \mathbf s[n]}\; e^{-j2\pi f t_n},\qquad
+              \mathrm{SNR}(\theta, f) = \frac{|y|^2}{\sigma_r^2 \sum_n |\mathbf a_t(\theta)^H\mathbf s[n]|^2}
+
+    For a lone target at (theta, f') it peaks at |beta|^2 sum_n |a_t^H s[n]|^2 / sigma_r^2, the
+    coherent-integration SNR of :mod:`rfstudy.linkbudget`. Dopplers alias into [-1/2T_s, 1/2T_s).
+
+    Returns ``(theta (G,), f (F,), snr (G, F))`` with ``snr`` linear.
+    """
+    R, X = np.asarray(R), np.asarray(X)
+    n_rx, n_slots = R.shape
+    n_fft = int(n_doppler or 4 * n_slots)
+    theta = np.linspace(-sector, sector, n_angles)
+    y_r = steering(theta, n_rx).conj() @ R                            # a_r(theta)^H r[n]: (G, N)
+    w = steering(theta, X.shape[0]).conj() @ X                        # a_t(theta)^H s[n]: (G, N)
+    y = np.fft.fftshift(np.fft.fft(y_r * w.conj(), n=n_fft, axis=1), axes=1)   # sum_n ... e^{-j 2 pi f t_n}
+    f = np.fft.fftshift(np.fft.fftfreq(n_fft, d=slot_duration))
+    snr = np.abs(y) ** 2 / (noise_power * np.sum(np.abs(w) ** 2, axis=1, keepdims=True))
+    return theta, f, snr

@@ -18,7 +18,9 @@ class Notebook:
 
 
 NOTEBOOKS: tuple[Notebook, ...] = (
-    Notebook("01_system_model", ()),
+    Notebook("01_system_model", ("system_beampatterns", "system_trajectories", "system_reflectivity",
+                                 "system_echo", "system_angle_doppler", "system_link_budget")),
+    Notebook("01b_classical_estimators", ("classical_block_view",)),
 )
 
 

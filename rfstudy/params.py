@@ -266,6 +266,9 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         "subspace methods need Q < n_rx"
     yield "scene.log_amp_ar", 0 <= sc["log_amp_ar"] < 1, "must be in [0, 1)"
     yield "scene.turn_duration_blocks", sc["turn_duration_blocks"] >= 1, "must be at least 1"
+    yield "scene.heading_follow", 0 < sc["heading_follow"] <= 1, "must be in (0, 1]"
+    yield "scene.log_amp_noise", sc["log_amp_noise"] in ("stationary", "innovation"), \
+        "must be stationary or innovation"
     for name, t in sc["types"].items():
         for key in ("turn_prob", "glint_prob", "sign_flip_prob"):
             yield f"scene.types.{name}.{key}", 0 <= t[key] <= 1, "a probability must be in [0, 1]"
@@ -275,6 +278,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "clutter.n_patches", cl["n_patches"] >= 0, "must not be negative"
     yield "clutter.ar_coef", 0 <= cl["ar_coef"] < 1, "must be in [0, 1)"
     yield "clutter.doppler_std_hz", cl["doppler_std_hz"] >= 0, "must not be negative"
+    yield "clutter.power_reference", cl["power_reference"] in ("block", "isotropic"), \
+        "must be block or isotropic"
     yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
     for model in ("vae", "ddpm", "cnn"):
         m = d[model]

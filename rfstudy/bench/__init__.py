@@ -1,0 +1,43 @@
+"""Benchmarks: ``python -m rfstudy.bench NAME [args]`` runs ``rfstudy/bench/NAME.py:main(argv)``;
+``python -m rfstudy.bench all`` runs every benchmark module found here, with no arguments.
+
+Speed claims are ratios measured in one run (vectorised against a plain reference loop, or
+achieved against measured matmul FLOP/s), so they hold across machines.
+"""
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+from pathlib import Path
+
+
+def names() -> list[str]:
+    """The benchmark modules of this package, sorted."""
+    return sorted(m.name for m in pkgutil.iter_modules([str(Path(__file__).parent)])
+                  if not m.name.startswith("_"))
+
+
+def run(name: str, argv: list[str] | None = None):
+    """Run benchmark ``name`` with ``argv``; ``all`` runs each in turn. Unknown names raise ValueError."""
+    if name == "all":
+        for n in names():
+            print(f"== {n} ==", flush=True)
+            importlib.import_module(f"rfstudy.bench.{n}").main([])
+        return 0
+    if name not in names():
+        raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(names())}, all")
+    return importlib.import_module(f"rfstudy.bench.{name}").main(list(argv or []))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: python -m rfstudy.bench NAME [args] | all\nbenchmarks: " + ", ".join(names()))
+        return 0 if argv else 2
+    try:
+        rc = run(argv[0], argv[1:])
+    except ValueError as exc:
+        print(f"rfstudy.bench: {exc}", file=sys.stderr)
+        return 2
+    return int(rc or 0)

@@ -1,0 +1,273 @@
+r"""The conditional DDPM with classifier-free guidance of Section II-A / III (Algorithm 1).
+
+- :class:`Schedule`: the linear variance schedule tau_t, alpha_t = 1 - tau_t and
+  alpha_bar_t = prod_{s<=t} alpha_s (computed in float64, stored float32), and the forward
+  noising q(x_t | x_0) = N(sqrt(alpha_bar_t) x_0, (1 - alpha_bar_t) I).
+- :class:`Denoiser`: the U-Net-style MLP eps_psi(x_t, t, c) for a state of size 3Q.
+- :func:`ddpm_loss`: L_simple of eq:ddpm_loss_cf with the conditioner dropped (replaced by a
+  learned null conditioner) with probability p_drop.
+- :func:`sample`: the guided sampler, eq:ddpm_score inside the reverse step eq:reverese_DDPM, all
+  K samples at once with the conditional and unconditional passes in one batched forward.
+
+Steps are numbered t = 1..T_d as in the paper; tensors indexed by step store step t at t - 1.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+SIGMAS = ("beta", "posterior")
+
+
+# 1. Schedule ------------------------------------------------------------------------------------
+class Schedule:
+    r"""Linear variance schedule of Table I and the closed forms of the forward process.
+
+    .. math:: \tau_t = \tau_{\rm start} + (t-1)\frac{\tau_{\rm end}-\tau_{\rm start}}{T_d-1},\quad
+              \alpha_t = 1-\tau_t,\quad \bar\alpha_t = \prod_{s=1}^t \alpha_s
+
+    Computed in float64, stored as float32 tensors on ``device``; ``tau[t-1]`` is tau_t.
+    """
+
+    def __init__(self, n_steps: int, *, tau_start: float, tau_end: float,
+                 device: torch.device | str = "cpu"):
+        if n_steps < 1:
+            raise ValueError(f"T_d must be at least 1, got {n_steps}")
+        self.n_steps = int(n_steps)
+        tau = np.linspace(tau_start, tau_end, self.n_steps, dtype=np.float64)
+        alpha = 1.0 - tau
+        alpha_bar = np.cumprod(alpha)
+        alpha_bar_prev = np.concatenate([[1.0], alpha_bar[:-1]])            # alpha_bar_0 = 1
+        posterior = (1.0 - alpha_bar_prev) / (1.0 - alpha_bar) * tau        # tilde tau_t
+        self._f64 = {"tau": tau, "alpha": alpha, "alpha_bar": alpha_bar, "posterior": posterior}
+        as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)  # noqa: E731
+        self.tau, self.alpha, self.alpha_bar = as32(tau), as32(alpha), as32(alpha_bar)
+        self.posterior_variance = as32(posterior)
+        self.sqrt_alpha_bar = as32(np.sqrt(alpha_bar))
+        self.sqrt_one_minus_alpha_bar = as32(np.sqrt(1.0 - alpha_bar))
+        self.device = torch.device(device)
+
+    @classmethod
+    def from_params(cls, params, *, device="cpu") -> "Schedule":
+        d = params.ddpm
+        return cls(d.n_steps, tau_start=d.tau_start, tau_end=d.tau_end, device=device)
+
+    def q_sample(self, x0: torch.Tensor, t: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+        r"""x_t = sqrt(alpha_bar_t) x_0 + sqrt(1 - alpha_bar_t) eps, a draw of q(x_t | x_0); t in 1..T_d."""
+        i = t.long() - 1
+        return self.sqrt_alpha_bar[i, None] * x0 + self.sqrt_one_minus_alpha_bar[i, None] * eps
+
+    def reverse_coefficients(self, sigma: str = "beta") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        r"""(1/sqrt(alpha_t), tau_t/sqrt(1 - alpha_bar_t), sigma_t) of eq:reverese_DDPM, in float64
+        then float32. ``sigma``: ``beta`` (sigma_t^2 = tau_t) or ``posterior`` (tilde tau_t)."""
+        if sigma not in SIGMAS:
+            raise ValueError(f"unknown reverse-step variance {sigma!r}; known: {SIGMAS}")
+        f = self._f64
+        var = f["tau"] if sigma == "beta" else f["posterior"]
+        as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
+        return (as32(1.0 / np.sqrt(f["alpha"])), as32(f["tau"] / np.sqrt(1.0 - f["alpha_bar"])),
+                as32(np.sqrt(var)))
+
+
+# 2. Denoiser ------------------------------------------------------------------------------------
+def sinusoidal_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    """Transformer-style sinusoidal embedding of the diffusion step ``t`` ``(B,)`` -> ``(B, dim)``."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device, dtype=torch.float32) / max(half, 1))
+    args = t.float()[:, None] * freqs[None]
+    emb = torch.cat([torch.sin(args), torch.cos(args)], dim=-1)
+    return F.pad(emb, (0, dim - 2 * half))
+
+
+class Denoiser(nn.Module):
+    r"""U-Net-style MLP noise predictor :math:`\varepsilon_\psi(\mathbf x_t, t, \mathbf c)`.
+
+    Down path widths ``hidden, hidden/2, ..., hidden/2^(n_levels-1)``, a middle layer, and an up
+    path whose layer i takes ``[h, skip_i]`` (the skip connection from down layer i). Each layer is
+    ``h <- SiLU(W h + P_l e)`` where ``e = MLP_t(sinusoid(t)) + MLP_c(c)`` is the time + conditioner
+    embedding and ``P_l`` its per-level projection, so t and c are injected at every level. The
+    conditioner is dropped by replacing it with the learned null conditioner ``null_cond``.
+    Works for any state size ``3Q``.
+    """
+
+    def __init__(self, state_dim: int, cond_dim: int, *, hidden: int, n_levels: int, time_embed_dim: int):
+        super().__init__()
+        if n_levels < 1 or hidden // 2 ** (n_levels - 1) < 1:
+            raise ValueError(f"hidden = {hidden} is too small for {n_levels} levels")
+        self.state_dim, self.cond_dim, self.time_embed_dim = int(state_dim), int(cond_dim), int(time_embed_dim)
+        widths = [hidden // 2 ** i for i in range(n_levels)]
+        self.widths = widths
+        emb = hidden
+        self.time_mlp = nn.Sequential(nn.Linear(time_embed_dim, emb), nn.SiLU(), nn.Linear(emb, emb))
+        self.cond_mlp = nn.Sequential(nn.Linear(cond_dim, emb), nn.SiLU(), nn.Linear(emb, emb))
+        self.null_cond = nn.Parameter(torch.zeros(cond_dim))           # learned null conditioner
+        ins = [state_dim] + widths[:-1]
+        self.down = nn.ModuleList(nn.Linear(i, o) for i, o in zip(ins, widths))
+        self.mid = nn.Linear(widths[-1], widths[-1])
+        # up layer i: [h, skip_i] -> widths[i-1] (widths[0] for i = 0)
+        up_out = [widths[max(i - 1, 0)] for i in range(n_levels)]
+        up_in = [(up_out[i + 1] if i + 1 < n_levels else widths[-1]) + widths[i] for i in range(n_levels)]
+        self.up = nn.ModuleList(nn.Linear(i, o) for i, o in zip(up_in, up_out))
+        self.inject = nn.ModuleList(nn.Linear(emb, w, bias=False) for w in widths + [widths[-1]] + up_out)
+        self.out = nn.Linear(widths[0], state_dim)
+
+    def embedding(self, t: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        return self.time_mlp(sinusoidal_embedding(t, self.time_embed_dim)) + self.cond_mlp(c)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, c: torch.Tensor | None,
+                drop: torch.Tensor | None = None) -> torch.Tensor:
+        """eps_psi(x_t, t, c); ``c = None`` is the unconditional eps_psi(x_t, t); ``drop`` ``(B,)``
+        bool replaces the conditioner of those rows by the null conditioner."""
+        null = self.null_cond.expand(x.shape[0], -1)
+        if c is None:
+            c = null
+        elif drop is not None:
+            c = torch.where(drop[:, None], null, c)
+        e = self.embedding(t, c)
+        n = len(self.down)
+        h, skips = x, []
+        for lin, inj in zip(self.down, self.inject[:n]):
+            h = F.silu(lin(h) + inj(e))
+            skips.append(h)
+        h = F.silu(self.mid(h) + self.inject[n](e))
+        for i in reversed(range(n)):
+            h = F.silu(self.up[i](torch.cat([h, skips[i]], dim=-1)) + self.inject[n + 1 + i](e))
+        return self.out(h)
+
+
+def build_denoiser(params, n_targets: int, cond_dim: int) -> Denoiser:
+    d = params.ddpm
+    return Denoiser(3 * n_targets, cond_dim, hidden=d.hidden, n_levels=d.n_levels, time_embed_dim=d.time_embed_dim)
+
+
+# 3. Training loss -------------------------------------------------------------------------------
+def ddpm_loss(model: Denoiser, schedule: Schedule, x0: torch.Tensor, c: torch.Tensor, *,
+              p_drop: float, generator: torch.Generator) -> torch.Tensor:
+    r"""L_simple of eq:ddpm_loss_cf on a minibatch, with classifier-free conditioner dropping.
+
+    .. math:: \mathbb E\,\|\boldsymbol\epsilon - \varepsilon_\psi(\sqrt{\bar\alpha_t}\mathbf x
+              + \sqrt{1-\bar\alpha_t}\boldsymbol\epsilon, t; \mathbf c)\|^2
+
+    t ~ U{1..T_d}, eps ~ N(0, I), and c -> null with probability p_drop. The squared norm is
+    averaged over the 3Q coordinates too (a constant factor).
+    """
+    b, dev = x0.shape[0], x0.device
+    t = torch.randint(1, schedule.n_steps + 1, (b,), generator=generator, device=dev)  # t ~ U{1..T_d}
+    eps = torch.randn(x0.shape, generator=generator, device=dev)                      # eps ~ N(0, I)
+    drop = torch.rand((b,), generator=generator, device=dev) < p_drop                 # drop c w.p. p_drop
+    x_t = schedule.q_sample(x0, t, eps)
+    return F.mse_loss(model(x_t, t, c, drop=drop), eps)
+
+
+# 4. Guided sampler ------------------------------------------------------------------------------
+def _layer_tables(model: Denoiser, schedule: Schedule, conds: torch.Tensor) -> list[torch.Tensor]:
+    """Per-level biases ``b_l + P_l e(t, c)`` for every step and conditioner: ``(T_d, G, w_l)``.
+
+    The conditioner does not change over the T_d steps and t is shared by all samples, so the
+    embedding MLPs and projections run once per sampling call (e = e_t + e_c and P_l is linear).
+    """
+    steps = torch.arange(1, schedule.n_steps + 1, device=conds.device)
+    e_t = model.time_mlp(sinusoidal_embedding(steps, model.time_embed_dim))     # (T_d, E)
+    e_c = model.cond_mlp(conds)                                                  # (G, E)
+    layers = list(model.down) + [model.mid] + [model.up[i] for i in reversed(range(len(model.up)))]
+    n = len(model.down)
+    injects = list(model.inject[:n + 1]) + [model.inject[n + 1 + i] for i in reversed(range(n))]
+    tables = []
+    for lin, inj in zip(layers, injects):
+        pt = e_t @ inj.weight.t() + lin.bias                                     # (T_d, w)
+        pc = e_c @ inj.weight.t()                                                # (G, w)
+        tables.append((pt[:, None, :] + pc[None, :, :]).contiguous())           # (T_d, G, w)
+    return tables
+
+
+@torch.inference_mode()
+def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int, guidance_weight: float | None,
+           generator: torch.Generator, sigma: str = "beta") -> torch.Tensor:
+    r"""Draw K = ``n_samples`` states x_0 ~ p_psi(x_0 | c) by the guided reverse process.
+
+    For t = T_d..1 (Algorithm 1 lines 9-13), with the same x_t for both passes:
+
+    1. one batched forward of 2K rows: eps_psi(x_t, t, c) for rows 0..K-1 and the unconditional
+       eps_psi(x_t, t) (null conditioner) for rows K..2K-1;
+    2. guided score, eq:ddpm_score: eps~ = (1 + w) eps_psi(x_t, t, c) - w eps_psi(x_t, t);
+    3. reverse step, eq:reverese_DDPM:
+       x_{t-1} = (x_t - tau_t / sqrt(1 - alpha_bar_t) eps~) / sqrt(alpha_t) + sigma_t z,
+       z ~ N(0, I) for t > 1 and z = 0 at t = 1 (Ho et al., Algorithm 2).
+
+    ``guidance_weight=None`` runs the purely conditional sampler (K rows, no unconditional pass).
+    Noise is drawn from ``generator`` in a fixed order (x_T, then every z), so for a given
+    generator state the guided sampler with w = 0 equals the conditional one.
+
+    Parameters
+    ----------
+    c : normalised conditioner c_l ``(d_c,)``.
+    sigma : ``beta`` (sigma_t^2 = tau_t) or ``posterior`` (tilde tau_t).
+
+    Returns ``(K, 3Q)`` float32 on the model's device.
+    """
+    coef_x, coef_eps, sig = schedule.reverse_coefficients(sigma)
+    k, dim, dev = int(n_samples), model.state_dim, c.device
+    guided = guidance_weight is not None
+    w = float(guidance_weight) if guided else 0.0
+    x = torch.randn((k, dim), generator=generator, device=dev)                     # x_T ~ N(0, I)
+    z = torch.randn((schedule.n_steps, k, dim), generator=generator, device=dev)   # z for every step
+    z[0].zero_()                                                                     # no noise at t = 1
+    z.mul_(sig[:, None, None])                                                       # sigma_t z
+    conds = torch.stack([c, model.null_cond]) if guided else c[None]
+    g = conds.shape[0]                                                               # 2 (guided) or 1
+    tables = _layer_tables(model, schedule, conds)
+    n = len(model.down)
+    w_down = [lin.weight.t() for lin in model.down]
+    w_mid = model.mid.weight.t()
+    # up layer i acts on [h, skip_i]: split its weight so no concatenation is needed
+    w_up = []
+    for i in reversed(range(n)):
+        wt = model.up[i].weight.t()
+        h_in = wt.shape[0] - model.widths[i]
+        w_up.append((wt[:h_in], wt[h_in:], i))
+    w_out, b_out = model.out.weight.t(), model.out.bias
+    for t in range(schedule.n_steps, 0, -1):
+        i = t - 1
+        # 1. batched forward: the first layer acts on x_t once, shared by both passes
+        h = torch.mm(x, w_down[0]).unsqueeze(0).add(tables[0][i][:, None, :])      # (G, K, w0)
+        h = F.silu(h, inplace=True).reshape(g * k, -1)
+        skips = [h]
+        for lvl in range(1, n):
+            h = torch.mm(h, w_down[lvl]).view(g, k, -1).add_(tables[lvl][i][:, None, :])
+            h = F.silu(h, inplace=True).view(g * k, -1)
+            skips.append(h)
+        h = torch.mm(h, w_mid).view(g, k, -1).add_(tables[n][i][:, None, :])
+        h = F.silu(h, inplace=True).view(g * k, -1)
+        for j, (wa, wb, lvl) in enumerate(w_up):
+            h = torch.mm(h, wa).addmm_(skips[lvl], wb).view(g, k, -1).add_(tables[n + 1 + j][i][:, None, :])
+            h = F.silu(h, inplace=True).view(g * k, -1)
+        eps = torch.addmm(b_out, h, w_out)                                          # (G K, 3Q)
+        # 2. eq:ddpm_score
+        if guided:
+            eps_c, eps_u = eps[:k], eps[k:]
+            eps = eps_c.mul(1.0 + w).sub_(eps_u, alpha=w)
+        # 3. eq:reverese_DDPM
+        x = (x - coef_eps[i] * eps).mul_(coef_x[i]).add_(z[i])
+    return x
+
+
+def sampler_flops(model: Denoiser, *, n_steps: int, n_samples: int, guided: bool = True) -> int:
+    """Multiply-add FLOPs (2 per MAC) of the Linear layers that :func:`sample` runs for one call."""
+    g = 2 if guided else 1
+    k = n_samples
+    macs = k * model.down[0].in_features * model.down[0].out_features            # first layer, once
+    layers = list(model.down)[1:] + [model.mid] + list(model.up)
+    macs += g * k * sum(m.in_features * m.out_features for m in layers)
+    macs += g * k * model.out.in_features * model.out.out_features
+    macs *= n_steps
+    # once per call: time MLP over T_d steps, conditioner MLP, per-level projections
+    emb = model.time_mlp[0].out_features
+    tm = sum(m.in_features * m.out_features for m in model.time_mlp if isinstance(m, nn.Linear))
+    cm = sum(m.in_features * m.out_features for m in model.cond_mlp if isinstance(m, nn.Linear))
+    inj = sum(emb * m.out_features for m in model.inject)
+    macs += n_steps * (tm + inj) + g * (cm + inj)
+    return 2 * macs

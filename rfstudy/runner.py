@@ -1,0 +1,378 @@
+"""The closed loop of Algorithm 1 for any tracker, and the study over (method, Q, seed).
+
+One :class:`ClosedLoop` drives one tracker (DDPM, CNN, KF, MUSIC, ESPRIT, or any
+:class:`~rfstudy.trackers.base.Tracker` registered in :data:`rfstudy.trackers.METHODS`) through
+the blocks of Algorithm 1. Per block l:
+
+1. transmit X_l with the current beams and powers (Algorithm 1 line 5; symbols from the per-block
+   generator ``default_rng([seed, 1, l])``),
+2. synthesise the echo R_l = scene.echo(X_l, rng=default_rng([seed, 2, l])),
+3. ``tracker.observe`` (R_l; the true state of block l only in training blocks l < L_train),
+4. ``tracker.predict`` the state of block l+1 (K samples),
+5. select the beams of block l+1 (eq:beam-score averaged over the K samples, top-M_s, equal power
+   P_Tx/M_s; Algorithm 1 lines 15-16) under ``params.beams.policy``,
+6. advance the scene to block l+1 and, in training blocks, ``tracker.learn(truth_{l+1})``,
+7. score the prediction against truth_{l+1} (rfstudy.metrics) and append the result row.
+
+Common random numbers: the scene's evolution draws only from its own generator built from the
+seed, and the symbols and noise come from per-block generators keyed by (seed, l); so every method
+sees the same trajectories, reflectivities, clutter and noise draws, and two methods' echoes differ
+only through their beams.
+
+Result rows are tidy (one per block): see :data:`COLUMNS`. Columns starting with ``time_`` are
+wall-clock measurements, the only columns that are not bit-reproducible.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from rfstudy.array import steering
+from rfstudy.beams import POLICIES, BeamSelector, equal_powers, random_beams, top_beams
+from rfstudy.echo import probing_symbols, transmit
+from rfstudy.scene import Scene, block_generators, initial_beams
+from rfstudy.trackers import make_tracker
+from rfstudy.trackers.base import Observation, TargetState
+
+# Documented columns of a result row (tracker diagnostics follow as ``diag_<name>``).
+COLUMNS: dict[str, str] = {
+    "seed": "scene seed",
+    "Q": "number of targets",
+    "method": "tracker name (rfstudy.trackers.METHODS)",
+    "policy": "beam policy (params.beams.policy)",
+    "block": "l, 0-based; the row scores the prediction of block l+1 made at the end of block l",
+    "phase": "training (l < L_train) | inference",
+    "rsse_angle_deg": "RSSE of angles [deg] under the method's own scoring (by index if it keeps identities, else by assignment)",
+    "rsse_distance_m": "RSSE of distances [m], same scoring",
+    "rsse_angle_deg_index": "RSSE of angles, target q against output q",
+    "rsse_distance_m_index": "RSSE of distances, by index",
+    "rsse_angle_deg_assign": "RSSE of angles under the optimal assignment (eq:per-target-loss-split)",
+    "rsse_distance_m_assign": "RSSE of distances under that assignment",
+    "gospa": "GOSPA total (metrics.gospa_c_deg, metrics.gospa_p, alpha = 2)",
+    "gospa_loc": "GOSPA localisation part", "gospa_missed": "GOSPA missed part", "gospa_false": "GOSPA false part",
+    "beams": "codebook indices probed in block l (comma-separated, best score first)",
+    "next_beams": "codebook indices chosen for block l+1",
+    "beam_hit_rate": "fraction of the Q targets of block l whose nearest codebook beam was probed in block l",
+    "illumination_db": "mean over targets of sum_m (P_m/P_Tx)|a_t(theta_q)^H v_m|^2 in block l, dB",
+    "echo_dbm": "mean received power of R_l per rx antenna per slot [dBm]",
+    "target_echo_dbm": "same for the target part of R_l alone (no clutter, no noise) [dBm]",
+    "true_angles_deg": "true angles of block l+1 [deg], comma-separated (exact repr)",
+    "true_distances_m": "true distances of block l+1 [m]",
+    "est_angles_deg": "predicted point estimate of block l+1 [deg] (Prediction.point())",
+    "est_distances_m": "predicted distances of block l+1 [m]",
+    "time_observe_s": "wall time of tracker.observe [s]",
+    "time_predict_s": "wall time of tracker.predict [s]",
+    "time_learn_s": "wall time of tracker.learn [s] (0 in inference)",
+    "time_s": "wall time the method spent in this block (observe + predict + learn) [s]",
+}
+
+TABLE_NAME = "closed_loop"
+
+
+def _fmt(values) -> str:
+    """A 1-D array as an exact, comma-separated string (``repr`` of each float)."""
+    return ",".join(repr(float(v)) for v in np.ravel(values))
+
+
+def parse_list(column: Iterable[str], *, dtype=float) -> np.ndarray:
+    """Inverse of the comma-separated list columns: an iterable of B strings -> ``(B, n)`` array."""
+    return np.array([[dtype(v) for v in s.split(",")] if s else [] for s in column], dtype=dtype)
+
+
+def _dbm(power_w: float) -> float:
+    return float(10.0 * np.log10(max(power_w, 1e-300)) + 30.0)
+
+
+class ClosedLoop:
+    """One closed loop of Algorithm 1: one tracker, one scene, L blocks.
+
+    Parameters
+    ----------
+    params : rfstudy.params.Params.
+    method : a name of :data:`rfstudy.trackers.METHODS`.
+    n_targets : Q.
+    seed : the scene seed; the tracker is built with the same seed, and the symbols and noise of
+        block l come from ``default_rng([seed, 1, l])`` and ``default_rng([seed, 2, l])``.
+
+    Attributes
+    ----------
+    block : the next block to run, 0..L.
+    done : True once all L blocks have run.
+    rows : the result rows so far (dicts of Python scalars and strings).
+    """
+
+    def __init__(self, params, method: str, n_targets: int, seed: int):
+
+        self.params = params
+        self.method = str(method)
+        self.n_targets = int(n_targets)
+        self.seed = int(seed)
+        self.policy = str(params.beams.policy)
+        if self.policy not in POLICIES:
+            raise ValueError(f"unknown beam policy {self.policy!r}; known: {POLICIES}")
+        s = params.system
+        self.n_blocks, self.n_train = int(s.n_blocks), int(s.n_train_blocks)
+        self.selector = BeamSelector(params)
+        self.scene = Scene(params, self.n_targets, seed=self.seed)
+        self.tracker = make_tracker(self.method, params, self.n_targets, seed=self.seed)
+        self.initial = np.asarray(initial_beams(params), dtype=int)
+        self.beams = self.initial.copy()                       # v_{m,l}: codebook indices
+        self.powers = equal_powers(len(self.beams), params.tx_power_w)   # P_{m,l}
+        self.block = 0
+        self.rows: list[dict[str, Any]] = []
+        # the last block's prediction and beam scores (for notebook 04; transient, not in state_dict)
+        self.last_prediction = None
+        self.last_scores = None
+
+    # -- Algorithm 1 ------------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.block >= self.n_blocks
+
+    def step(self) -> dict[str, Any]:
+        """Run block l = ``self.block`` of Algorithm 1; append and return its result row."""
+        if self.done:
+            raise RuntimeError(f"all {self.n_blocks} blocks have run")
+        p, l = self.params, self.block
+        training = l < self.n_train
+        # 1. transmit X_l from v_{m,l}, P_{m,l} (Algorithm 1 line 5)
+        rng_sym, rng_noise = block_generators(self.seed, l)    # [seed, 1, l], [seed, 2, l]
+        sym = probing_symbols(len(self.beams), p.system.n_slots, rng_sym, kind=p.system.symbols)
+        V = self.selector.vectors(self.beams)                   # (M_s, N_t)
+        X = transmit(V, self.powers, sym)                       # (N_t, N)
+        # 2. echo R_l (eq:vector-echo-mono-dopp): clutter and noise draws shared by every method
+        truth = self.scene.truth()
+        R = self.scene.echo(X, rng=rng_noise)
+        illum = self._illumination(truth, V)
+        # 3. observe, 4. predict block l+1
+        obs = Observation(block=l, echo=R, transmit=X, beams=self.beams.copy(), powers=self.powers.copy(),
+                          training=training, truth=truth if training else None)
+        t0 = time.perf_counter()
+        self.tracker.observe(obs)
+        t1 = time.perf_counter()
+        pred = self.tracker.predict()
+        t2 = time.perf_counter()
+        # 6. advance the scene to block l+1 (never depends on the beams)
+        self.scene.advance()
+        nxt = self.scene.truth()
+        # 5. beams of block l+1 (Algorithm 1 lines 15-16)
+        next_beams = self._next_beams(pred, nxt, l)
+        self.last_prediction = pred
+        # 6b. supervised step with truth_{l+1} in training blocks (Algorithm 1 lines 20-25)
+        t3 = time.perf_counter()
+        if training:
+            self.tracker.learn(nxt)
+        t4 = time.perf_counter()
+        # 7. score the prediction of block l+1
+        row = {"seed": self.seed, "Q": self.n_targets, "method": self.method, "policy": self.policy,
+               "block": l, "phase": "training" if training else "inference"}
+        row.update(self._score(nxt, pred.point()))
+        row.update({
+            "beams": ",".join(str(int(b)) for b in self.beams),
+            "next_beams": ",".join(str(int(b)) for b in next_beams),
+            "beam_hit_rate": illum["hit"], "illumination_db": illum["db"],
+            "echo_dbm": _dbm(float(np.mean(np.abs(R) ** 2))),
+            "target_echo_dbm": self._target_echo_dbm(X),
+            "true_angles_deg": _fmt(np.degrees(nxt.angles)), "true_distances_m": _fmt(nxt.distances),
+            "est_angles_deg": _fmt(np.degrees(pred.point().angles)),
+            "est_distances_m": _fmt(pred.point().distances),
+            "time_observe_s": t1 - t0, "time_predict_s": t2 - t1, "time_learn_s": t4 - t3,
+            "time_s": (t2 - t0) + (t4 - t3),
+        })
+        for k, v in self.tracker.diagnostics().items():
+            row[f"diag_{k}"] = float(v)
+        self.rows.append(row)
+        self.beams = next_beams
+        self.powers = equal_powers(len(next_beams), p.tx_power_w)
+        self.block += 1
+        return row
+
+    def run(self, n_blocks: int | None = None) -> pd.DataFrame:
+        """Step ``n_blocks`` more blocks (default: to the end) and return :meth:`table`."""
+        stop = self.n_blocks if n_blocks is None else min(self.n_blocks, self.block + int(n_blocks))
+        while self.block < stop:
+            self.step()
+        return self.table()
+
+    def table(self) -> pd.DataFrame:
+        """The result rows so far as a tidy DataFrame (one row per block)."""
+        df = pd.DataFrame(self.rows)
+        if len(df):
+            df["phase"] = pd.Categorical(df["phase"], categories=["training", "inference"])
+        return df
+
+    # -- pieces ------------------------------------------------------------------------------------
+    def _next_beams(self, pred, nxt: TargetState, l: int) -> np.ndarray:
+        self.last_scores = self.selector.scores(pred.angles, pred.distances)
+        if self.policy == "predicted":   # eq:beam-score averaged over the tracker's K samples
+            return top_beams(self.last_scores, self.selector.n_beams)
+        if self.policy == "oracle":      # the same rule on the true next state
+            return self.selector.select(nxt.angles, nxt.distances).beams
+        if self.policy == "fixed":
+            return self.initial.copy()
+        # random: stateless per-block generator, so nothing to checkpoint
+        return random_beams(self.selector.n_beams, self.selector.codebook.shape[0],
+                            np.random.default_rng([self.seed, 3, l]))
+
+    def _illumination(self, truth: TargetState, V: np.ndarray) -> dict[str, float]:
+        """Beam hit rate (the target's best codebook beam was probed) and the mean normalised
+        illumination sum_m (P_m/P_Tx)|a_t(theta_q)^H v_m|^2 of the true targets of block l."""
+        a_h = steering(truth.angles, V.shape[1]).conj()                  # a_t(theta_q)^H: (Q, N_t)
+        illum = (np.abs(a_h @ V.T) ** 2) @ (self.powers / self.params.tx_power_w)   # (Q,)
+        best = (np.abs(a_h @ self.selector.codebook.T) ** 2).argmax(axis=1)       # (Q,)
+        hit = np.isin(best, self.beams).mean()
+        return {"hit": float(hit), "db": float(10 * np.log10(max(illum.mean(), 1e-300)))}
+
+    def _target_echo_dbm(self, X) -> float:
+        """Received power of the target part of the echo alone (noiseless, no clutter) [dBm]."""
+        Rt = self.scene.echo(X, rng=None, targets=True, clutter=False, noise=False)
+        return _dbm(float(np.mean(np.abs(Rt) ** 2)))
+
+    def _score(self, truth: TargetState, est: TargetState) -> dict[str, float]:
+        """RSSE by index and by assignment, and GOSPA with its parts, of one block
+        (:func:`rfstudy.metrics.score`); ``rsse_*`` follow the method's own scoring rule
+        (DESIGN.md decision 10: by index if it keeps identities, else by assignment)."""
+        from rfstudy import metrics
+
+        sc = metrics.score(truth.angles, est.angles, truth.distances, est.distances, self.params)
+        out = {
+            "rsse_angle_deg_index": sc["rsse_angle_deg"], "rsse_distance_m_index": sc["rsse_distance_m"],
+            "rsse_angle_deg_assign": sc["rsse_angle_deg_assigned"],
+            "rsse_distance_m_assign": sc["rsse_distance_m_assigned"],
+            "gospa": sc["gospa"], "gospa_loc": sc["gospa_localisation"], "gospa_missed": sc["gospa_missed"],
+            "gospa_false": sc["gospa_false"],
+        }
+        out = {k: float(np.asarray(v).ravel()[0]) for k, v in out.items()}
+        suffix = "index" if self.tracker.keeps_identity else "assign"
+        return {"rsse_angle_deg": out[f"rsse_angle_deg_{suffix}"],
+                "rsse_distance_m": out[f"rsse_distance_m_{suffix}"], **out}
+
+    # -- state ---------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything mutable: tracker, scene, beams, powers, block and rows (tensors and Python
+        scalars only, so ``torch.load(..., weights_only=True)`` reads it)."""
+        return {
+            "method": self.method, "n_targets": self.n_targets, "seed": self.seed, "policy": self.policy,
+            "block": self.block,
+            "beams": [int(b) for b in self.beams], "powers": [float(x) for x in self.powers],
+            "rows": [dict(r) for r in self.rows],
+            "scene": self.scene.state_dict(),
+            "tracker": self.tracker.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`; the loop then continues bit for bit."""
+        for key in ("method", "n_targets", "seed", "policy"):
+            if state[key] != getattr(self, key):
+                raise ValueError(f"state of {key}={state[key]!r} does not fit this loop ({getattr(self, key)!r})")
+        self.block = int(state["block"])
+        self.beams = np.asarray(state["beams"], dtype=int)
+        self.powers = np.asarray(state["powers"], dtype=float)
+        self.rows = [dict(r) for r in state["rows"]]
+        self.scene.load_state_dict(state["scene"])
+        self.tracker.load_state_dict(state["tracker"])
+
+
+# The study over (method, Q, seed) ----------------------------------------------------------------
+def study_q_values(params) -> list[int]:
+    """The Q values of a study: ``scene.q_values`` plus ``scene.n_targets`` (the over-blocks figure)."""
+    return sorted({int(q) for q in params.scene.q_values} | {int(params.scene.n_targets)})
+
+
+def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bool = False,
+              progress: bool | str = True, table_name: str = TABLE_NAME) -> pd.DataFrame:
+    """Run every (method, Q, seed) closed loop through :func:`rfstudy.store.execute` and write the
+    combined table.
+
+    Parameters
+    ----------
+    params : rfstudy.params.Params.
+    out : results folder (``rfstudy.plots.output_dir``); runs are kept under ``out/runs/`` by the
+        store, the combined table goes to ``out/tables/<table_name>.parquet`` with
+        ``<table_name>.meta.json`` next to it (profile, parameter hash, seeds, package versions,
+        git commit), both written atomically.
+    methods : default ``params.run.methods``.
+    q_values : default :func:`study_q_values`.
+    seeds : default ``params.seeds``.
+    force : recompute runs even when the store has them.
+    progress : passed to the store (``True``/``"auto"``, ``"bar"``, ``"log"``, ``False``).
+
+    Returns
+    -------
+    The combined tidy table (one row per seed, Q, method, block).
+    """
+    from rfstudy import store
+    from rfstudy.trackers import METHODS
+
+    methods = list(params.run.methods if methods is None else methods)
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown method(s) {unknown}; known: {sorted(METHODS)}")
+    q_values = study_q_values(params) if q_values is None else [int(q) for q in q_values]
+    seeds = [int(s) for s in (params.seeds if seeds is None else seeds)]
+    force = bool(force or os.environ.get("RFSTUDY_FORCE"))
+    out = Path(out)
+    tables, runs = [], []
+    t0 = time.perf_counter()
+    for method in methods:
+        for q in q_values:
+            for seed in seeds:
+                def make_loop(method=method, q=q, seed=seed):
+                    return ClosedLoop(params, method, q, seed)
+                t = store.execute(make_loop, params=params, method=method, n_targets=q, seed=seed,
+                                  root=out, force=force, progress=progress)
+                runs.append({"method": method, "Q": q, "seed": seed, **t.attrs.get("store", {})})
+                t.attrs = {}
+                tables.append(t)
+    table = pd.concat(tables, ignore_index=True)
+    table["phase"] = pd.Categorical(table["phase"].astype(str), categories=["training", "inference"])
+    meta = {
+        "profile": params.profile, "params_source": params.source, "params_digest": params.digest(),
+        "methods": methods, "q_values": q_values, "seeds": seeds, "policy": str(params.beams.policy),
+        "n_rows": int(len(table)), "columns": {c: COLUMNS.get(c, "tracker diagnostic") for c in table.columns},
+        "runs": runs, "code_version": store.code_version(), "git_commit": store._git_commit(),
+        "versions": store._versions(), "python": platform.python_version(), "host": platform.node(),
+        "wall_s": round(time.perf_counter() - t0, 3), "parameters": params.to_dict(),
+    }
+    tables_dir = out / "tables"
+    tables_dir.mkdir(parents=True, exist_ok=True)
+    path = tables_dir / f"{table_name}.parquet"
+    tmp = path.with_name(f".{path.name}.tmp")
+    table.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+    mpath = tables_dir / f"{table_name}.meta.json"
+    mtmp = mpath.with_name(f".{mpath.name}.tmp")
+    mtmp.write_text(json.dumps(meta, indent=1, default=str))
+    os.replace(mtmp, mpath)
+    return table
+
+
+def load_study(out, *, table_name: str = TABLE_NAME) -> tuple[pd.DataFrame, dict]:
+    """Read back the combined table and its metadata written by :func:`run_study`."""
+    tables_dir = Path(out) / "tables"
+    table = pd.read_parquet(tables_dir / f"{table_name}.parquet")
+    meta = json.loads((tables_dir / f"{table_name}.meta.json").read_text())
+    return table, meta
+
+
+def summarise(table: pd.DataFrame, *, phase: str = "inference",
+              metrics=("rsse_angle_deg", "rsse_distance_m", "gospa")) -> pd.DataFrame:
+    """Average of each metric over the blocks of ``phase`` per (method, Q, seed), then mean and
+    standard error over seeds: one row per (method, Q)."""
+    if phase not in ("training", "inference", "all"):
+        raise ValueError(f"unknown phase {phase!r}")
+    t = table if phase == "all" else table[table["phase"].astype(str) == phase]
+    per_seed = t.groupby(["method", "Q", "seed"], observed=True)[list(metrics)].mean()
+    g = per_seed.groupby(["method", "Q"], observed=True)
+    mean = g.mean()
+    sem = g.std(ddof=1).fillna(0.0) / np.sqrt(g.size().to_numpy())[:, None]   # 0 with one seed
+    res = mean.join(sem.add_suffix("_sem")).join(g.size().rename("n_seeds"))
+    return res.reset_index()

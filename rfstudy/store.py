@@ -1,0 +1,427 @@
+"""Long runs that survive: run keys, checkpoints, exact resume, result reuse.
+
+One *run* is one closed loop of Algorithm 1 for a (method, Q, seed). :func:`execute` drives it
+block by block and keeps it on disk under ``root/runs/<method>-Q<q>-s<seed>-<key>/``::
+
+    ckpt-<block>.pt     checkpoints: the loop's state_dict after <block> blocks (newest few kept)
+    result.parquet      the finished result table (one row per block)
+    meta.json           what ran: key, parameters, code version, packages, git commit, timings
+    run.log             every message execute wrote about this run (resumed, reused, skipped ...)
+
+*Key.* ``<key>`` is the hash of everything that can change the run's numbers: the effective
+parameters (minus presentation-only keys, :data:`PRESENTATION_KEYS`, and minus the sections only
+other methods read, :data:`SECTION_READERS`), the method, Q, the seed, ``rfstudy.__version__``
+and a hash of the library's sources (:func:`code_version`). A finished run whose key matches is
+*reused* (loaded, not recomputed); ``force=True`` recomputes it.
+
+*Checkpoints.* Every ``params.run.checkpoint_every`` blocks the loop's ``state_dict()`` (models,
+optimisers, buffers, normalisers, generators, scene and partial table: tensors and Python
+scalars only) is serialised with ``torch.save``; the file holds ``{format, key, block, sha256,
+payload}`` where ``payload`` is those bytes as a uint8 tensor and ``sha256`` their checksum. It is
+written to a temporary file, flushed, fsync'ed and renamed with ``os.replace``, so a kill during a
+write leaves the previous checkpoint intact. Loading uses ``torch.load(..., weights_only=True)``
+twice (envelope, then payload): nothing unpickles arbitrary objects. Only the newest
+``params.run.keep_checkpoints`` are kept; a finished run deletes its checkpoints.
+
+*Resume.* A run that finds checkpoints resumes from the newest *valid* one. A truncated or
+corrupt file, a checksum mismatch or a checkpoint of another key is reported by name on stderr
+(and in ``run.log``) and skipped; with none valid the run starts afresh and says so.
+
+*Disk.* One checkpoint costs about the size of the loop's state (see
+``python -m rfstudy.bench cost`` for the paper sizes); a run needs at most
+``keep_checkpoints + 1`` of them at once (the new one is written before the oldest is pruned).
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+import io
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import pandas as pd
+import torch
+
+import rfstudy
+from rfstudy.progress import RunProgress
+
+FORMAT = 1                      # checkpoint envelope version; bump when the layout changes
+RESULT_NAME = "result.parquet"
+META_NAME = "meta.json"
+LOG_NAME = "run.log"
+FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` (see execute)
+
+# Keys that never change a run's numbers: which runs exist (seeds, Q values, methods), the
+# profile's name, and how the store works (checkpoint cadence and retention). scene.n_targets is
+# replaced by the run's own Q.
+PRESENTATION_KEYS: tuple[str, ...] = (
+    "profile", "seeds", "scene.q_values", "scene.n_targets",
+    "run.methods", "run.checkpoint_every", "run.keep_checkpoints",
+)
+
+# Sections read by some methods only: a change there re-keys only the runs of those methods.
+# A section not listed here is read by every method (conservative: a method not named in the
+# registry below, e.g. a sixth one, keys on every section).
+# A dotted key listed under a section overrides the section's readers for that key.
+SECTION_READERS: dict[str, frozenset[str]] = {
+    "vae": frozenset({"ddpm", "cnn"}),   # the conditioner c_l feeds both learned trackers
+    "ddpm": frozenset({"ddpm"}),
+    "ddpm.device": frozenset({"ddpm", "cnn"}),   # both learned trackers run on this device
+    "cnn": frozenset({"cnn"}),
+    "kf": frozenset({"kf"}),
+}
+_KNOWN_METHODS = frozenset({"ddpm", "cnn", "kf", "music", "esprit"})
+
+# Library files whose edits cannot change a run's numbers (they are not part of the code hash).
+_CODE_EXCLUDE_DIRS = ("plots", "bench")
+_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used (truncated, corrupt, wrong checksum or foreign key)."""
+
+
+# Keys -------------------------------------------------------------------------------------------
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """``<rfstudy.__version__>+<hash>`` where the hash covers the library's ``*.py`` sources
+    that can change a run's numbers (plots, benchmarks, CLI and the store itself excluded)."""
+    pkg = Path(rfstudy.__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(pkg.rglob("*.py")):
+        rel = path.relative_to(pkg)
+        if rel.parts[0] in _CODE_EXCLUDE_DIRS or rel.as_posix() in _CODE_EXCLUDE_FILES:
+            continue
+        h.update(rel.as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return f"{rfstudy.__version__}+{h.hexdigest()[:12]}"
+
+
+def _drop(tree: dict, dotted: str) -> None:
+    *parents, leaf = dotted.split(".")
+    node = tree
+    for part in parents:
+        node = node.get(part)
+        if not isinstance(node, dict):
+            return
+    node.pop(leaf, None)
+
+
+def key_parameters(params, method: str, n_targets: int, seed: int) -> dict:
+    """The effective parameters that can change the run (method, Q, seed), hashed by :func:`run_key`."""
+    tree = params.to_dict()
+    for dotted in PRESENTATION_KEYS:
+        _drop(tree, dotted)
+    if method in _KNOWN_METHODS:
+        for section, readers in SECTION_READERS.items():
+            if "." in section or method in readers:
+                continue
+            kept = {k: tree.get(section, {}).get(k.split(".", 1)[1]) for k, r in SECTION_READERS.items()
+                    if k.startswith(section + ".") and method in r}
+            tree.pop(section, None)
+            for dotted, value in kept.items():
+                if value is not None:
+                    tree.setdefault(section, {})[dotted.split(".", 1)[1]] = value
+    return {"params": tree, "method": str(method), "n_targets": int(n_targets), "seed": int(seed),
+            "code": code_version()}
+
+
+def run_key(params, method: str, n_targets: int, seed: int) -> str:
+    """16-hex-digit hash of :func:`key_parameters`."""
+    blob = json.dumps(key_parameters(params, method, n_targets, seed), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def run_dir(root, params, method: str, n_targets: int, seed: int) -> Path:
+    """``root/runs/<method>-Q<q>-s<seed>-<key>/`` (not created)."""
+    key = run_key(params, method, n_targets, seed)
+    return Path(root) / "runs" / f"{method}-Q{int(n_targets)}-s{int(seed)}-{key}"
+
+
+# Atomic writes ----------------------------------------------------------------------------------
+def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "wb") -> None:
+    """``write(f)`` into ``.<name>.tmp`` next to ``path``, fsync, then ``os.replace``."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, mode) as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+# Checkpoints ------------------------------------------------------------------------------------
+def checkpoint_path(directory: Path, block: int) -> Path:
+    return Path(directory) / f"ckpt-{int(block)}.pt"
+
+
+def list_checkpoints(directory: Path) -> list[tuple[int, Path]]:
+    """``(block, path)`` of the checkpoint files in ``directory``, newest (largest block) first."""
+    out = []
+    for p in Path(directory).glob("ckpt-*.pt"):
+        try:
+            out.append((int(p.stem.split("-", 1)[1]), p))
+        except ValueError:
+            continue
+    return sorted(out, reverse=True)
+
+
+def save_checkpoint(path: Path, state: dict, *, key: str, block: int, elapsed_s: float = 0.0) -> int:
+    """Write a checkpoint atomically; returns its size in bytes. ``elapsed_s``: compute time of
+    the run up to this block (summed over the processes that ran it)."""
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    payload = buf.getvalue()
+    envelope = {"format": FORMAT, "key": key, "block": int(block), "elapsed_s": float(elapsed_s),
+                "sha256": hashlib.sha256(payload).hexdigest(),
+                "payload": torch.frombuffer(bytearray(payload), dtype=torch.uint8)}
+    _atomic_write(Path(path), lambda f: torch.save(envelope, f))
+    return Path(path).stat().st_size
+
+
+def load_checkpoint(path: Path, *, key: str, with_elapsed: bool = False):
+    """``(block, state)`` of a checkpoint (``(block, state, elapsed_s)`` with ``with_elapsed``),
+    or :class:`CheckpointError` saying why it is unusable."""
+    path = Path(path)
+    try:
+        env = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated zip, garbage bytes, disallowed pickle global ...
+        raise CheckpointError(f"{path.name}: unreadable ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(env, dict) or env.get("format") != FORMAT:
+        raise CheckpointError(f"{path.name}: not a checkpoint of format {FORMAT}")
+    if env.get("key") != key:
+        raise CheckpointError(f"{path.name}: foreign checkpoint (key {env.get('key')}, this run {key})")
+    payload = env["payload"].numpy().tobytes()
+    if hashlib.sha256(payload).hexdigest() != env.get("sha256"):
+        raise CheckpointError(f"{path.name}: checksum mismatch (corrupt payload)")
+    try:
+        state = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{path.name}: payload unreadable ({type(exc).__name__})") from None
+    if with_elapsed:
+        return int(env["block"]), state, float(env.get("elapsed_s", 0.0))
+    return int(env["block"]), state
+
+
+def prune_checkpoints(directory: Path, keep: int) -> list[Path]:
+    """Delete all but the ``keep`` newest checkpoints; returns the deleted paths."""
+    gone = [p for _, p in list_checkpoints(directory)[keep:]]
+    for p in gone:
+        p.unlink(missing_ok=True)
+    return gone
+
+
+# Metadata ---------------------------------------------------------------------------------------
+def _git_commit() -> str | None:
+    try:
+        root = Path(rfstudy.__file__).resolve().parent.parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=5)
+        if out.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _versions() -> dict[str, str]:
+    import numpy
+
+    return {"python": platform.python_version(), "numpy": numpy.__version__,
+            "torch": torch.__version__, "pandas": pd.__version__, "rfstudy": rfstudy.__version__}
+
+
+git_commit = _git_commit      # public names (run tables' metadata use them too)
+versions = _versions
+
+
+def read_meta(directory: Path) -> dict | None:
+    try:
+        return json.loads((Path(directory) / META_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _write_meta(directory: Path, meta: dict) -> None:
+    text = json.dumps(meta, indent=2, sort_keys=True, default=str)
+    _atomic_write(Path(directory) / META_NAME, lambda f: f.write(text), mode="w")
+
+
+# The driver -------------------------------------------------------------------------------------
+def _build(make_loop, params, method, n_targets, seed):
+    """``make_loop()`` if it takes no arguments, else ``make_loop(params, method, n_targets, seed)``
+    (so both ``ClosedLoop`` itself and ``lambda: ClosedLoop(...)`` work)."""
+    try:
+        sig = inspect.signature(make_loop)
+        needs_args = any(p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+                         for p in sig.parameters.values())
+    except (TypeError, ValueError):
+        needs_args = True
+    return make_loop(params, method, n_targets, seed) if needs_args else make_loop()
+
+
+def _read_result(path: Path) -> pd.DataFrame:
+    return pd.read_parquet(path)
+
+
+def _write_result(path: Path, table: pd.DataFrame) -> None:
+    _atomic_write(path, lambda f: table.to_parquet(f, index=False))
+
+
+def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
+            force: bool = False, progress: bool | str = True, stream: TextIO | None = None
+            ) -> pd.DataFrame:
+    """Run (or resume, or reuse) one closed loop and return its result table.
+
+    Parameters
+    ----------
+    make_loop : callable
+        Builds a fresh loop with ``step() -> dict``, ``block``, ``done``, ``table()``,
+        ``state_dict()`` and ``load_state_dict(state)`` (:class:`rfstudy.runner.ClosedLoop`).
+        Called as ``make_loop()`` when it takes no arguments, else as
+        ``make_loop(params, method, n_targets, seed)``.
+    params : rfstudy.params.Params
+        The effective parameters; ``run.checkpoint_every`` and ``run.keep_checkpoints`` steer
+        the checkpoints, ``system.n_blocks`` (L) the progress total.
+    method, n_targets, seed
+        The run: method name, Q and the scene seed (all part of the run key).
+    root : path
+        Results root; the run lives in :func:`run_dir`.
+    force : bool
+        Recompute even when a finished run with the same key exists (its checkpoints and
+        result are discarded first). The environment variable ``RFSTUDY_FORCE`` does the same
+        for every run: ``1`` recomputes on every call; any other value is a token, and a run
+        is recomputed once per token (so the notebooks of one ``regenerate --force``, run in
+        separate kernels, share the recomputed runs instead of recomputing them again).
+    progress : bool or str
+        ``True``/``"auto"``: tqdm bar on a terminal, a log line every ~L/20 blocks otherwise;
+        ``"bar"``, ``"log"``; ``False``/``"off"``: no progress (messages are still written).
+    stream : text stream
+        Where messages and progress go (default ``sys.stderr``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        The finished table as read back from ``result.parquet`` (identical whether computed,
+        resumed or reused). ``table.attrs["store"]`` holds ``status`` (``computed`` |
+        ``resumed`` | ``reused``), ``run_dir``, ``key`` and ``resumed_from`` (block or None).
+    """
+    mode = {True: "auto", False: "off"}.get(progress, progress)
+    token = os.environ.get(FORCE_ENV, "").strip()
+    if token.lower() in ("", "0", "false", "no"):
+        token = ""
+    stream = stream if stream is not None else sys.stderr
+    key = run_key(params, method, n_targets, seed)
+    directory = run_dir(root, params, method, n_targets, seed)
+    directory.mkdir(parents=True, exist_ok=True)
+    label = f"{method} Q={int(n_targets)} seed={int(seed)}"
+    result_path = directory / RESULT_NAME
+
+    def say(msg: str, bar: RunProgress | None = None) -> None:
+        line = f"[{label}] {msg}"
+        (bar.write(line) if bar is not None else print(line, file=stream, flush=True))
+        stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        with open(directory / LOG_NAME, "a") as f:
+            f.write(f"{stamp} {line}\n")
+
+    # 1. Reuse a finished run with the same key. --------------------------------------------
+    meta = read_meta(directory)
+    if token and not force:
+        # RFSTUDY_FORCE=<token> recomputes every run once per token: a run already recomputed
+        # under this token (by an earlier notebook of the same `regenerate --force`) is reused.
+        force = token.lower() in ("1", "true", "yes") or not meta or meta.get("force_token") != token
+    if not force and result_path.is_file() and meta and meta.get("key") == key \
+            and meta.get("status") == "finished":
+        try:
+            table = _read_result(result_path)
+        except Exception as exc:  # a damaged result: recompute
+            say(f"result {result_path.name} unreadable ({type(exc).__name__}); recomputing")
+        else:
+            say(f"reused {directory.name} (finished {meta.get('finished')}, {len(table)} rows)")
+            table.attrs["store"] = {"status": "reused", "run_dir": str(directory), "key": key,
+                                    "resumed_from": None}
+            return table
+    if force:
+        for _, p in list_checkpoints(directory):
+            p.unlink(missing_ok=True)
+        result_path.unlink(missing_ok=True)
+        say("force: recomputing from block 0")
+    for stale in directory.glob(".*.tmp"):  # a write interrupted by a kill
+        say(f"removing interrupted write {stale.name}")
+        stale.unlink(missing_ok=True)
+
+    # 2. Build the loop and resume from the newest valid checkpoint. -------------------------
+    loop = _build(make_loop, params, method, n_targets, seed)
+    resumed_from, before_s = None, 0.0
+    found = list_checkpoints(directory)
+    for block, path in found:
+        try:
+            ck_block, state, ck_elapsed = load_checkpoint(path, key=key, with_elapsed=True)
+        except CheckpointError as exc:
+            say(f"skipping checkpoint {exc}")
+            continue
+        try:
+            loop.load_state_dict(state)
+        except Exception as exc:  # a state that does not fit this loop (e.g. code changed shape)
+            say(f"skipping checkpoint {path.name}: does not load into this loop "
+                f"({type(exc).__name__}: {str(exc)[:120]})")
+            loop = _build(make_loop, params, method, n_targets, seed)
+            continue
+        if int(loop.block) != ck_block:
+            say(f"skipping checkpoint {path.name}: restored loop is at block {loop.block}, "
+                f"not {ck_block}")
+            loop = _build(make_loop, params, method, n_targets, seed)
+            continue
+        resumed_from, before_s = ck_block, ck_elapsed
+        say(f"resumed from {path.name} (block {ck_block}/{params.system.n_blocks}, "
+            f"{before_s:.1f} s of compute kept)")
+        break
+    if resumed_from is None and found:
+        say("no valid checkpoint; starting afresh from block 0")
+
+    # 3. Step to the end, checkpointing every `checkpoint_every` blocks. ---------------------
+    every, keep = int(params.run.checkpoint_every), int(params.run.keep_checkpoints)
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    meta = {"key": key, "status": "running", "method": method, "n_targets": int(n_targets),
+            "seed": int(seed), "profile": params.profile, "params_digest": params.digest(),
+            "code_version": code_version(), "git_commit": _git_commit(), "versions": _versions(),
+            "host": platform.node(), "started": started, "resumed_from": resumed_from,
+            "force_token": token or None,
+            "key_parameters": key_parameters(params, method, n_targets, seed)}
+    _write_meta(directory, meta)
+    t0 = time.perf_counter()
+    ckpt_bytes = None
+    with RunProgress(int(params.system.n_blocks), label, initial=int(loop.block), mode=mode,
+                     stream=stream) as bar:
+        while not loop.done:
+            loop.step()
+            bar.update(1)
+            if loop.block % every == 0 and not loop.done:
+                ckpt_bytes = save_checkpoint(checkpoint_path(directory, loop.block),
+                                             loop.state_dict(), key=key, block=loop.block,
+                                             elapsed_s=before_s + time.perf_counter() - t0)
+                prune_checkpoints(directory, keep)
+
+    # 4. Write the result atomically, then drop the checkpoints. -----------------------------
+    table = loop.table()
+    _write_result(result_path, table)
+    meta.update(status="finished", finished=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                wall_s=round(time.perf_counter() - t0, 3), n_rows=int(len(table)),
+                compute_s=round(before_s + time.perf_counter() - t0, 3),
+                checkpoint_bytes=ckpt_bytes)
+    _write_meta(directory, meta)
+    prune_checkpoints(directory, 0)
+    status = "resumed" if resumed_from is not None else "computed"
+    say(f"{status} {directory.name}: {len(table)} rows in {meta['wall_s']:.1f} s")
+    table = _read_result(result_path)
+    table.attrs["store"] = {"status": status, "run_dir": str(directory), "key": key,
+                            "resumed_from": resumed_from}
+    return table

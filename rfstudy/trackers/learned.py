@@ -1,0 +1,304 @@
+r"""The learned trackers of Algorithm 1: the C-DDPM (``ddpm``) and the CNN regressor (``cnn``).
+
+Both share :class:`LearnedTracker`, which holds everything except the model:
+
+- the echo conditioner: RMS normalisation (eq:vae_rms_norm), the VAE posterior mean z_l
+  (eq:vae_encode) with the online ELBO update over a replay buffer of recent echoes (Algorithm 1
+  line 7; ``vae.update_in_inference`` says whether it continues in inference blocks), the energy
+  E_l (eq:echo_energy), c_raw = [z_l, E_l] and the EMA normaliser Norm_c (eq:cond_norm_sinonly),
+  updated in every block;
+- the state normaliser Norm_x, updated from the true next state in training blocks;
+- the replay buffer B of (c_raw_l, x_{l+1}) pairs (Algorithm 1 line 21) and the per-block training
+  of ``epochs_per_block`` epochs over its filled part, normalising with the current EMA statistics
+  (lines 22-27).
+
+Study decisions: in each block the latent is encoded *before* the block's ELBO update (the order
+of Algorithm 1 line 7); predicted distances are clipped to [r_min, R_cell] after the exact
+inverse of eq:state_pack_sincos; the CNN (and the DDPM) stop training after the last training
+block, as Algorithm 1 line 22 asks.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from rfstudy.metrics import rsse_by_index
+from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner, rms_normalise,
+                              state_bounds, unpack_state)
+from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
+from rfstudy.models.cnn import build_cnn, cnn_loss
+from rfstudy.models.ddpm import Schedule, build_denoiser, ddpm_loss, sample
+from rfstudy.models.vae import OnlineVAE
+from rfstudy.trackers.base import Observation, Prediction, TargetState, Tracker
+
+
+class LearnedTracker(Tracker):
+    """Shared base of :class:`DDPMTracker` and :class:`CNNTracker` (see the module docstring).
+
+    Subclasses set ``section`` (the parameter section of the model: ``ddpm`` or ``cnn``) and
+    implement :meth:`_build_model`, :meth:`_loss` and :meth:`predict`.
+    """
+
+    keeps_identity = True
+    section: str
+
+    def __init__(self, params, n_targets: int, *, seed: int):
+        super().__init__(params, n_targets, seed=seed)
+        self.device = resolve_device(params.ddpm.device)
+        s_vae, s_model, s_train, s_sample = (int(s) for s in np.random.SeedSequence(self.seed).generate_state(4))
+        self.vae = OnlineVAE(params, seed=s_vae, device=self.device)
+        self.cond_dim = int(params.vae.latent_dim) + 1          # c_raw = [z, E]
+        self.state_dim = 3 * self.n_targets
+        f, m = params.features, params[self.section]
+        self.norm_c = EMANormaliser(self.cond_dim, rate=f.ema_rate, eps=f.ema_eps)
+        self.norm_x = EMANormaliser(self.state_dim, rate=f.ema_rate, eps=f.ema_eps)
+        self.buffer = ReplayBuffer(m.buffer_size, [self.cond_dim, self.state_dim], device=self.device)
+        self.model = init_parameters_(self._build_model(), generator(s_model)).to(self.device)
+        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=m.lr)
+        self.train_generator = generator(s_train, self.device)
+        self.sample_generator = generator(s_sample, self.device)
+        self.epochs, self.batch_size = int(m.epochs_per_block), int(m.batch_size)
+        self.bounds = state_bounds(params)
+        self._c_raw: np.ndarray | None = None
+        self._training = True
+        self._diag: dict[str, float] = {}
+
+    # hooks ----------------------------------------------------------------------------------------
+    def _build_model(self) -> torch.nn.Module:
+        raise NotImplementedError
+
+    def _loss(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    # the conditioner --------------------------------------------------------------------------
+    def observe(self, obs: Observation) -> None:
+        """Algorithm 1 lines 6-8: R~_l and E_l, z_l = mu_phi(R~_l), the ELBO update, c_raw and Norm_c."""
+        echo_tilde = rms_normalise(obs.echo)                     # eq:vae_rms_norm
+        energy = echo_energy_db(obs.echo)                        # eq:echo_energy
+        z = self.vae.encode(echo_tilde)                          # eq:vae_encode
+        self._diag = {"echo_energy_db": float(energy)}
+        if obs.training or self.params.vae.update_in_inference:
+            terms = self.vae.update(echo_tilde)                  # eq:elbo, vae.epochs_per_block epochs
+            self._diag.update({f"vae_{k}": v for k, v in terms.items()})
+        self._c_raw = raw_conditioner(z, energy)
+        self.norm_c.update(self._c_raw)                          # EMA statistics of eq:cond_norm_sinonly
+        self._training = bool(obs.training)
+
+    @property
+    def raw_conditioner(self) -> np.ndarray:
+        """c_raw_l of the last observed block, ``(d_z + 1,)``."""
+        if self._c_raw is None:
+            raise RuntimeError("observe() a block before predict() / learn()")
+        return self._c_raw
+
+    def conditioner(self) -> torch.Tensor:
+        """c_l = Norm_c(c_raw_l) (eq:cond_norm_sinonly), float32 on the tracker's device."""
+        return torch.as_tensor(self.norm_c(self.raw_conditioner), dtype=torch.float32, device=self.device)
+
+    def _ema_torch(self, norm: EMANormaliser) -> tuple[torch.Tensor, torch.Tensor]:
+        as_t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
+        return as_t(norm.mean), as_t(norm.std + norm.eps)
+
+    def _to_prediction(self, x_norm: torch.Tensor) -> Prediction:
+        """Norm_x^{-1}, then the inverse of eq:state_pack_sincos; distances clipped to the cell."""
+        x = self.norm_x.inverse(x_norm.detach().cpu().numpy().astype(np.float64))
+        angles, distances = unpack_state(x, **self.bounds)
+        return Prediction(angles, np.clip(distances, self.bounds["d_min"], self.bounds["d_max"]))
+
+    # training ---------------------------------------------------------------------------------
+    def learn(self, next_truth: TargetState) -> None:
+        """Algorithm 1 lines 20-27: x_{l+1}, Norm_x, push (c_raw_l, x_{l+1}) to B, train over B."""
+        if not self._training:                                   # frozen after the training blocks
+            return
+        x = pack_state(next_truth.angles, next_truth.distances, **self.bounds)   # eq:state_pack_sincos
+        self.norm_x.update(x)
+        self.buffer.push(self.raw_conditioner, x)
+        c_raw, x_raw = self.buffer.tensors()
+        mu_c, sd_c = self._ema_torch(self.norm_c)
+        mu_x, sd_x = self._ema_torch(self.norm_x)
+        c, xn = (c_raw - mu_c) / sd_c, (x_raw - mu_x) / sd_x    # current EMA statistics
+        self.model.train()
+        losses = train_epochs(self._loss, self.optimiser, [xn, c], epochs=self.epochs,
+                              batch_size=self.batch_size, generator=self.train_generator)
+        if losses:
+            self._diag["train_loss"] = losses[-1]
+
+    def diagnostics(self) -> dict[str, float]:
+        return dict(self._diag)
+
+    # checkpoints ------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "vae": self.vae.state_dict(),
+            "model": self.model.state_dict(),
+            "optimiser": self.optimiser.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "norm_c": self.norm_c.state_dict(),
+            "norm_x": self.norm_x.state_dict(),
+            "train_generator": self.train_generator.get_state(),
+            "sample_generator": self.sample_generator.get_state(),
+            "c_raw": None if self._c_raw is None else torch.from_numpy(self._c_raw.copy()),
+            "training": self._training,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.vae.load_state_dict(state["vae"])
+        self.model.load_state_dict(state["model"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.norm_c.load_state_dict(state["norm_c"])
+        self.norm_x.load_state_dict(state["norm_x"])
+        self.train_generator.set_state(state["train_generator"])
+        self.sample_generator.set_state(state["sample_generator"])
+        self._c_raw = None if state["c_raw"] is None else state["c_raw"].numpy().copy()
+        self._training = bool(state["training"])
+
+
+class DDPMTracker(LearnedTracker):
+    """The proposed C-DDPM tracker: K = ``ddpm.n_samples`` guided samples of the next state."""
+
+    name = "ddpm"
+    section = "ddpm"
+
+    def __init__(self, params, n_targets: int, *, seed: int):
+        super().__init__(params, n_targets, seed=seed)
+        self.schedule = Schedule.from_params(params, device=self.device)
+
+    def _build_model(self):
+        return build_denoiser(self.params, self.n_targets, self.cond_dim)
+
+    def _loss(self, x, c):
+        return ddpm_loss(self.model, self.schedule, x, c, p_drop=self.params.ddpm.p_drop,
+                         generator=self.train_generator)         # eq:ddpm_loss_cf
+
+    def sample(self, c: torch.Tensor, *, n_samples: int | None = None,
+               guidance_weight: float | None = None) -> Prediction:
+        """K guided samples (eq:ddpm_score, eq:reverese_DDPM) for the normalised conditioner ``c``,
+        de-normalised and unpacked. Defaults: K = ddpm.n_samples, w = ddpm.guidance_weight."""
+        d = self.params.ddpm
+        self.model.eval()
+        x = sample(self.model, self.schedule, c, n_samples=d.n_samples if n_samples is None else n_samples,
+                   guidance_weight=d.guidance_weight if guidance_weight is None else guidance_weight,
+                   generator=self.sample_generator, sigma=d.sigma)
+        return self._to_prediction(x)
+
+    def predict(self, *, n_samples: int | None = None, guidance_weight: float | None = None) -> Prediction:
+        """Algorithm 1 lines 9-15 for the last observed block."""
+        return self.sample(self.conditioner(), n_samples=n_samples, guidance_weight=guidance_weight)
+
+
+class CNNTracker(LearnedTracker):
+    """Benchmark (iii): the CNN regressor on the same conditioner, K = 1, frozen after training."""
+
+    name = "cnn"
+    section = "cnn"
+
+    def _build_model(self):
+        return build_cnn(self.params, self.n_targets)
+
+    def _loss(self, x, c):
+        return cnn_loss(self.model, x, c)
+
+    def predict(self) -> Prediction:
+        self.model.eval()
+        with torch.inference_mode():
+            x = self.model(self.conditioner()[None])
+        return self._to_prediction(x)
+
+
+# Driving a tracker over simulated blocks with a fixed beam policy (notebooks 02-03) -------------
+def observations(sim: dict, params, *, n_train: int):
+    """Yield (Observation of block l, true state of block l+1) for l = 0..L-2 of a simulation
+    ``sim`` from ``rfstudy.scene.simulate_fixed_beams`` (fixed beams at equal power P_Tx / M_s)."""
+    echoes = np.asarray(sim["echoes"])
+    n_blocks = echoes.shape[0]
+    beams = np.asarray(sim["beams"])
+    beams = np.broadcast_to(beams, (n_blocks,) + beams.shape[-1:])
+    m = beams.shape[-1]
+    powers = np.asarray(sim["powers"]) if "powers" in sim else np.full(m, params.tx_power_w / m)
+    for l in range(n_blocks - 1):
+        training = l < n_train
+        truth = TargetState(np.asarray(sim["angles"][l]), np.asarray(sim["distances"][l]))
+        obs = Observation(block=l, echo=echoes[l], transmit=np.asarray(sim["transmit"][l]), beams=beams[l],
+                          powers=powers, training=training, truth=truth if training else None)
+        yield obs, TargetState(np.asarray(sim["angles"][l + 1]), np.asarray(sim["distances"][l + 1]))
+
+
+def drive(tracker: LearnedTracker, sim: dict, params, *, n_train: int, predict_training: bool = True) -> dict:
+    """Run ``tracker`` over the blocks of ``sim`` in the order of rfstudy.trackers.base
+    (observe -> predict -> learn in training blocks), with the simulation's fixed beams.
+
+    Returns ``{"table": DataFrame (one row per block: block, phase, diagnostics, point-estimate
+    errors), "conditioners": (L-1, d_c) normalised c_l, "predictions": {block: Prediction}}``.
+    """
+    rows, conds, preds = [], [], {}
+    for obs, nxt in observations(sim, params, n_train=n_train):
+        tracker.observe(obs)
+        conds.append(tracker.conditioner().cpu().numpy())
+        row = {"block": obs.block, "phase": "training" if obs.training else "inference"}
+        if predict_training or not obs.training:
+            pred = tracker.predict()
+            preds[obs.block] = pred
+            row.update(_scores(pred, nxt))
+        if obs.training:
+            tracker.learn(nxt)
+        row.update(tracker.diagnostics())
+        rows.append(row)
+    return {"table": pd.DataFrame(rows), "conditioners": np.asarray(conds), "predictions": preds}
+
+
+def _scores(pred: Prediction, truth: TargetState) -> dict[str, float]:
+    """RSSE by index of the point estimate (rfstudy.metrics) and the sample spread (per-target
+    standard deviation, root-summed over targets) of a K-sample prediction."""
+    point = pred.point()
+    r = rsse_by_index(truth.angles, point.angles, truth.distances, point.distances)
+    spread_a = np.degrees(np.sqrt(np.sum(np.var(pred.angles, axis=0))))
+    spread_d = np.sqrt(np.sum(np.var(pred.distances, axis=0)))
+    return {"rsse_angle_deg": float(r.angle_deg[0]), "rsse_distance_m": float(r.distance_m[0]),
+            "spread_angle_deg": float(spread_a), "spread_distance_m": float(spread_d)}
+
+
+def guidance_sweep(tracker: DDPMTracker, conditioners, truths, *, weights, n_samples) -> pd.DataFrame:
+    """Score K guided samples for every normalised conditioner c_l against the true x_{l+1}, for
+    every guidance weight w in ``weights`` and K in ``n_samples`` (held-out blocks of notebook 03).
+
+    ``truths`` is a sequence of TargetState. Adds the rows of the reference predictor that ignores
+    the echo (``w = nan``): the Norm_x mean state, i.e. the running mean of the training states.
+    Returns one row per (w, K, block) with the columns of the scores.
+    """
+    rows = []
+    for w in weights:
+        for k in n_samples:
+            for i, (c, truth) in enumerate(zip(conditioners, truths)):
+                pred = tracker.sample(torch.as_tensor(c, dtype=torch.float32, device=tracker.device),
+                                      n_samples=int(k), guidance_weight=float(w))
+                rows.append({"w": float(w), "K": int(k), "block": i, **_scores(pred, truth)})
+    mean = tracker._to_prediction(torch.zeros((1, tracker.state_dim)))      # Norm_x^{-1}(0) = mu_x
+    for i, truth in enumerate(truths):
+        rows.append({"w": float("nan"), "K": 1, "block": i, "reference": "training mean state",
+                     **_scores(mean, truth)})
+    return pd.DataFrame(rows)
+
+
+def prediction_table(predictions: dict) -> pd.DataFrame:
+    """Tidy samples of ``{block: Prediction}``: block, sample, target, angle_deg, distance_m."""
+    frames = []
+    for block, pred in predictions.items():
+        k, q = pred.angles.shape
+        frames.append(pd.DataFrame({"block": block, "sample": np.repeat(np.arange(k), q),
+                                    "target": np.tile(np.arange(q), k), "angle_deg": np.degrees(pred.angles).ravel(),
+                                    "distance_m": pred.distances.ravel()}))
+    return pd.concat(frames, ignore_index=True)
+
+
+def truth_table(sim: dict, blocks, *, shift: int = 1) -> pd.DataFrame:
+    """The true state of block l + ``shift`` for every l in ``blocks`` (what the prediction made
+    in block l is scored against): block, target, angle_deg, distance_m."""
+    blocks = np.asarray(list(blocks))
+    a, d = np.asarray(sim["angles"])[blocks + shift], np.asarray(sim["distances"])[blocks + shift]
+    q = a.shape[1]
+    return pd.DataFrame({"block": np.repeat(blocks, q), "target": np.tile(np.arange(q), len(blocks)),
+                         "angle_deg": np.degrees(a).ravel(), "distance_m": d.ravel()})

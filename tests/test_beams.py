@@ -1,0 +1,87 @@
+"""Beam selection: eq:beam-score, top-M_s, equal power (rfstudy.beams)."""
+import numpy as np
+import pytest
+
+from rfstudy import params as P
+from rfstudy.array import codebook_angles, dft_codebook, steering
+from rfstudy.beams import BeamSelector, beam_scores, equal_powers, path_loss_weight, random_beams, top_beams
+
+
+def test_score_equals_hand_computation():
+    # 4-antenna DFT codebook, K = 2 samples of Q = 2 targets
+    n = 4
+    C = dft_codebook(n)
+    angles = np.array([[0.1, -0.7], [0.2, -0.6]])
+    dist = np.array([[12.0, 30.0], [14.0, 28.0]])
+    k = np.arange(n)
+    hand = np.zeros(n)
+    for s in range(n):
+        for kk in range(2):
+            for q in range(2):
+                a = np.exp(1j * np.pi * k * np.sin(angles[kk, q])) / np.sqrt(n)
+                hand[s] += dist[kk, q] ** 4 * abs(np.vdot(a, C[s])) ** 2 / 2   # vdot conjugates a: a^H v
+    np.testing.assert_allclose(beam_scores(angles, dist, C), hand, rtol=1e-12)
+    # "none" drops the d^4 weight
+    hand_none = np.array([np.mean(np.sum(np.abs(steering(angles, n).conj() @ C[s]) ** 2, axis=1))
+                          for s in range(n)])
+    np.testing.assert_allclose(beam_scores(angles, dist, C, weight="none"), hand_none, rtol=1e-12)
+
+
+def test_total_score_is_weight_sum():
+    # orthonormal rows: sum over the full DFT codebook of |a^H v_s|^2 = ||a||^2 = 1 for any angle
+    rng = np.random.default_rng(3)
+    n = 16
+    a = rng.uniform(-1, 1, (5, 3))
+    d = rng.uniform(10, 50, (5, 3))
+    s = beam_scores(a, d, dft_codebook(n))
+    assert s.sum() == pytest.approx((d ** 4).sum(axis=1).mean(), rel=1e-10)
+
+
+@pytest.mark.parametrize("n_s", [16, 32])
+def test_targets_at_codebook_directions_select_those_beams(n_s):
+    ca = codebook_angles(n_s)
+    rng = np.random.default_rng(n_s)
+    chosen = np.sort(rng.choice(np.flatnonzero(np.abs(ca) < np.pi / 3), size=4, replace=False))
+    # unequal distances: the d^4 weight and orthogonality make every other beam score exactly ~0
+    dist = rng.uniform(10, 50, size=4)
+    p = P.load("ci", **{"system.n_tx": n_s, "system.n_rx": n_s, "system.codebook_size": n_s, "system.n_beams": 4})
+    sel = BeamSelector(p)
+    choice = sel.select(ca[chosen], dist)
+    assert sorted(choice.beams.tolist()) == chosen.tolist()
+    # best first: ordered by d^4
+    assert choice.beams.tolist() == chosen[np.argsort(-dist)].tolist()
+    np.testing.assert_allclose(choice.powers, p.tx_power_w / 4)
+    assert choice.powers.sum() == pytest.approx(p.tx_power_w)
+
+
+def test_d4_weight_compensates_path_loss():
+    # one near and one far target in different beams, M_s = 1: without the weight the choice
+    # would be a tie; the d^4 weight picks the far target's beam
+    n = 8
+    C = dft_codebook(n)
+    ca = codebook_angles(n)
+    s = beam_scores(ca[[2, 5]], np.array([10.0, 40.0]), C)
+    assert top_beams(s, 1).tolist() == [5]
+    assert path_loss_weight(np.array([2.0]), weight="d4")[0] == 16.0
+
+
+def test_samples_average_and_options():
+    C = dft_codebook(8)
+    ca = codebook_angles(8)
+    # K = 2 samples that disagree: the average of their scores
+    s = beam_scores(np.array([[ca[1]], [ca[6]]]), np.array([[20.0], [20.0]]), C)
+    np.testing.assert_allclose(s[[1, 6]], 20.0 ** 4 / 2, rtol=1e-9)
+    with pytest.raises(ValueError, match="unknown beam-score weight"):
+        beam_scores(ca[:1], np.ones(1), C, weight="d2")
+    with pytest.raises(ValueError):
+        top_beams(s, 9)
+    assert equal_powers(4, 2.0).tolist() == [0.5] * 4
+    r = random_beams(4, 16, np.random.default_rng(0))
+    assert len(set(r.tolist())) == 4 and r.min() >= 0 and r.max() < 16
+
+
+def test_codebook_of_other_size_steers_with_the_array():
+    p = P.load("ci", **{"system.codebook_size": 24})
+    sel = BeamSelector(p)
+    assert sel.codebook.shape == (24, p.system.n_tx)
+    np.testing.assert_allclose(np.linalg.norm(sel.codebook, axis=1), 1.0)

@@ -1,0 +1,90 @@
+"""The learned trackers (rfstudy.trackers.learned): interface, shapes, freezing and checkpoints."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from rfstudy.params import load
+from rfstudy.scene import simulate_fixed_beams
+from rfstudy.trackers import make_tracker
+from rfstudy.trackers.base import Prediction
+from rfstudy.trackers.learned import CNNTracker, DDPMTracker, drive, observations
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    p = load("ci", **{"system.reflectivity_offset_db": 40.0, "ddpm.device": "cpu"})
+    return p, simulate_fixed_beams(p, 14, seed=0)
+
+
+def run(tracker, blocks):
+    out = []
+    for obs, nxt in blocks:
+        tracker.observe(obs)
+        pred = tracker.predict()
+        if obs.training:
+            tracker.learn(nxt)
+        out.append((pred, tracker.diagnostics()))
+    return out
+
+
+@pytest.mark.parametrize("name", ["ddpm", "cnn"])
+def test_state_dict_round_trip_continues_bit_identically(setup, name):
+    p, sim = setup
+    blocks = list(observations(sim, p, n_train=8))
+    a = make_tracker(name, p, 3, seed=4)
+    run(a, blocks[:6])
+    buf = io.BytesIO()
+    torch.save(a.state_dict(), buf)
+    buf.seek(0)
+    b = make_tracker(name, p, 3, seed=99)                         # other seed: everything must come from the state
+    b.load_state_dict(torch.load(buf, weights_only=True))
+    ra, rb = run(a, blocks[6:]), run(b, blocks[6:])               # training blocks 6, 7 then inference
+    for (pa, da), (pb, db) in zip(ra, rb):
+        np.testing.assert_array_equal(pa.angles, pb.angles)
+        np.testing.assert_array_equal(pa.distances, pb.distances)
+        assert da == db
+
+
+def test_prediction_shapes_identity_and_bounds(setup):
+    p, sim = setup
+    for cls, k in ((DDPMTracker, p.ddpm.n_samples), (CNNTracker, 1)):
+        tr = cls(p, 3, seed=0)
+        assert tr.keeps_identity and tr.name in ("ddpm", "cnn")
+        out = drive(tr, sim, p, n_train=8)
+        pred = out["predictions"][12]
+        assert isinstance(pred, Prediction) and pred.angles.shape == (k, 3)
+        assert np.all((pred.distances >= p.system.r_min_m) & (pred.distances <= p.system.r_cell_m))
+        assert np.all(np.abs(pred.angles) <= np.pi)
+        table = out["table"]
+        assert len(table) == 13 and set(table.phase) == {"training", "inference"}
+        assert table.loc[table.phase == "training", "train_loss"].notna().all()
+        assert out["conditioners"].shape == (13, p.vae.latent_dim + 1)
+    dd = DDPMTracker(p, 3, seed=0)
+    blocks = list(observations(sim, p, n_train=2))
+    dd.observe(blocks[0][0])
+    assert dd.predict(n_samples=5, guidance_weight=0.0).angles.shape == (5, 3)
+
+
+def test_cnn_is_frozen_after_training(setup):
+    p, sim = setup
+    tr = CNNTracker(p, 3, seed=0)
+    blocks = list(observations(sim, p, n_train=3))
+    run(tr, blocks[:3])
+    before = [q.detach().clone() for q in tr.model.parameters()]
+    obs, nxt = blocks[5]
+    tr.observe(obs)                                               # an inference block
+    tr.learn(nxt)                                                 # must not train
+    for q0, q1 in zip(before, tr.model.parameters()):
+        assert torch.equal(q0, q1)

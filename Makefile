@@ -4,6 +4,8 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 PROFILE ?= quick
+# NumPy's OpenBLAS threads only slow the study's small per-block matrices down (see rfstudy/__init__.py).
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: figures test env bench clean
 

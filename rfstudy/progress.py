@@ -57,7 +57,7 @@ class RunProgress:
     mode : str, keyword-only
         ``auto`` | ``bar`` | ``log`` | ``off`` (see the module docstring).
     every : int or None, keyword-only
-        Log-line interval in blocks; default: about 20 lines per run.
+        Log-line interval in blocks; default: about 10 lines per run.
     stream : text stream, keyword-only
         Where to write; default ``sys.stderr``.
     """
@@ -67,7 +67,7 @@ class RunProgress:
         self.total, self.label, self.initial = int(total), str(label), int(initial)
         self.stream = stream if stream is not None else sys.stderr
         self.mode = resolve_mode(mode, self.stream)
-        self.every = max(1, int(every) if every else max(1, self.total // 20))
+        self.every = max(1, int(every) if every else max(1, self.total // 10))
         self.n = self.initial
         self._t0 = time.perf_counter()
         self._bar = None

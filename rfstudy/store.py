@@ -302,7 +302,7 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
         is recomputed once per token (so the notebooks of one ``regenerate --force``, run in
         separate kernels, share the recomputed runs instead of recomputing them again).
     progress : bool or str
-        ``True``/``"auto"``: tqdm bar on a terminal, a log line every ~L/20 blocks otherwise;
+        ``True``/``"auto"``: tqdm bar on a terminal, a log line every ~L/10 blocks otherwise;
         ``"bar"``, ``"log"``; ``False``/``"off"``: no progress (messages are still written).
     stream : text stream
         Where messages and progress go (default ``sys.stderr``).
@@ -425,3 +425,23 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
     table.attrs["store"] = {"status": status, "run_dir": str(directory), "key": key,
                             "resumed_from": resumed_from}
     return table
+
+
+def inventory(root) -> pd.DataFrame:
+    """One row per run folder under ``root/runs/``: method, Q, seed, key, status (``finished`` |
+    ``partial`` | ``empty``), newest checkpoint block, compute seconds, and bytes on disk."""
+    rows = []
+    for d in sorted((Path(root) / "runs").glob("*-Q*-s*-*")):
+        if not d.is_dir():
+            continue
+        meta = read_meta(d) or {}
+        ckpts = list_checkpoints(d)
+        finished = meta.get("status") == "finished" and (d / RESULT_NAME).is_file()
+        method, q, s, key = d.name.rsplit("-", 3)
+        rows.append({"run": d.name, "method": method, "Q": int(q[1:]), "seed": int(s[1:]), "key": key,
+                     "status": "finished" if finished else ("partial" if ckpts else "empty"),
+                     "newest_checkpoint": ckpts[0][0] if ckpts else None,
+                     "compute_s": meta.get("compute_s"),
+                     "bytes": sum(p.stat().st_size for p in d.iterdir() if p.is_file())})
+    return pd.DataFrame(rows, columns=["run", "method", "Q", "seed", "key", "status",
+                                       "newest_checkpoint", "compute_s", "bytes"])

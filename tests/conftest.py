@@ -6,6 +6,7 @@ import os
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: threading only costs (see rfstudy/__init__.py)
 
 
 @pytest.fixture(scope="session")

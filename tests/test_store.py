@@ -295,3 +295,14 @@ def test_state_that_does_not_fit_is_skipped(params, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "skipping checkpoint ckpt-4.pt: does not load into this loop" in err
     assert "starting afresh" in err and len(table) == 20
+
+
+def test_inventory_lists_finished_and_partial_runs(params, tmp_path):
+    run(params, tmp_path)
+    with pytest.raises(Killed):
+        store.execute(killing(after=10), params=params, method="music", n_targets=3, seed=1,
+                      root=tmp_path, progress=False)
+    inv = store.inventory(tmp_path).set_index("method")
+    assert inv.loc["kf", "status"] == "finished" and inv.loc["kf", "compute_s"] >= 0
+    assert inv.loc["music", "status"] == "partial" and inv.loc["music", "newest_checkpoint"] == 8
+    assert inv.loc["music", "seed"] == 1 and inv.loc["kf", "Q"] == 3

@@ -26,6 +26,7 @@ its size (and its growth per block, from the result rows and buffers), the disk 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -118,12 +119,20 @@ def measure(params, method: str, n_targets: int, *, seed: int = 0, n_train: int 
     t_early = statistics.median(early[1:] if len(early) > 1 else early)
     t_late = statistics.median(late) if late else t_early
     t_infer = statistics.median(infer) if infer else float("nan")
+    # where the time goes: the runner's own per-phase wall times of the tracker (rows time_*)
+    parts = {}
+    for phase, idx in (("late", range(n_train, n_train_total)), ("infer", range(n_train_total, len(times)))):
+        rows = [loop.rows[i] for i in idx]
+        parts[phase] = {k: statistics.median(r.get(f"time_{k}_s", float("nan")) for r in rows) if rows else float("nan")
+                        for k in ("observe", "predict", "learn")}
     b1, b2 = min(ckpt), max(ckpt)
     growth = (ckpt[b2] - ckpt[b1]) / (b2 - b1) if b2 > b1 else 0.0
     return {"method": method, "Q": n_targets, "build_s": build_s, "train_s": early + late,
             "early_s": early, "late_s": late, "infer_s": infer, "fills": fills,
             "t_early": t_early, "t_late": t_late, "t_train": 0.5 * (t_early + t_late),
-            "t_infer": t_infer, "ckpt_bytes": ckpt[b2], "ckpt_first_bytes": ckpt[b1],
+            "t_infer": t_infer, "parts": parts,
+            "t_train_min": 0.5 * (min(early[1:] or early) + min(late or early[1:] or early)),
+            "t_infer_min": min(infer) if infer else float("nan"), "ckpt_bytes": ckpt[b2], "ckpt_first_bytes": ckpt[b1],
             "ckpt_growth_per_block": growth}
 
 
@@ -135,7 +144,9 @@ def project(params, m: dict) -> dict:
     # A checkpoint late in the run: rows and buffers grow (buffers at most to their capacity), so
     # the linear growth to block L is an upper bound.
     ckpt_late = m["ckpt_bytes"] + m["ckpt_growth_per_block"] * (s.n_blocks - (m_blocks(m)))
+    per_run_min = s.n_train_blocks * m["t_train_min"] + (s.n_blocks - s.n_train_blocks) * m["t_infer_min"]
     return {"per_run_s": per_run, "n_runs": n_runs, "per_method_s": per_run * n_runs,
+            "per_method_min_s": per_run_min * n_runs,
             "ckpt_late_bytes": ckpt_late}
 
 
@@ -150,9 +161,12 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default="paper", help="profile whose sizes are measured (default paper)")
     ap.add_argument("--methods", default="", help="comma-separated methods (default: run.methods)")
     ap.add_argument("--q", type=int, default=0, help="Q of the timed loops (default: scene.n_targets)")
-    ap.add_argument("--train", type=int, default=3, help="early training blocks timed (first one not used)")
+    ap.add_argument("--train", type=int, default=2, help="early training blocks timed (plus one set-up block, not used)")
     ap.add_argument("--late", type=int, default=2, help="training blocks timed with L_train-full buffers")
-    ap.add_argument("--infer", type=int, default=3, help="inference blocks timed")
+    ap.add_argument("--infer", type=int, default=2, help="inference blocks timed")
+    ap.add_argument("--budget", type=float, default=2.0,
+                    help="seconds per phase: methods whose blocks are cheap time up to 40 blocks per phase "
+                         "(a 2-block pilot picks the count; 0: no pilot, exactly the counts above)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
     args = ap.parse_args(argv)
     params = load(args.profile, **parse_overrides("; ".join(args.set)))
@@ -163,28 +177,43 @@ def main(argv=None) -> int:
     methods = [m for m in args.methods.split(",") if m] or list(params.run.methods)
     q = args.q or int(params.scene.n_targets)
     s = params.system
-    print(f"cost: profile {params.profile}, Q = {q}, timing {args.train} early + {args.late} late training "
-          f"+ {args.infer} inference blocks per method; torch {torch.__version__}, {torch.get_num_threads()} threads, "
-          f"cuda {'yes: ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'no'}")
+    print(f"cost: profile {params.profile}, Q = {q}, timing at least {args.train} early + {args.late} late "
+          f"training + {args.infer} inference blocks per method (budget {args.budget} s per phase); torch {torch.__version__}, {torch.get_num_threads()} threads, "
+          f"cuda {'yes: ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'no'}, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     print(f"projection: L = {s.n_blocks}, L_train = {s.n_train_blocks}, Q values {list(params.scene.q_values)}, "
           f"seeds {list(params.seeds)}")
     header = (f"{'method':8s} {'build':>8s} {'train/blk':>10s} {'infer/blk':>10s} {'per run':>10s} "
               f"{'runs':>5s} {'per method':>11s} {'ckpt':>10s} {'ckpt@L':>10s}")
     print(header)
-    total, disk = 0.0, 0.0
+    total, total_min, disk = 0.0, 0.0, 0.0
     for method in methods:
-        m = measure(params, method, q, n_train=args.train, n_late=args.late, n_infer=args.infer)
+        counts = (args.train, args.late, args.infer)
+        if args.budget > 0:   # cheap methods: time more blocks, up to `budget` seconds per phase
+            pilot = measure(params, method, q, n_train=1, n_late=0, n_infer=1)
+            per = max(pilot["t_infer"], pilot["t_early"] if len(pilot["early_s"]) else 0.0, 1e-4)
+            extra = min(40, int(args.budget / per))
+            counts = tuple(max(c, extra) for c in counts)
+        m = measure(params, method, q, n_train=counts[0] + 1, n_late=counts[1], n_infer=counts[2])
         pr = project(params, m)
         total += pr["per_method_s"]
+        total_min += pr["per_method_min_s"]
         disk = max(disk, pr["ckpt_late_bytes"])
         print(f"{method:8s} {_fmt_s(m['build_s']):>8s} {m['t_train']:10.4f} {m['t_infer']:10.4f} "
               f"{_fmt_s(pr['per_run_s']):>10s} {pr['n_runs']:5d} {_fmt_s(pr['per_method_s']):>11s} "
               f"{_fmt_b(m['ckpt_bytes']):>10s} {_fmt_b(pr['ckpt_late_bytes']):>10s}", flush=True)
-        print(f"{'':8s} blocks [s]: early training {[round(t, 4) for t in m['early_s']]}, late training "
-              f"{[round(t, 4) for t in m['late_s']]} (buffers fill/capacity {m['fills']}), "
-              f"inference {[round(t, 4) for t in m['infer_s']]}", flush=True)
+        short = lambda ts: [round(t, 4) for t in ts[:6]] + (["..."] if len(ts) > 6 else [])  # noqa: E731
+        print(f"{'':8s} blocks [s]: early training {short(m['early_s'])}, late training "
+              f"{short(m['late_s'])} (replay buffers fill/capacity {m['fills']}), "
+              f"inference {short(m['infer_s'])}; fastest-block projection {_fmt_s(pr['per_method_min_s'])}",
+              flush=True)
+        print(f"{'':8s} tracker medians [s]: " + "; ".join(
+            f"{ph}: " + ", ".join(f"{k} {v:.4f}" for k, v in d.items()) for ph, d in m["parts"].items())
+            + " (the rest of a block is the scene, echo and beam selection)", flush=True)
     keep = int(params.run.keep_checkpoints)
-    print(f"total projected (one process, runs in sequence): {_fmt_s(total)}")
+    print(f"total projected (one process, runs in sequence): {_fmt_s(total)} from median blocks, "
+          f"{_fmt_s(total_min)} from the fastest block of each phase; load average now "
+          f"{os.getloadavg()[0]:.2f} (other processes on these CPUs slow every number above)")
     print(f"disk: at most {keep + 1} checkpoints per run in progress ({keep} kept + 1 being written), "
           f"largest projected checkpoint {_fmt_b(disk)} -> {_fmt_b((keep + 1) * disk)} per running run; "
           f"a finished run keeps only result.parquet + meta.json")

@@ -4,7 +4,7 @@
 prints the time per block (one guided sampling call), the achieved FLOP/s of its Linear layers
 (counted analytically by :func:`rfstudy.models.ddpm.sampler_flops`), the measured float32
 matrix-multiply throughput of the same machine with the same threads (torch.mm of large square
-matrices), and their ratio. The target on the CPU is a ratio of at least 0.6.
+matrices), and their ratio. The target on the CPU is a ratio of at least 0.6 (exit status 1 below it).
 """
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def time_sampler(*, q: int = 9, k: int = 128, steps: int = 200, hidden: int = 51
     return {"seconds": best, "flops": flops, "flop_per_s": flops / best}
 
 
-def main(argv=None) -> dict:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench sampler", description=__doc__.splitlines()[0])
     ap.add_argument("--q", type=int, default=9)
     ap.add_argument("--k", type=int, default=128)
@@ -85,7 +85,7 @@ def main(argv=None) -> dict:
     print(f"  achieved              {res['flop_per_s'] / 1e9:10.1f} GFLOP/s")
     print(f"  torch.mm {args.mm_size}^2 fp32   {mm / 1e9:10.1f} GFLOP/s")
     print(f"  ratio                 {ratio:10.2f}  (target >= 0.60 on the CPU)")
-    return {**res, "matmul_flop_per_s": mm, "ratio": ratio}
+    return 0 if ratio >= 0.6 or device.type != "cpu" else 1
 
 
 if __name__ == "__main__":

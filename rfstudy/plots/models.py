@@ -9,14 +9,6 @@ import matplotlib.pyplot as plt
 DEG = 180.0 / np.pi
 
 
-def pca_2d(z) -> np.ndarray:
-    """Projection of the rows of ``z`` ``(B, d)`` on their two leading principal axes, ``(B, 2)``."""
-    z = np.asarray(z, dtype=float)
-    zc = z - z.mean(0)
-    _, _, vt = np.linalg.svd(zc, full_matrices=False)
-    return zc @ vt[:2].T
-
-
 def echo_reconstructions(echo_tilde, recon, *, blocks=None):
     """Real channel of R~_l (top) and of its VAE reconstruction D(mu(R~_l)) (bottom) for a few blocks."""
     echo_tilde, recon = np.asarray(echo_tilde), np.asarray(recon)

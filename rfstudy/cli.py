@@ -56,7 +56,9 @@ def regenerate(args) -> int:
           f"{len(todo)} notebook(s) -> {out}", flush=True)
     env_force = os.environ.get("RFSTUDY_FORCE")
     if args.force:
-        os.environ["RFSTUDY_FORCE"] = "1"  # read by rfstudy.store: recompute cached runs
+        # read by rfstudy.store: each run is recomputed once per token, so the notebooks of one
+        # `regenerate --force` share the runs they recompute
+        os.environ["RFSTUDY_FORCE"] = f"regenerate-{time.time_ns()}"
     try:
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"

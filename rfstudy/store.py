@@ -27,9 +27,14 @@ twice (envelope, then payload): nothing unpickles arbitrary objects. Only the ne
 corrupt file, a checksum mismatch or a checkpoint of another key is reported by name on stderr
 (and in ``run.log``) and skipped; with none valid the run starts afresh and says so.
 
-*Disk.* One checkpoint costs about the size of the loop's state (see
-``python -m rfstudy.bench cost`` for the paper sizes); a run needs at most
-``keep_checkpoints + 1`` of them at once (the new one is written before the oldest is pruned).
+*Disk.* One checkpoint costs about the size of the loop's state; a run in progress holds at
+most ``keep_checkpoints + 1`` of them (the new one is written before the oldest is pruned) and
+a finished run none. Measured with ``python -m rfstudy.bench cost`` at the paper's sizes (Q = 9):
+DDPM 64 MiB (U-Net, VAE, both Adam states, replay buffers preallocated at capacity), CNN 34 MiB,
+KF / MUSIC / ESPRIT about 0.1 MiB, each plus about 1 KiB per block of result rows carried in the
+state (about 70 MiB for a DDPM checkpoint near block L = 5000), so at most about 210 MiB of
+checkpoints for the running DDPM run with ``keep_checkpoints = 2``. A finished run keeps
+``result.parquet`` (about 0.6 KiB per block at Q = 9, about 3 MiB per paper run) and ``meta.json``.
 """
 from __future__ import annotations
 

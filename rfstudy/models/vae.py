@@ -13,7 +13,6 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, train_epochs

@@ -110,7 +110,6 @@ class ClosedLoop:
     """
 
     def __init__(self, params, method: str, n_targets: int, seed: int):
-
         self.params = params
         self.method = str(method)
         self.n_targets = int(n_targets)
@@ -151,6 +150,7 @@ class ClosedLoop:
         # 2. echo R_l (eq:vector-echo-mono-dopp): clutter and noise draws shared by every method
         truth = self.scene.truth()
         R = self.scene.echo(X, rng=rng_noise)
+        target_echo_dbm = self._target_echo_dbm(X)            # block l's targets under X_l
         illum = self._illumination(truth, V)
         # 3. observe, 4. predict block l+1
         obs = Observation(block=l, echo=R, transmit=X, beams=self.beams.copy(), powers=self.powers.copy(),
@@ -174,16 +174,16 @@ class ClosedLoop:
         # 7. score the prediction of block l+1
         row = {"seed": self.seed, "Q": self.n_targets, "method": self.method, "policy": self.policy,
                "block": l, "phase": "training" if training else "inference"}
-        row.update(self._score(nxt, pred.point()))
+        point = pred.point()
+        row.update(self._score(nxt, point))
         row.update({
             "beams": ",".join(str(int(b)) for b in self.beams),
             "next_beams": ",".join(str(int(b)) for b in next_beams),
             "beam_hit_rate": illum["hit"], "illumination_db": illum["db"],
             "echo_dbm": _dbm(float(np.mean(np.abs(R) ** 2))),
-            "target_echo_dbm": self._target_echo_dbm(X),
+            "target_echo_dbm": target_echo_dbm,
             "true_angles_deg": _fmt(np.degrees(nxt.angles)), "true_distances_m": _fmt(nxt.distances),
-            "est_angles_deg": _fmt(np.degrees(pred.point().angles)),
-            "est_distances_m": _fmt(pred.point().distances),
+            "est_angles_deg": _fmt(np.degrees(point.angles)), "est_distances_m": _fmt(point.distances),
             "time_observe_s": t1 - t0, "time_predict_s": t2 - t1, "time_learn_s": t4 - t3,
             "time_s": (t2 - t0) + (t4 - t3),
         })
@@ -318,7 +318,11 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
         raise ValueError(f"unknown method(s) {unknown}; known: {sorted(METHODS)}")
     q_values = study_q_values(params) if q_values is None else [int(q) for q in q_values]
     seeds = [int(s) for s in (params.seeds if seeds is None else seeds)]
-    force = bool(force or os.environ.get("RFSTUDY_FORCE"))
+    force = bool(force)  # the store also reads RFSTUDY_FORCE (a token per `regenerate --force`)
+    if params.run.torch_threads:
+        import torch
+
+        torch.set_num_threads(int(params.run.torch_threads))
     out = Path(out)
     tables, runs = [], []
     t0 = time.perf_counter()
@@ -338,8 +342,8 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
         "profile": params.profile, "params_source": params.source, "params_digest": params.digest(),
         "methods": methods, "q_values": q_values, "seeds": seeds, "policy": str(params.beams.policy),
         "n_rows": int(len(table)), "columns": {c: COLUMNS.get(c, "tracker diagnostic") for c in table.columns},
-        "runs": runs, "code_version": store.code_version(), "git_commit": store._git_commit(),
-        "versions": store._versions(), "python": platform.python_version(), "host": platform.node(),
+        "runs": runs, "code_version": store.code_version(), "git_commit": store.git_commit(),
+        "versions": store.versions(), "python": platform.python_version(), "host": platform.node(),
         "wall_s": round(time.perf_counter() - t0, 3), "parameters": params.to_dict(),
     }
     tables_dir = out / "tables"

@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from rfstudy import params as P
-from rfstudy.beams import BeamSelector
+from rfstudy.beams import BeamSelector, equal_powers
+from rfstudy.echo import probing_symbols, transmit
 from rfstudy.runner import ClosedLoop, load_study, parse_list, run_study, summarise
-from rfstudy.scene import initial_beams
+from rfstudy.scene import Scene, block_generators, initial_beams
 
 METRICS = ["rsse_angle_deg", "rsse_distance_m", "rsse_angle_deg_index", "rsse_distance_m_index",
            "rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa", "gospa_loc", "gospa_missed",
@@ -131,8 +132,20 @@ def test_beam_policies(ci):
 def test_loop_bookkeeping(ci):
     loop = ClosedLoop(ci, "music", 3, 0)
     row = loop.step()
-    assert loop.block == 1 and row["block"] == 0 and row["phase"] == "training"
+    row2 = loop.step()
+    assert loop.block == 2 and row["block"] == 0 and row["phase"] == "training"
     assert sorted(map(int, row["beams"].split(","))) == sorted(initial_beams(ci).tolist())
+    # block 1's echo by hand: the same scene, beams, symbols [seed, 1, l] and noise [seed, 2, l]
+    scene = Scene(ci, 3, seed=0)
+    scene.advance()
+    beams = np.array([int(b) for b in row["next_beams"].split(",")])
+    rng_sym, rng_noise = block_generators(0, 1)
+    X = transmit(BeamSelector(ci).vectors(beams), equal_powers(len(beams), ci.tx_power_w),
+                 probing_symbols(len(beams), ci.system.n_slots, rng_sym, kind=ci.system.symbols))
+    dbm = lambda R: 10 * np.log10(np.mean(np.abs(R) ** 2)) + 30
+    assert row2["echo_dbm"] == pytest.approx(dbm(scene.echo(X, rng=rng_noise)), abs=1e-9)
+    assert row2["target_echo_dbm"] == pytest.approx(
+        dbm(scene.echo(X, rng=None, clutter=False, noise=False)), abs=1e-9)
     loop.run()
     assert loop.done and loop.table()["phase"].iloc[-1] == "inference"
     with pytest.raises(RuntimeError):

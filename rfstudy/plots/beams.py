@@ -120,6 +120,8 @@ def policy_comparison(summary: pd.DataFrame, *, policies=("predicted", "fixed", 
                    color=POLICY_COLORS.get(p), label=p)
         ax.set_xticks(x, [METHOD_LABELS.get(m, m) for m in methods])
         ax.set_ylabel(label)
-    axes[0].legend(fontsize="small", title="beam policy")
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, ncol=len(labels), fontsize="small", title="beam policy",
+               loc="upper center", bbox_to_anchor=(0.5, 1.0), frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.84))
     return fig

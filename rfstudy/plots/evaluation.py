@@ -19,7 +19,8 @@ METRIC_LABELS = {
 
 def _methods(table: pd.DataFrame, methods=None) -> list[str]:
     present = list(dict.fromkeys(table["method"].astype(str)))
-    return [m for m in (methods or present) if m in present]
+    order = [m for m in METHOD_COLORS if m in present] + [m for m in present if m not in METHOD_COLORS]
+    return [m for m in (methods or order) if m in present]
 
 
 def smoothed_over_blocks(table: pd.DataFrame, metric: str, *, window: int = 1) -> pd.DataFrame:
@@ -56,12 +57,18 @@ def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distanc
                 fontsize="small")
         if logy:
             ax.set_yscale("log")
+            # a band reaching down to 0 runs off the bottom of the axis instead of spiking to 1e-3
+            positive = s.loc[s["mean"] > 0, "mean"]
+            if len(positive):
+                ax.set_ylim(bottom=0.5 * positive.min())
         ax.set_ylabel(METRIC_LABELS.get(metric, metric))
     axes[-1, 0].set_xlabel("block l")
-    axes[0, 0].legend(ncol=len(_methods(table, methods)), fontsize="small", loc="lower left")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, ncol=len(labels), fontsize="small", loc="upper center",
+               bbox_to_anchor=(0.5, 1.0), frameon=False)
     if title:
-        axes[0, 0].set_title(title)
-    fig.tight_layout()
+        axes[0, 0].set_title(title, pad=22)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
 
@@ -69,7 +76,7 @@ def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance
              logy: bool = True, title: str | None = None):
     """Average inference metric against Q, one panel per metric, error bars = 95 % over seeds
     (Fig. 3 of the paper). ``summary`` is :func:`rfstudy.runner.summarise`'s table."""
-    fig, axes = plt.subplots(len(metrics), 1, figsize=(6.5, 2.8 * len(metrics)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(6.5, 3.0 * len(metrics)), sharex=True, squeeze=False)
     for ax, metric in zip(axes[:, 0], metrics):
         for m in _methods(summary, methods):
             d = summary[summary["method"] == m].sort_values("Q")
@@ -77,7 +84,7 @@ def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance
                         color=METHOD_COLORS.get(m), label=METHOD_LABELS.get(m, m))
         if logy:
             ax.set_yscale("log")
-        ax.set_ylabel("mean inference " + METRIC_LABELS.get(metric, metric))
+        ax.set_ylabel("inference mean\n" + METRIC_LABELS.get(metric, metric))
     axes[-1, 0].set_xlabel("number of targets Q")
     axes[-1, 0].set_xticks(sorted(summary["Q"].unique()))
     axes[0, 0].legend(fontsize="small", ncol=2)

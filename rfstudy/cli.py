@@ -62,7 +62,7 @@ def regenerate(args) -> int:
     try:
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"
-            tmp = target.with_name(f".{target.name}.tmp")
+            tmp = target.with_name(f".tmp-{target.name}")  # papermill wants an .ipynb suffix
             t0 = time.perf_counter()
             print(f"  {nb.name} ...", flush=True)
             try:

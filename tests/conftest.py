@@ -20,3 +20,14 @@ def ci_params():
 def session_results(tmp_path_factory):
     """One results folder shared by every notebook test, as `regenerate` shares results/<profile>/."""
     return tmp_path_factory.mktemp("results-ci")
+
+
+@pytest.fixture(scope="module")
+def torch_one_thread():
+    """The CI machine is small and shared: one torch thread avoids oversubscription."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

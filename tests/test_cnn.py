@@ -8,12 +8,7 @@ from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def test_cnn_shapes_and_layers():

@@ -9,13 +9,7 @@ from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss, sample, sampler_flops
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The CI machine is small and shared: one torch thread avoids oversubscription."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def small_model(state_dim=6, cond_dim=4, seed=0):

@@ -14,12 +14,7 @@ from rfstudy.trackers.base import Prediction
 from rfstudy.trackers.learned import CNNTracker, DDPMTracker, drive, observations
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")

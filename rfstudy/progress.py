@@ -18,6 +18,9 @@ import time
 from datetime import timedelta
 from typing import TextIO
 
+MIN_LOG_INTERVAL_S = 10.0   # log mode: automatic lines at most this often...
+HEARTBEAT_S = 120.0         # ...and at least this often on long runs
+
 _MODES = ("auto", "bar", "log", "off")
 
 
@@ -57,7 +60,9 @@ class RunProgress:
     mode : str, keyword-only
         ``auto`` | ``bar`` | ``log`` | ``off`` (see the module docstring).
     every : int or None, keyword-only
-        Log-line interval in blocks; default: about 10 lines per run.
+        Log-line interval in blocks; default: about 10 lines per run, but (automatic interval
+        only) no closer than ``MIN_LOG_INTERVAL_S`` apart, and at least one line every
+        ``HEARTBEAT_S`` on long runs; the last block always gets its line.
     stream : text stream, keyword-only
         Where to write; default ``sys.stderr``.
     """
@@ -68,6 +73,8 @@ class RunProgress:
         self.stream = stream if stream is not None else sys.stderr
         self.mode = resolve_mode(mode, self.stream)
         self.every = max(1, int(every) if every else max(1, self.total // 10))
+        self._min_gap = 0.0 if every else MIN_LOG_INTERVAL_S    # short runs: a few lines, not ten
+        self._last_line = time.perf_counter()
         self.n = self.initial
         self._t0 = time.perf_counter()
         self._bar = None
@@ -100,8 +107,13 @@ class RunProgress:
         self.n += int(n)
         if self._bar is not None:
             self._bar.update(n)
-        elif self.mode == "log" and (self.n % self.every == 0 or self.n >= self.total):
-            print(self.line(), file=self.stream, flush=True)
+        elif self.mode == "log":
+            now = time.perf_counter()
+            gap = now - self._last_line
+            if (self.n >= self.total or (self.n % self.every == 0 and gap >= self._min_gap)
+                    or gap >= HEARTBEAT_S):
+                print(self.line(), file=self.stream, flush=True)
+                self._last_line = now
 
     def write(self, message: str) -> None:
         """A message that does not break the bar (shown even in ``off`` mode)."""

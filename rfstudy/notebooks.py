@@ -25,7 +25,7 @@ NOTEBOOKS: tuple[Notebook, ...] = (
     Notebook("03_ddpm", ("ddpm_schedule", "ddpm_loss", "ddpm_samples", "ddpm_guidance")),
     Notebook("04_beam_selection", ("beam_scores", "beams_over_time", "echo_energy", "beam_policies",
                                    "beam_policies_echo")),
-    Notebook("05_evaluation", ("rsse_over_blocks", "rsse_vs_q", "gospa")),
+    Notebook("05_evaluation", ("rsse_over_blocks", "rsse_vs_q", "gospa", "rsse_over_blocks_second")),
 )
 
 

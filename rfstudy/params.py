@@ -298,6 +298,9 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm.sigma", dd["sigma"] in ("beta", "posterior"), "must be beta or posterior"
     yield "ddpm.device", dd["device"] in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"
     yield "ddpm.hidden", dd["hidden"] >= 2 ** dd["n_levels"], "too small for n_levels halvings"
+    yield "beams.weight", d["beams"]["weight"] in ("d4", "none"), "must be d4 or none"
+    yield "beams.policy", d["beams"]["policy"] in ("predicted", "fixed", "random", "oracle"), \
+        "must be predicted, fixed, random or oracle"
     yield "kf.mode", d["kf"]["mode"] in ("correct", "predict"), "must be correct or predict"
     yield "doa.esprit", d["doa"]["esprit"] in ("tls", "ls"), "must be tls or ls"
     yield "doa.music_grid", d["doa"]["music_grid"] >= 16, "must be at least 16"

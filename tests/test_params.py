@@ -75,6 +75,7 @@ def test_override_files_do_not_copy_paper():
     ("inherit: paper\nsystem:\n  codebook_size: 4\n", "system.codebook_size"),  # codebook < M_s
     ("inherit: paper\nddpm:\n  sigma: exotic\n", "ddpm.sigma"),
     ("inherit: paper\nrun:\n  methods: [ddpm, magic]\n", "run.methods"),
+    ("inherit: paper\nbeams:\n  policy: psychic\n", "beams.policy"),
 ])
 def test_bad_values_name_file_and_key(tmp_path, text, key):
     path = write(tmp_path, text)

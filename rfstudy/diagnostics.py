@@ -1,0 +1,126 @@
+"""Diagnostics of closed-loop result tables: echo-free reference predictors and set-estimator detections.
+
+These work on a tidy table of :func:`rfstudy.runner.run_study` alone (no re-simulation), so a
+notebook can ask of any study whether a method beats a predictor that never looks at the echo,
+and whether a set estimator (MUSIC, ESPRIT) finds the targets its beams illuminate.
+
+* :func:`reference_predictors`: per-block rows, in the table's own columns, of two predictors
+  that ignore the echo, scored on the same true states as the methods:
+
+  - ``train-mean``: target q is predicted at its mean angle and distance over the training
+    blocks (what an identity-keeping learner converges to if its conditioner carries nothing);
+    scored by index, like the C-DDPM and the CNN;
+  - ``grid``: Q angles evenly spread over the sector at mid range (the trackers' fallback before
+    any echo); scored by assignment, like MUSIC and ESPRIT.
+
+* :func:`detection_by_illumination`: for a set estimator whose block-l estimate is its
+  prediction of block l+1 (``rfstudy.trackers.subspace``), how often each true target of block l
+  has an estimate within ``tol_deg``, split by whether the target's nearest codebook beam was
+  probed in block l and by distance, next to the chance level of Q estimates spread at random
+  over the sector.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from rfstudy import metrics
+from rfstudy.array import dft_codebook, steering
+from rfstudy.runner import parse_list
+
+REFERENCES = ("train-mean", "grid")
+
+
+def _runs(table: pd.DataFrame):
+    """One method's rows per (Q, seed), sorted by block: the true states are the same for every method."""
+    first = sorted(table["method"].unique())[0]
+    t = table[table["method"] == first]
+    for (q, seed), g in t.groupby(["Q", "seed"], observed=True):
+        yield int(q), int(seed), g.sort_values("block")
+
+
+def reference_predictors(table: pd.DataFrame, params) -> pd.DataFrame:
+    """Echo-free reference predictors scored on the truth of ``table``: see the module docstring.
+
+    Returns rows with the columns seed, Q, method (``train-mean`` | ``grid``), block, phase and
+    every ``rsse_*`` / ``gospa`` column of the table (``rsse_angle_deg`` by index for
+    ``train-mean``, by assignment for ``grid``), so ``runner.summarise(pd.concat([table, refs]))``
+    puts them next to the methods. Training blocks are scored too (in-sample for ``train-mean``).
+    """
+    sy = params.system
+    hw = params.sector_half_width
+    out = []
+    for q, seed, g in _runs(table):
+        ta = np.radians(parse_list(g["true_angles_deg"]))
+        td = parse_list(g["true_distances_m"])
+        train = (g["phase"].astype(str) == "training").to_numpy()
+        if not train.any():
+            raise ValueError(f"Q={q}, seed={seed}: no training blocks to average")
+        refs = {
+            "train-mean": (ta[train].mean(0), td[train].mean(0), "index"),
+            "grid": (np.linspace(-hw, hw, q + 2)[1:-1], np.full(q, 0.5 * (sy.r_min_m + sy.r_cell_m)), "assign"),
+        }
+        for name, (ea, ed, scoring) in refs.items():
+            ea, ed = np.broadcast_to(ea, ta.shape), np.broadcast_to(ed, td.shape)
+            sc = metrics.score(ta, ea, td, ed, params)
+            cols = {
+                "rsse_angle_deg_index": sc["rsse_angle_deg"], "rsse_distance_m_index": sc["rsse_distance_m"],
+                "rsse_angle_deg_assign": sc["rsse_angle_deg_assigned"],
+                "rsse_distance_m_assign": sc["rsse_distance_m_assigned"],
+                "gospa": sc["gospa"],
+            }
+            df = pd.DataFrame({"seed": seed, "Q": q, "method": name, "block": g["block"].to_numpy(),
+                               "phase": g["phase"].astype(str).to_numpy(), **cols})
+            df["rsse_angle_deg"] = df[f"rsse_angle_deg_{scoring}"]
+            df["rsse_distance_m"] = df[f"rsse_distance_m_{scoring}"]
+            out.append(df)
+    return pd.concat(out, ignore_index=True)
+
+
+def detection_by_illumination(table: pd.DataFrame, params, *, method: str = "music", tol_deg: float = 2.0,
+                              phase: str = "inference", distance_bins=None) -> pd.DataFrame:
+    """How often a set estimator finds each target, by illumination and distance.
+
+    For every block l >= 1 of ``method`` (its row-l estimate is its block-l estimate, as for the
+    predict-unchanged set estimators MUSIC and ESPRIT) and every true target of block l (the
+    ``true_*`` columns of row l-1): ``illuminated`` = its nearest codebook beam is among the
+    ``beams`` probed in block l; ``found`` = some estimate lies within ``tol_deg`` of its angle.
+
+    Returns one row per (illuminated, distance bin) with ``share`` (of all target-blocks),
+    ``found_rate``, ``n``, and a last row ``chance`` holding the found rate of Q angles drawn
+    uniformly over the sector, :math:`1-(1-2\\,\\mathrm{tol}/\\mathrm{width})^Q`.
+    """
+    sy = params.system
+    codebook = dft_codebook(sy.codebook_size)
+    edges = (np.linspace(sy.r_min_m, sy.r_cell_m, 5) if distance_bins is None else np.asarray(distance_bins, float))
+    rows = []
+    for seed, g in table[table["method"] == method].groupby("seed", observed=True):
+        g = g.sort_values("block")
+        ta = parse_list(g["true_angles_deg"])[:-1]          # truth of block l = row l-1's next state
+        td = parse_list(g["true_distances_m"])[:-1]
+        cur = g.iloc[1:]
+        ea = parse_list(cur["est_angles_deg"])
+        beams = [np.array([int(b) for b in s.split(",")]) for s in cur["beams"]]
+        best = (np.abs(steering(np.radians(ta), sy.n_tx).conj() @ codebook.T) ** 2).argmax(-1)   # (B, Q)
+        lit = np.stack([np.isin(b_, bm) for b_, bm in zip(best, beams)])
+        found = (np.abs(ta[:, :, None] - ea[:, None, :]) < tol_deg).any(-1)
+        keep = (cur["phase"].astype(str) == phase).to_numpy() if phase != "all" else np.ones(len(cur), bool)
+        rows.append(pd.DataFrame({"illuminated": lit[keep].ravel(), "distance_m": td[keep].ravel(),
+                                  "found": found[keep].ravel()}))
+    if not rows:
+        raise ValueError(f"no rows of method {method!r} in the table")
+    d = pd.concat(rows, ignore_index=True)
+    labels = [f"{a:g}-{b:g} m" for a, b in zip(edges[:-1], edges[1:])]
+    d["distance_bin"] = pd.cut(d["distance_m"], edges, labels=labels, include_lowest=True).astype(str)
+    res = d.groupby(["illuminated", "distance_bin"]).agg(n=("found", "size"), found_rate=("found", "mean")).reset_index()
+    res["share"] = res["n"] / len(d)
+    res = res.sort_values(["illuminated", "distance_bin"], key=lambda c: c.map(
+        {lab: i for i, lab in enumerate(labels)}) if c.name == "distance_bin" else c, ignore_index=True)
+    tot = d.groupby("illuminated").agg(n=("found", "size"), found_rate=("found", "mean")).reset_index()
+    tot["distance_bin"], tot["share"] = "all", tot["n"] / len(d)
+    q = int(table["Q"].iloc[0])
+    width = 2.0 * np.degrees(params.sector_half_width)
+    chance = pd.DataFrame({"illuminated": ["chance"], "distance_bin": ["all"], "n": [0],
+                           "found_rate": [1.0 - (1.0 - min(1.0, 2.0 * tol_deg / width)) ** q], "share": [np.nan]})
+    out = pd.concat([res, tot, chance], ignore_index=True)
+    return out[["illuminated", "distance_bin", "share", "found_rate", "n"]]

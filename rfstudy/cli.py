@@ -34,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     rg.add_argument("--out", default="", help="results folder (default results/<profile>/)")
     rg.add_argument("--only", action="append", default=[], help="run only these notebooks (name or prefix)")
     rg.add_argument("--force", action="store_true", help="recompute closed-loop runs even if cached")
+    rg.add_argument("-p", "--notebook-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="set a notebook's own parameter (e.g. -p smooth_blocks=5) in every notebook that "
+                         "declares it; see papermill --help-notebook notebooks/NN.ipynb")
     ck = sub.add_parser("check", help="validate a profile and print its parameter hash")
     common(ck)
     sub.add_parser("notebooks", help="list the ordered notebooks")
@@ -51,6 +54,10 @@ def regenerate(args) -> int:
     params = load(args.params or args.profile, **parse_overrides(overrides))
     out = Path(args.out) if args.out else REPO / "results" / params.profile
     (out / "notebooks").mkdir(parents=True, exist_ok=True)
+    nb_params = parse_overrides("; ".join(args.notebook_param))
+    reserved = {"profile", "params_file", "overrides", "out_dir"} & set(nb_params)
+    if reserved:
+        raise ParamsError("<command line>", sorted(reserved)[0], "set it with --profile/--params/--set/--out")
     todo = [nb for nb in nbs.existing() if not args.only or any(nb.name.startswith(o) for o in args.only)]
     print(f"regenerate: profile {params.profile} ({params.source}), hash {params.digest()}, "
           f"{len(todo)} notebook(s) -> {out}", flush=True)
@@ -64,14 +71,16 @@ def regenerate(args) -> int:
             target = out / "notebooks" / f"{nb.name}.ipynb"
             tmp = target.with_name(f".tmp-{target.name}")  # papermill wants an .ipynb suffix
             t0 = time.perf_counter()
-            print(f"  {nb.name} ...", flush=True)
+            declared = set(pm.inspect_notebook(str(nb.path)))
+            extra = {k: v for k, v in nb_params.items() if k in declared}
+            print(f"  {nb.name} ..." + (f" (with {extra})" if extra else ""), flush=True)
             try:
                 pm.execute_notebook(
                     str(nb.path), str(tmp), kernel_name="python3", cwd=str(nb.path.parent),
                     progress_bar=False, log_output=False,
                     parameters={"profile": params.profile if not args.params else args.profile,
                                 "params_file": str(Path(args.params).resolve()) if args.params else "",
-                                "overrides": overrides, "out_dir": str(out.resolve())})
+                                "overrides": overrides, "out_dir": str(out.resolve()), **extra})
             except pm.PapermillExecutionError as exc:
                 os.replace(tmp, target)
                 print(f"error: notebook {nb.name} failed in cell {exc.exec_count}: {exc.ename}: "
@@ -83,6 +92,9 @@ def regenerate(args) -> int:
     finally:
         if env_force is None:
             os.environ.pop("RFSTUDY_FORCE", None)
+    unused = set(nb_params) - set().union(*(set(pm.inspect_notebook(str(nb.path))) for nb in todo)) if todo else set()
+    if unused:
+        print(f"warning: no notebook declares {sorted(unused)}", file=sys.stderr)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}")
     return 0

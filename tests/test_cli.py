@@ -1,0 +1,39 @@
+"""`python -m rfstudy regenerate`: executes the listed notebooks with papermill into --out."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from rfstudy.notebooks import NOTEBOOKS
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "rfstudy", *args], capture_output=True, text=True,
+                          cwd=REPO, timeout=timeout)
+
+
+def test_regenerate_one_notebook_with_an_override_and_a_notebook_parameter(tmp_path):
+    nb = next(n for n in NOTEBOOKS if n.name.startswith("01b"))
+    res = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--only", "01b",
+                  "--set", "system.reflectivity_offset_db=40", "-p", "no_such_param=3")
+    assert res.returncode == 0, res.stderr[-2000:]
+    executed = tmp_path / "notebooks" / f"{nb.name}.ipynb"
+    assert executed.is_file()
+    for stem in nb.figures:
+        assert (tmp_path / "figures" / f"{stem}.png").is_file() and (tmp_path / "figures" / f"{stem}.pdf").is_file()
+    injected = [c for c in json.loads(executed.read_text())["cells"]
+                if "injected-parameters" in c.get("metadata", {}).get("tags", [])]
+    src = "".join(injected[0]["source"])
+    assert "system.reflectivity_offset_db=40" in src and 'profile = "ci"' in src
+    assert "no_such_param" not in src and "no notebook declares ['no_such_param']" in res.stderr
+    assert not list((tmp_path / "notebooks").glob(".tmp-*")), "temporary notebook left behind"
+
+
+def test_notebooks_command_lists_the_ordered_list():
+    res = run_cli("notebooks", timeout=60)
+    assert res.returncode == 0
+    assert res.stdout.split() == [nb.name for nb in NOTEBOOKS]

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rfstudy.array import codebook_angles, dft_codebook, steering
+from rfstudy.echo import equal_powers  # P_{m,l+1} = P_Tx / M_s (Algorithm 1, line 16)
 
 WEIGHTS = ("d4", "none")
 POLICIES = ("predicted", "fixed", "random", "oracle")   # params.beams.policy (used by rfstudy.runner)
@@ -73,11 +74,6 @@ def top_beams(scores, n_beams: int) -> np.ndarray:
     return np.argsort(-scores, kind="stable")[:n_beams]
 
 
-def equal_powers(n_beams: int, tx_power_w: float) -> np.ndarray:
-    """P_{m,l+1} = P_Tx / M_s for every selected beam (Algorithm 1, line 16)."""
-    return np.full(int(n_beams), float(tx_power_w) / int(n_beams))
-
-
 @dataclass(frozen=True)
 class BeamChoice:
     """The beams of the next block: codebook indices (M_s,), powers [W] (M_s,), scores (N_s,)."""
@@ -102,7 +98,7 @@ class BeamSelector:
         path_loss_weight(np.ones(1), weight=weight)            # validates the option
         self.weight = weight
         self.n_beams = int(params.system.n_beams)
-        self.tx_power_w = float(params.tx_power_w)
+        self.params = params
         n_s, n_t = int(params.system.codebook_size), int(params.system.n_tx)
         # C_s: the N_s DFT directions (study decision 1) steered with the N_t-element array;
         # equals dft_codebook(n_t) when N_s = N_t (the paper's 32-point codebook)
@@ -115,7 +111,7 @@ class BeamSelector:
     def select(self, angles, distances) -> BeamChoice:
         """The top-M_s beams for the predicted samples, with equal powers P_Tx/M_s."""
         s = self.scores(angles, distances)
-        return BeamChoice(top_beams(s, self.n_beams), equal_powers(self.n_beams, self.tx_power_w), s)
+        return BeamChoice(top_beams(s, self.n_beams), equal_powers(self.params, self.n_beams), s)
 
     def vectors(self, beams) -> np.ndarray:
         """The beam vectors v_m of codebook indices ``beams``: (M_s, N_t)."""

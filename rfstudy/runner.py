@@ -36,8 +36,8 @@ import numpy as np
 import pandas as pd
 
 from rfstudy.array import steering
-from rfstudy.beams import POLICIES, BeamSelector, equal_powers, random_beams, top_beams
-from rfstudy.echo import probing_symbols, transmit
+from rfstudy.beams import POLICIES, BeamSelector, random_beams, top_beams
+from rfstudy.echo import equal_powers, probing_symbols, transmit
 from rfstudy.scene import Scene, block_generators, initial_beams
 from rfstudy.trackers import make_tracker
 from rfstudy.trackers.base import Observation, TargetState
@@ -124,7 +124,7 @@ class ClosedLoop:
         self.tracker = make_tracker(self.method, params, self.n_targets, seed=self.seed)
         self.initial = np.asarray(initial_beams(params), dtype=int)
         self.beams = self.initial.copy()                       # v_{m,l}: codebook indices
-        self.powers = equal_powers(len(self.beams), params.tx_power_w)   # P_{m,l}
+        self.powers = equal_powers(params, len(self.beams))   # P_{m,l}
         self.block = 0
         self.rows: list[dict[str, Any]] = []
         # the last block's prediction and beam scores (for notebook 04; transient, not in state_dict)
@@ -191,7 +191,7 @@ class ClosedLoop:
             row[f"diag_{k}"] = float(v)
         self.rows.append(row)
         self.beams = next_beams
-        self.powers = equal_powers(len(next_beams), p.tx_power_w)
+        self.powers = equal_powers(p, len(next_beams))
         self.block += 1
         return row
 

@@ -4,7 +4,8 @@ import pytest
 
 from rfstudy import params as P
 from rfstudy.array import codebook_angles, dft_codebook, steering
-from rfstudy.beams import BeamSelector, beam_scores, equal_powers, path_loss_weight, random_beams, top_beams
+from rfstudy.beams import BeamSelector, beam_scores, path_loss_weight, random_beams, top_beams
+from rfstudy.echo import equal_powers
 
 
 def test_score_equals_hand_computation():
@@ -75,7 +76,8 @@ def test_samples_average_and_options():
         beam_scores(ca[:1], np.ones(1), C, weight="d2")
     with pytest.raises(ValueError):
         top_beams(s, 9)
-    assert equal_powers(4, 2.0).tolist() == [0.5] * 4
+    ci = P.load("ci")
+    np.testing.assert_allclose(equal_powers(ci, 4), [ci.tx_power_w / 4] * 4, rtol=1e-15)
     r = random_beams(4, 16, np.random.default_rng(0))
     assert len(set(r.tolist())) == 4 and r.min() >= 0 and r.max() < 16
 

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from rfstudy import params as P
-from rfstudy.beams import BeamSelector, equal_powers
-from rfstudy.echo import probing_symbols, transmit
+from rfstudy.beams import BeamSelector
+from rfstudy.echo import equal_powers, probing_symbols, transmit
 from rfstudy.runner import ClosedLoop, load_study, parse_list, run_study, summarise
 from rfstudy.scene import Scene, block_generators, initial_beams
 
@@ -123,7 +123,7 @@ def test_beam_policies(ci):
     # random: E[hit] = M_s / N_s = 0.25 here; the oracle probes most targets' best beams (not all:
     # the d^4 weight lets a far target's two neighbouring beams outscore a near target's best beam)
     assert hit["oracle"] > hit["random"] + 0.3
-    with pytest.raises(ValueError, match="unknown beam policy"):
+    with pytest.raises(P.ParamsError, match="'beams.policy'"):   # rejected when the parameters load
         ClosedLoop(ci.with_overrides(**{"beams.policy": "greedy"}), "kf", 3, 0)
     with pytest.raises(ValueError, match="unknown method"):
         ClosedLoop(ci, "pf", 3, 0)
@@ -140,7 +140,7 @@ def test_loop_bookkeeping(ci):
     scene.advance()
     beams = np.array([int(b) for b in row["next_beams"].split(",")])
     rng_sym, rng_noise = block_generators(0, 1)
-    X = transmit(BeamSelector(ci).vectors(beams), equal_powers(len(beams), ci.tx_power_w),
+    X = transmit(BeamSelector(ci).vectors(beams), equal_powers(ci, len(beams)),
                  probing_symbols(len(beams), ci.system.n_slots, rng_sym, kind=ci.system.symbols))
     dbm = lambda R: 10 * np.log10(np.mean(np.abs(R) ** 2)) + 30
     assert row2["echo_dbm"] == pytest.approx(dbm(scene.echo(X, rng=rng_noise)), abs=1e-9)

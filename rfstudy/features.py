@@ -1,7 +1,7 @@
 """Features of Section III-A/B: the echo's real two-channel form and RMS normalisation
-(eq:vae_rms_norm), the echo energy (eq:echo_energy), the raw conditioner [z, E], the state vector
-(eq:state_pack_sincos) with its exact inverse, and the EMA normalisers Norm_c and Norm_x
-(eq:cond_norm_sinonly).
+(eq:vae_rms_norm) with the study's choice of what the VAE encodes (``features.echo_input``), the
+echo energy (eq:echo_energy), the raw conditioner [z, E], the state vector (eq:state_pack_sincos)
+with its exact inverse, and the EMA normalisers Norm_c and Norm_x (eq:cond_norm_sinonly).
 
 Everything is vectorised over leading (batch) axes.
 """
@@ -28,11 +28,64 @@ def rms_normalise(echo) -> np.ndarray:
     ``echo`` complex ``(..., N_r, N)`` -> float32 ``(..., 2, N_r, N)`` whose entries have unit mean
     square in every block. An all-zero echo maps to zeros.
     """
-    bar = real_two_channel(echo).astype(np.float64)
+    return rms_normalise_two_channel(real_two_channel(echo))
+
+
+def rms_normalise_two_channel(bar) -> np.ndarray:
+    r"""eq:vae_rms_norm on an already real two-channel array ``(..., 2, A, B)``: scaled to unit
+    mean square per entry in every block (float32). An all-zero block maps to zeros."""
+    bar = np.asarray(bar).astype(np.float64)
     n = bar.shape[-3] * bar.shape[-2] * bar.shape[-1]                   # 2 N_r N
     fro = np.sqrt(np.sum(bar ** 2, axis=(-3, -2, -1), keepdims=True))   # ||R_bar||_F
     scale = np.sqrt(n) / np.where(fro > 0, fro, 1.0)
     return (bar * scale).astype(np.float32)
+
+
+ECHO_INPUTS = ("raw", "matched", "covariance")
+
+
+def vae_input_shape(kind: str, *, n_rx: int, n_tx: int, n_slots: int) -> tuple[int, int, int]:
+    """Shape ``(2, A, B)`` of :func:`vae_input` for ``features.echo_input = kind``:
+    raw ``(2, N_r, N)``, matched ``(2, N_r, N_t)``, covariance ``(2, N_r, N_r)``."""
+    if kind == "raw":
+        return 2, int(n_rx), int(n_slots)
+    if kind == "matched":
+        return 2, int(n_rx), int(n_tx)
+    if kind == "covariance":
+        return 2, int(n_rx), int(n_rx)
+    raise ValueError(f"unknown echo input {kind!r}; known: {ECHO_INPUTS}")
+
+
+def vae_input(echo, transmit, kind: str = "raw") -> np.ndarray:
+    r"""The real two-channel array the VAE encodes (``features.echo_input``; study decision beyond
+    the paper), before the RMS normalisation of eq:vae_rms_norm (:func:`rms_normalise_two_channel`).
+
+    - ``raw``: :math:`\bar{\mathbf R}_l` of the paper, ``(..., 2, N_r, N)``;
+    - ``matched``: the two-channel form of :math:`\mathbf R_l \mathbf X_l^H / N`, ``(..., 2, N_r, N_t)``.
+      Since :math:`\mathbf R_l = \mathbf H_l \mathbf X_l + \mathbf Z_l` and
+      :math:`\mathbf X_l \mathbf X_l^H / N \to \sum_m P_m \mathbf v_m \mathbf v_m^H` for independent
+      unit-power symbols, it tends to :math:`\mathbf H_l \sum_m P_m \mathbf v_m \mathbf v_m^H`, free
+      of the block's probing symbols (the BS knows X_l);
+    - ``covariance``: the two-channel form of the sample covariance
+      :math:`\mathbf R_l \mathbf R_l^H / N`, ``(..., 2, N_r, N_r)`` (needs no X_l).
+
+    ``echo`` complex ``(..., N_r, N)``, ``transmit`` complex ``(..., N_t, N)`` (used only by
+    ``matched``; may be None otherwise).
+    """
+    echo = np.asarray(echo)
+    if kind == "raw":
+        return real_two_channel(echo)
+    n = echo.shape[-1]
+    if kind == "matched":
+        if transmit is None:
+            raise ValueError("the matched echo input needs the transmit matrix X_l")
+        x = np.asarray(transmit)
+        if x.shape[-1] != n:
+            raise ValueError(f"X_l has {x.shape[-1]} slots, the echo {n}")
+        return real_two_channel(echo @ np.conj(np.swapaxes(x, -1, -2)) / n)
+    if kind == "covariance":
+        return real_two_channel(echo @ np.conj(np.swapaxes(echo, -1, -2)) / n)
+    raise ValueError(f"unknown echo input {kind!r}; known: {ECHO_INPUTS}")
 
 
 def echo_energy_db(echo) -> np.ndarray:

@@ -144,7 +144,7 @@ def _read_yaml(path: Path) -> dict:
         known = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
         raise ParamsError(path, None, f"no such parameter file (profiles in params/: {known})")
     try:
-        data = yaml.load(path.read_text(), Loader=_Loader)
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -281,6 +281,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "clutter.power_reference", cl["power_reference"] in ("block", "isotropic"), \
         "must be block or isotropic"
     yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
+    yield "features.echo_input", d["features"]["echo_input"] in ("raw", "matched", "covariance"), \
+        "must be raw, matched or covariance"
     for model in ("vae", "ddpm", "cnn"):
         m = d[model]
         yield f"{model}.lr", m["lr"] > 0, "must be positive"

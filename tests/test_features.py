@@ -4,8 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rfstudy.array import steering
+from rfstudy.echo import probing_symbols, transmit
 from rfstudy.features import (EMANormaliser, distance_to_rho, echo_energy_db, pack_state, raw_conditioner,
-                              real_two_channel, rms_normalise, unpack_state)
+                              real_two_channel, rms_normalise, rms_normalise_two_channel, unpack_state,
+                              vae_input, vae_input_shape)
+from rfstudy.params import ParamsError, load
 
 
 def complex_normal(rng, shape):
@@ -21,6 +25,56 @@ def test_rms_normalisation_unit_mean_square_and_scale_invariance():
     np.testing.assert_allclose(rms_normalise(R[2] * 123.0), Rt[2], rtol=1e-5, atol=1e-6)  # removes the scale
     np.testing.assert_array_equal(real_two_channel(R)[:, 1], R.imag)
     assert np.all(rms_normalise(np.zeros((4, 4), complex)) == 0)
+
+
+def test_vae_input_shapes_and_raw_is_the_paper():
+    rng = np.random.default_rng(2)
+    n_rx, n_tx, n = 6, 10, 24
+    R, X = complex_normal(rng, (3, n_rx, n)), complex_normal(rng, (3, n_tx, n))
+    for kind, shape in (("raw", (2, n_rx, n)), ("matched", (2, n_rx, n_tx)), ("covariance", (2, n_rx, n_rx))):
+        assert vae_input_shape(kind, n_rx=n_rx, n_tx=n_tx, n_slots=n) == shape
+        v = vae_input(R, X, kind)
+        assert v.shape == (3,) + shape and np.isrealobj(v)
+        v_tilde = rms_normalise_two_channel(v)                   # eq:vae_rms_norm on the chosen input
+        np.testing.assert_allclose(np.mean(v_tilde.astype(float) ** 2, axis=(1, 2, 3)), 1.0, rtol=1e-5)
+        np.testing.assert_array_equal(vae_input(R[1], X[1], kind), v[1])   # batch = per block
+    np.testing.assert_array_equal(rms_normalise_two_channel(vae_input(R, None, "raw")), rms_normalise(R))
+    m = vae_input(R, X, "matched")
+    np.testing.assert_allclose(m[:, 0] + 1j * m[:, 1], R @ np.conj(np.swapaxes(X, 1, 2)) / n)
+    c = vae_input(R, None, "covariance")
+    cov = c[:, 0] + 1j * c[:, 1]
+    np.testing.assert_allclose(cov, np.conj(np.swapaxes(cov, 1, 2)))         # Hermitian
+    assert np.all(np.linalg.eigvalsh(cov) > -1e-12)                          # positive semi-definite
+    with pytest.raises(ValueError, match="transmit"):
+        vae_input(R, None, "matched")
+    with pytest.raises(ValueError, match="unknown echo input"):
+        vae_input(R, X, "bogus")
+    assert load("ci").features.echo_input == "raw"
+    with pytest.raises(ParamsError, match="echo_input"):
+        load("ci", **{"features.echo_input": "bogus"})
+
+
+@pytest.mark.parametrize("kind", ["matched", "covariance"])
+def test_matched_and_covariance_inputs_are_free_of_the_probing_symbols(kind):
+    """R = H X with the same channel H and two independent QPSK symbol draws: the raw echoes differ
+    completely, while R X^H / N -> H V P V^H and R R^H / N -> H V P V^H H^H when N >> N_t."""
+    rng = np.random.default_rng(3)
+    n_rx, n_tx, n_beams, n = 8, 16, 4, 4096
+    angles = np.radians([-40.0, -5.0, 30.0])
+    gains = complex_normal(rng, 3)
+    H = steering(angles, n_rx).T @ (gains[:, None] * steering(angles, n_tx).conj())   # sum_q b_q a_r a_t^H
+    V = steering(np.radians([-40.0, -10.0, 10.0, 30.0]), n_tx)                       # (M_s, N_t) beams
+    P = np.array([0.1, 0.2, 0.3, 0.4])
+    Xs = [transmit(V, P, probing_symbols(n_beams, n, np.random.default_rng(s))) for s in (10, 11)]
+    Rs = [H @ X for X in Xs]
+    ins = [rms_normalise_two_channel(vae_input(R, X, kind)) for R, X in zip(Rs, Xs)]
+    raw = [rms_normalise(R) for R in Rs]
+    rel = lambda a, b: np.linalg.norm(a - b) / np.linalg.norm(b)     # noqa: E731
+    assert rel(raw[0], raw[1]) > 1.0                                  # the raw echo follows the symbols
+    assert rel(ins[0], ins[1]) < 0.1                                  # the chosen input does not
+    G = (V.T * P) @ V.conj()                                          # sum_m P_m v_m v_m^H
+    limit = H @ G if kind == "matched" else H @ G @ H.conj().T
+    assert rel(ins[0], rms_normalise(limit)) < 0.1
 
 
 def test_echo_energy_known_answer():

@@ -3,7 +3,9 @@ r"""The VAE echo encoder of Section II-B / III-B (eq:elbo, eq:vae_encode) and it
 
 Architecture (study decision; the paper gives only the sizes d_z = 128 and hidden 256): an MLP
 encoder ``2 N_r N -> hidden -> hidden -> (mu, log sigma^2) in R^{2 d_z}`` and a mirrored MLP
-decoder, SiLU activations, over the flattened RMS-normalised echo R~ (eq:vae_rms_norm). The decoder
+decoder, SiLU activations, over the flattened RMS-normalised echo R~ (eq:vae_rms_norm). With
+``features.echo_input`` matched or covariance (study decision beyond the paper) the input is the
+RMS-normalised R X^H / N (2 N_r N_t) or R R^H / N (2 N_r N_r) instead (rfstudy.features.vae_input). The decoder
 is Gaussian with unit variance, p_theta(r | z) = N(r; D_theta(z), I), since R~ has unit mean
 square per entry (study decision).
 """
@@ -15,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from rfstudy.features import vae_input_shape
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, train_epochs
 
 
@@ -51,11 +54,15 @@ class VAE(nn.Module):
         return log_lik, kl
 
 
-def build_vae(params, n_rx: int | None = None, n_slots: int | None = None) -> VAE:
+def build_vae(params, n_rx: int | None = None, n_slots: int | None = None, n_tx: int | None = None) -> VAE:
+    """The VAE for the echo input ``features.echo_input``: input size 2 N_r N (raw), 2 N_r N_t
+    (matched) or 2 N_r N_r (covariance); see rfstudy.features.vae_input."""
     s, v = params.system, params.vae
     n_rx = s.n_rx if n_rx is None else n_rx
     n_slots = s.n_slots if n_slots is None else n_slots
-    return VAE(2 * n_rx * n_slots, latent_dim=v.latent_dim, hidden=v.hidden)
+    n_tx = s.n_tx if n_tx is None else n_tx
+    shape = vae_input_shape(params.features.echo_input, n_rx=n_rx, n_tx=n_tx, n_slots=n_slots)
+    return VAE(int(np.prod(shape)), latent_dim=v.latent_dim, hidden=v.hidden)
 
 
 class OnlineVAE:
@@ -67,14 +74,15 @@ class OnlineVAE:
     """
 
     def __init__(self, params, *, seed: int, device: torch.device | str = "cpu",
-                 n_rx: int | None = None, n_slots: int | None = None):
+                 n_rx: int | None = None, n_slots: int | None = None, n_tx: int | None = None):
         v = params.vae
         self.device = torch.device(device)
-        self.model = init_parameters_(build_vae(params, n_rx, n_slots), generator(seed)).to(self.device)
+        self.model = init_parameters_(build_vae(params, n_rx, n_slots, n_tx), generator(seed)).to(self.device)
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=v.lr)
         self.buffer = ReplayBuffer(v.buffer_size, [self.model.input_dim], device=self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 1)
         self.epochs, self.batch_size = int(v.epochs_per_block), int(v.batch_size)
+        self.echo_input = str(params.features.echo_input)
         self.history: list[dict] = []
 
     def _flat(self, echo_tilde) -> torch.Tensor:
@@ -163,9 +171,11 @@ def latents_by_beams(vae: OnlineVAE, sims: dict) -> "pd.DataFrame":
     projected jointly on their two principal axes: columns beams, block, pc1, pc2, angle0_deg."""
     import pandas as pd
 
-    from rfstudy.features import rms_normalise
+    from rfstudy.features import rms_normalise_two_channel, vae_input
 
-    zs = {name: vae.encode(rms_normalise(sim["echoes"])) for name, sim in sims.items()}
+    kind = vae.echo_input
+    zs = {name: vae.encode(rms_normalise_two_channel(vae_input(sim["echoes"], sim.get("transmit"), kind)))
+          for name, sim in sims.items()}
     allz = np.concatenate(list(zs.values()))
     zc = allz - allz.mean(0)
     _, _, vt = np.linalg.svd(zc, full_matrices=False)

@@ -2,7 +2,8 @@ r"""The learned trackers of Algorithm 1: the C-DDPM (``ddpm``) and the CNN regre
 
 Both share :class:`LearnedTracker`, which holds everything except the model:
 
-- the echo conditioner: RMS normalisation (eq:vae_rms_norm), the VAE posterior mean z_l
+- the echo conditioner: RMS normalisation (eq:vae_rms_norm) of the echo input chosen by
+  ``features.echo_input`` (raw R_l as in the paper, or R_l X_l^H / N, or R_l R_l^H / N), the VAE posterior mean z_l
   (eq:vae_encode) with the online ELBO update over a replay buffer of recent echoes (Algorithm 1
   line 7; ``vae.update_in_inference`` says whether it continues in inference blocks), the energy
   E_l (eq:echo_energy), c_raw = [z_l, E_l] and the EMA normaliser Norm_c (eq:cond_norm_sinonly),
@@ -26,8 +27,8 @@ import pandas as pd
 import torch
 
 from rfstudy.metrics import rsse_by_index
-from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner, rms_normalise,
-                              state_bounds, unpack_state)
+from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner,
+                              rms_normalise_two_channel, state_bounds, unpack_state, vae_input)
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import build_cnn, cnn_loss
 from rfstudy.models.ddpm import Schedule, build_denoiser, ddpm_loss, sample
@@ -75,8 +76,13 @@ class LearnedTracker(Tracker):
 
     # the conditioner --------------------------------------------------------------------------
     def observe(self, obs: Observation) -> None:
-        """Algorithm 1 lines 6-8: R~_l and E_l, z_l = mu_phi(R~_l), the ELBO update, c_raw and Norm_c."""
-        echo_tilde = rms_normalise(obs.echo)                     # eq:vae_rms_norm
+        """Algorithm 1 lines 6-8: R~_l and E_l, z_l = mu_phi(R~_l), the ELBO update, c_raw and Norm_c.
+
+        ``features.echo_input`` (study decision beyond the paper) picks what is RMS-normalised and
+        encoded: the raw echo R_l (the paper), R_l X_l^H / N or R_l R_l^H / N; E_l is always that
+        of the raw echo."""
+        echo_in = vae_input(obs.echo, obs.transmit, self.params.features.echo_input)
+        echo_tilde = rms_normalise_two_channel(echo_in)          # eq:vae_rms_norm
         energy = echo_energy_db(obs.echo)                        # eq:echo_energy
         z = self.vae.encode(echo_tilde)                          # eq:vae_encode
         self._diag = {"echo_energy_db": float(energy)}

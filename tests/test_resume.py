@@ -23,6 +23,8 @@ from rfstudy import store
 from rfstudy.params import load
 from rfstudy.runner import ClosedLoop
 
+from loop_helpers import Killed, dying_loops
+
 WORKER = Path(__file__).resolve().parent / "store_worker.py"
 REPO = WORKER.parent.parent
 
@@ -89,22 +91,8 @@ def test_sigkill_then_resume_gives_the_same_table(method, params, reference, tmp
     assert not store.list_checkpoints(d)            # a finished run drops its checkpoints
 
 
-class Died(Exception):
-    pass
-
-
 def dying_after(n_blocks):
-    def make(params, method, n_targets, seed):
-        loop = ClosedLoop(params, method, n_targets, seed)
-        step = loop.step
-
-        def guarded():
-            if loop.block >= n_blocks:
-                raise Died
-            return step()
-        loop.step = guarded
-        return loop
-    return make
+    return dying_loops(ClosedLoop, n_blocks)
 
 
 @pytest.mark.parametrize("method", ["kf", "music", "esprit"])   # cnn passes too (slow at ci sizes)
@@ -113,7 +101,7 @@ def test_truncated_checkpoint_is_reported_and_the_run_completes(method, params, 
     """Dies after block 19 of 24 (checkpoints 8 and 16), ckpt-16 is truncated, the run resumes
     from ckpt-8 across the training/inference boundary (12) and ends with the reference table."""
     every = params.run.checkpoint_every                     # ci: 8 of 24 blocks
-    with pytest.raises(Died):
+    with pytest.raises(Killed):
         store.execute(dying_after(2 * every + 3), params=params, method=method, n_targets=3, seed=0,
                       root=tmp_path, progress=False)
     d = store.run_dir(tmp_path, params, method, 3, 0)

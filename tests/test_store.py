@@ -19,6 +19,8 @@ from rfstudy import store
 from rfstudy.params import load
 from rfstudy.progress import RunProgress, resolve_mode
 
+from loop_helpers import Killed, dying_loops
+
 
 class ToyLoop:
     """A random walk with the ClosedLoop interface: numpy + torch generators and a weight."""
@@ -66,27 +68,13 @@ class ToyLoop:
         self.rows = [dict(zip(cols, vals)) for vals in zip(*cols.values())]
 
 
-class Killed(Exception):
-    pass
-
-
 class Evil:
     """An arbitrary object: a checkpoint holding one must not be unpickled."""
 
 
 def killing(after):
     """A make_loop whose loop raises (as if the process died) once ``after`` blocks are done."""
-    def make(params, method, n_targets, seed):
-        loop = ToyLoop(params, method, n_targets, seed)
-        step = loop.step
-
-        def dying_step():
-            if loop.block >= after:
-                raise Killed
-            return step()
-        loop.step = dying_step
-        return loop
-    return make
+    return dying_loops(ToyLoop, after)
 
 
 @pytest.fixture

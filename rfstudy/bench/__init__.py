@@ -9,7 +9,25 @@ from __future__ import annotations
 import importlib
 import pkgutil
 import sys
+import time
 from pathlib import Path
+
+import numpy as np
+
+
+def wall_times(fn, repeats: int, *, sync=None) -> np.ndarray:
+    """Wall-clock seconds of ``repeats`` calls of ``fn()`` (``sync()`` before and after each, e.g.
+    a CUDA synchronise). Every benchmark takes its best-of / median from these."""
+    times = np.empty(max(1, int(repeats)))
+    for i in range(times.size):
+        if sync is not None:
+            sync()
+        t0 = time.perf_counter()
+        fn()
+        if sync is not None:
+            sync()
+        times[i] = time.perf_counter() - t0
+    return times
 
 
 def names() -> list[str]:

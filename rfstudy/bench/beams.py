@@ -7,10 +7,10 @@ plain Python loop over beams, samples and targets, in the same run; prints both 
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
+from rfstudy.bench import wall_times
 from rfstudy.array import dft_codebook
 from rfstudy.beams import beam_scores
 
@@ -28,15 +28,6 @@ def reference_scores(angles, distances, codebook) -> np.ndarray:
     return out / angles.shape[0]
 
 
-def _best(fn, repeat):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench beams", description=__doc__.splitlines()[0])
     ap.add_argument("--k", type=int, default=128)
@@ -49,8 +40,8 @@ def main(argv=None) -> int:
     dist = rng.uniform(10, 50, (a.k, a.q))
     C = dft_codebook(a.n)
     np.testing.assert_allclose(beam_scores(angles, dist, C), reference_scores(angles, dist, C), rtol=1e-9)
-    t_vec = _best(lambda: beam_scores(angles, dist, C), a.repeat)
-    t_ref = _best(lambda: reference_scores(angles, dist, C), max(1, a.repeat // 10))
+    t_vec = wall_times(lambda: beam_scores(angles, dist, C), a.repeat).min()
+    t_ref = wall_times(lambda: reference_scores(angles, dist, C), max(1, a.repeat // 10)).min()
     print(f"beam score, K={a.k} Q={a.q} N_s=N_t={a.n}: vectorised {t_vec * 1e3:.3f} ms, "
           f"reference loop {t_ref * 1e3:.1f} ms, ratio {t_ref / t_vec:.0f}x")
     return 0

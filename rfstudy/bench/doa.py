@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from rfstudy.bench import wall_times
 from rfstudy import doa, metrics
 from rfstudy.array import dft_codebook, steering
 from rfstudy.echo import echo, probing_symbols, transmit
@@ -59,13 +60,10 @@ def _blocks(nr, n_slots, q, n_blocks, rng):
 def _time(fn, items, repeats=3):
     """Best over ``repeats`` passes of the mean time per item (robust to a shared, busy machine)."""
     out = [fn(R) for R in items]                           # warm-up
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    def one_pass():
         for R in items:
             fn(R)
-        best = min(best, (time.perf_counter() - t0) / len(items))
-    return best, np.array(out)
+    return wall_times(one_pass, repeats).min() / len(items), np.array(out)
 
 
 def main(argv=None):

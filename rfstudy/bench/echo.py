@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 import numpy as np
 
+from rfstudy.bench import wall_times
 from rfstudy.array import dft_codebook, steering
 from rfstudy.echo import echo, equal_powers, probing_symbols, transmit
 from rfstudy.params import load
@@ -36,12 +36,8 @@ def echo_loop(X, angles, gains, dopplers, *, n_rx, slot_duration, noise):
 
 
 def _best(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), float(np.median(times))
+    times = wall_times(fn, repeats)
+    return float(times.min()), float(np.median(times))
 
 
 def main(argv=None):

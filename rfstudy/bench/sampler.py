@@ -9,10 +9,10 @@ matrices), and their ratio. The target on the CPU is a ratio of at least 0.6 (ex
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
 
+from rfstudy.bench import wall_times
 from rfstudy.models import resolve_device
 from rfstudy.models.ddpm import Denoiser, Schedule, sample, sampler_flops
 
@@ -23,13 +23,7 @@ def matmul_flops(n: int = 2048, *, repeats: int = 5, device="cpu") -> float:
     a = torch.randn((n, n), generator=g, device=device)
     b = torch.randn((n, n), generator=g, device=device)
     torch.mm(a, b)
-    best = float("inf")
-    for _ in range(repeats):
-        _sync(device)
-        t0 = time.perf_counter()
-        torch.mm(a, b)
-        _sync(device)
-        best = min(best, time.perf_counter() - t0)
+    best = wall_times(lambda: torch.mm(a, b), repeats, sync=lambda: _sync(device)).min()
     return 2.0 * n ** 3 / best
 
 
@@ -46,13 +40,8 @@ def time_sampler(*, q: int = 9, k: int = 128, steps: int = 200, hidden: int = 51
     schedule = Schedule(steps, tau_start=1e-4, tau_end=1e-2, device=device)
     c = torch.randn((cond_dim,), generator=g, device=device)
     sample(model, schedule, c, n_samples=k, guidance_weight=3.0, generator=g)  # warm-up
-    best = float("inf")
-    for _ in range(repeats):
-        _sync(device)
-        t0 = time.perf_counter()
-        sample(model, schedule, c, n_samples=k, guidance_weight=3.0, generator=g)
-        _sync(device)
-        best = min(best, time.perf_counter() - t0)
+    best = wall_times(lambda: sample(model, schedule, c, n_samples=k, guidance_weight=3.0, generator=g),
+                      repeats, sync=lambda: _sync(device)).min()
     flops = sampler_flops(model, n_steps=steps, n_samples=k, guided=True)
     return {"seconds": best, "flops": flops, "flop_per_s": flops / best}
 

@@ -3,17 +3,26 @@
 ``regenerate --profile NAME [--params FILE] [--out DIR] [--set KEY=VALUE ...]`` executes every
 notebook of :data:`rfstudy.notebooks.NOTEBOOKS` in order with papermill and writes the executed
 notebooks, tables and figures under DIR (default ``results/NAME/``). Bad parameters give a
-one-line message and exit status 2, with no traceback; a failing notebook exits 1.
+one-line message and exit status 2, with no traceback; a failing notebook exits 1, and so does a
+file system error (a full disk, a folder that cannot be written: one line naming the path).
+
+SIGINT and SIGTERM stop the notebook kernel first (it runs in its own session, so it would not
+see a Ctrl-C), remove the temporary executed notebook and exit 130 / 143; the kernel is also
+started with ``PR_SET_PDEATHSIG`` (Linux), so even a SIGKILL of the command takes it along.
+Closed-loop runs interrupted this way resume from their checkpoints on the next call.
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from rfstudy import notebooks as nbs
+from rfstudy import safeio
 from rfstudy.params import ParamsError, load, parse_overrides
 
 REPO = Path(__file__).resolve().parent.parent
@@ -47,29 +56,121 @@ def _overrides(sets: list[str]) -> str:
     return "; ".join(sets)
 
 
+class CommandError(Exception):
+    """A bad command line that is not a parameter (e.g. an --out that cannot be a folder)."""
+
+
+# The notebook kernel: started in its own session by jupyter_client, so a Ctrl-C or a SIGTERM
+# to this process would not reach it. Every kernel this process starts is recorded here and
+# killed (its whole process group) before the command exits on a signal.
+_KERNELS: list = []
+_SIGNALLED: list[int] = []
+
+
+def _die_with_parent(parent: int):
+    """A Popen preexec_fn: the child gets SIGKILL when this process dies (Linux prctl)."""
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+    def preexec() -> None:
+        prctl(1, signal.SIGKILL, 0, 0, 0)   # PR_SET_PDEATHSIG
+        if os.getppid() != parent:          # the parent died before the prctl
+            os._exit(1)
+    return preexec
+
+
+def _kernel_manager_class():
+    from jupyter_client import AsyncKernelManager
+
+    class TrackedKernelManager(AsyncKernelManager):
+        async def _async_launch_kernel(self, kernel_cmd, **kw):
+            preexec = _die_with_parent(os.getpid())
+            if preexec is not None:
+                kw.setdefault("preexec_fn", preexec)
+            await super()._async_launch_kernel(kernel_cmd, **kw)
+            _KERNELS.append(self)
+    return TrackedKernelManager
+
+
+def _kill_kernels() -> None:
+    """SIGKILL every kernel this process started (process group: the kernel leads its session)
+    and wait for it, so an immediate restart cannot overlap it."""
+    while _KERNELS:
+        km = _KERNELS.pop()
+        proc = getattr(getattr(km, "provisioner", None), "process", None)
+        if proc is None or proc.poll() is not None:
+            continue
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:
+            try:
+                proc.kill()
+            except OSError:
+                pass
+        try:
+            proc.wait(timeout=10)
+        except Exception:
+            pass
+        try:
+            km.cleanup_connection_file()
+        except Exception:
+            pass
+
+
+def _on_signal(signum, frame):
+    _SIGNALLED.append(signum)
+    _kill_kernels()
+    raise KeyboardInterrupt
+
+
+def _results_folder(out: Path) -> None:
+    """Create ``out/notebooks`` or say in one line why ``out`` cannot be the results folder."""
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {out}: exists and is not a folder")
+    try:
+        (out / "notebooks").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"--out {out}: cannot create the results folder "
+                           f"({exc.strerror or exc}{': ' + str(exc.filename) if exc.filename else ''})") from None
+    if not os.access(out / "notebooks", os.W_OK | os.X_OK):
+        raise CommandError(f"--out {out}: the results folder is not writable")
+
+
 def regenerate(args) -> int:
     import papermill as pm
 
     overrides = _overrides(args.set)
     params = load(args.params or args.profile, **parse_overrides(overrides))
     out = Path(args.out) if args.out else REPO / "results" / params.profile
-    (out / "notebooks").mkdir(parents=True, exist_ok=True)
-    nb_params = parse_overrides("; ".join(args.notebook_param))
+    nb_params = parse_overrides("; ".join(args.notebook_param), source="<-p/--notebook-param>")
+    _results_folder(out)
     reserved = {"profile", "params_file", "overrides", "out_dir"} & set(nb_params)
     if reserved:
         raise ParamsError("<command line>", sorted(reserved)[0], "set it with --profile/--params/--set/--out")
     todo = [nb for nb in nbs.existing() if not args.only or any(nb.name.startswith(o) for o in args.only)]
     print(f"regenerate: profile {params.profile} ({params.source}), hash {params.digest()}, "
           f"{len(todo)} notebook(s) -> {out}", flush=True)
+    _warn_duration(params)
+    for stale in safeio.remove_stale_temps(out / "notebooks"):   # of a regenerate that was killed
+        print(f"  removed the temporary notebook {stale.name} of an interrupted run", flush=True)
     env_force = os.environ.get("RFSTUDY_FORCE")
     if args.force:
         # read by rfstudy.store: each run is recomputed once per token, so the notebooks of one
         # `regenerate --force` share the runs they recompute
         os.environ["RFSTUDY_FORCE"] = f"regenerate-{time.time_ns()}"
+    handlers = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:   # keep `nohup`'s and `&`'s ignored SIGINT
+            handlers[sig] = signal.signal(sig, _on_signal)
+    tmp = None
     try:
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"
-            tmp = target.with_name(f".tmp-{target.name}")  # papermill wants an .ipynb suffix
+            tmp = safeio.temp_path(target)  # unique to this process; ends in .ipynb for papermill
             t0 = time.perf_counter()
             declared = set(pm.inspect_notebook(str(nb.path)))
             extra = {k: v for k, v in nb_params.items() if k in declared}
@@ -77,19 +178,27 @@ def regenerate(args) -> int:
             try:
                 pm.execute_notebook(
                     str(nb.path), str(tmp), kernel_name="python3", cwd=str(nb.path.parent),
-                    progress_bar=False, log_output=False,
+                    progress_bar=False, log_output=False, kernel_manager_class=_kernel_manager_class(),
                     parameters={"profile": params.profile if not args.params else args.profile,
                                 "params_file": str(Path(args.params).resolve()) if args.params else "",
                                 "overrides": overrides, "out_dir": str(out.resolve()), **extra})
             except pm.PapermillExecutionError as exc:
-                os.replace(tmp, target)
+                _kill_kernels()
+                if tmp.exists():
+                    os.replace(tmp, target)
                 print(f"error: notebook {nb.name} failed in cell {exc.exec_count}: {exc.ename}: "
                       f"{exc.evalue.splitlines()[0] if exc.evalue else ''} (executed copy: {target})",
                       file=sys.stderr)
                 return 1
+            _kill_kernels()   # papermill shut it down already; this only makes sure
             os.replace(tmp, target)
             print(f"  {nb.name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     finally:
+        _kill_kernels()
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        for sig, old in handlers.items():
+            signal.signal(sig, old)
         if env_force is None:
             os.environ.pop("RFSTUDY_FORCE", None)
     unused = set(nb_params) - set().union(*(set(pm.inspect_notebook(str(nb.path))) for nb in todo)) if todo else set()
@@ -100,6 +209,16 @@ def regenerate(args) -> int:
     return 0
 
 
+def _warn_duration(params) -> None:
+    """Say up front when a profile is projected to take more than a day (rfstudy.budget)."""
+    from rfstudy import budget
+
+    seconds = budget.projected_seconds(params)
+    if seconds > budget.DAY_S:
+        print(f"warning: profile {params.profile} is projected to take about {budget.human(seconds)} of "
+              f"compute ({budget.describe(params)}; cost model: rfstudy.budget)", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -107,16 +226,24 @@ def main(argv: list[str] | None = None) -> int:
             return regenerate(args)
         if args.command == "check":
             p = load(args.params or args.profile, **parse_overrides(_overrides(args.set)))
-            print(f"{p.source}: ok (profile {p.profile}, hash {p.digest()})")
+            _warn_duration(p)
+            print(f"{p.source}: ok (profile {p.profile}, hash {p.digest()})", flush=True)
             return 0
         if args.command == "notebooks":
             for nb in nbs.NOTEBOOKS:
                 print(f"{nb.name}{'' if nb.path.exists() else '  (missing)'}")
             return 0
-    except ParamsError as exc:
+    except (ParamsError, CommandError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        signum = _SIGNALLED[-1] if _SIGNALLED else signal.SIGINT
+        print(f"interrupted ({signal.Signals(signum).name}); the kernel is stopped, and closed-loop runs "
+              f"resume from their checkpoints on the next call", file=sys.stderr)
+        return 128 + int(signum)
+    except OSError as exc:   # a full disk, a folder that vanished or cannot be written ...
+        what = "no space left on device" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+        where = exc.filename or getattr(args, "out", "") or "?"
+        print(f"error: {what}: {where}", file=sys.stderr)
+        return 1
     return 0

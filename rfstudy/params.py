@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import itertools
 import json
 import math
 import re
+import reprlib
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -25,8 +27,57 @@ SCHEMA_PROFILE = "paper"
 _META_KEYS = {"inherit"}
 
 
+MAX_FILE_BYTES = 1 << 20        # a parameter file is a page of text: larger files are refused unread
+MAX_YAML_NODES = 10_000         # nodes of a document with every alias expanded (paper.yaml: ~200)
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``28e9`` as numbers."""
+    """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``28e9`` as numbers, and
+    refuses a document whose aliases expand to more than :data:`MAX_YAML_NODES` nodes (an "alias
+    bomb": a few hundred bytes that expand to gigabytes once printed or hashed)."""
+
+    def compose_document(self):
+        node = super().compose_document()
+        size = _expanded_size(node)
+        if size > MAX_YAML_NODES:
+            raise yaml.YAMLError(f"the document expands to {'more than ' if size == math.inf else ''}"
+                                 f"{size if size != math.inf else MAX_YAML_NODES} nodes with its aliases "
+                                 f"(limit {MAX_YAML_NODES}); aliases may not nest that deep")
+        return node
+
+
+def _expanded_size(root) -> float:
+    """Node count of a composed YAML graph with every alias expanded, without expanding it (each
+    node's count is computed once); ``inf`` for a recursive anchor or beyond the limit."""
+    sizes: dict[int, float] = {}
+    stack = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        if id(node) in sizes and not done:
+            if sizes[id(node)] < 0:          # still being counted: the node contains itself
+                return math.inf
+            continue
+        children = ([c for pair in node.value for c in pair] if isinstance(node, yaml.MappingNode)
+                    else list(node.value) if isinstance(node, yaml.SequenceNode) else [])
+        if not done:
+            sizes[id(node)] = -1
+            stack.append((node, True))
+            stack.extend((c, False) for c in children if id(c) not in sizes or sizes[id(c)] < 0)
+            continue
+        total = 1 + sum(sizes[id(c)] for c in children)
+        sizes[id(node)] = total if total <= MAX_YAML_NODES else math.inf
+    return sizes[id(root)]
+
+
+_short_repr = reprlib.Repr()
+_short_repr.maxlevel, _short_repr.maxlist, _short_repr.maxdict = 2, 4, 4
+_short_repr.maxstring, _short_repr.maxother, _short_repr.maxlong = 40, 40, 40
+
+
+def short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to a short prefix (never expands a large or nested value)."""
+    text = _short_repr.repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 _Loader.add_implicit_resolver(
@@ -44,6 +95,8 @@ class ParamsError(ValueError):
 
     def __init__(self, source: str, key: str | None, message: str):
         self.source, self.key = str(source), key
+        if key is not None and len(str(key)) > 80:     # keys come from the user too
+            key = str(key)[:77] + "..."
         where = f"{self.source}: " + (f"key '{key}': " if key else "")
         super().__init__(where + message)
 
@@ -144,16 +197,37 @@ def _read_yaml(path: Path) -> dict:
         known = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
         raise ParamsError(path, None, f"no such parameter file (profiles in params/: {known})")
     try:
-        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ParamsError(path, None, f"{size} bytes: not a parameter file (limit {MAX_FILE_BYTES})")
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParamsError(path, None, f"not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at "
+                                      f"offset {exc.start})") from None
+    except OSError as exc:
+        raise ParamsError(path, None, f"cannot read the file ({exc.strerror or exc})") from None
+    data = _yaml(text, path)
+    if data is None:
+        raise ParamsError(path, None, "empty parameter file (start it with 'inherit: paper', or a profile "
+                                      "name, to change only some parameters)")
+    if not isinstance(data, dict):
+        raise ParamsError(path, None, f"a parameter file must be a YAML mapping, got {short(data)}")
+    if not data:
+        raise ParamsError(path, None, "no parameters in the file (start it with 'inherit: paper')")
+    return data
+
+
+def _yaml(text: str, source: str | Path, key: str | None = None) -> Any:
+    """``text`` parsed with :class:`_Loader`; a :class:`ParamsError` with the position otherwise."""
+    try:
+        return yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ParamsError(path, None, f"invalid YAML{at}: {getattr(exc, 'problem', exc)}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ParamsError(path, None, "a parameter file must be a YAML mapping")
-    return data
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ParamsError(source, key, f"invalid YAML{at}: {str(problem)[:200]}") from None
+    except RecursionError:
+        raise ParamsError(source, key, "invalid YAML: nested too deeply") from None
 
 
 def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
@@ -164,7 +238,7 @@ def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     parent = data.pop("inherit", None)
     if parent is None:
         return data
-    if not isinstance(parent, str):
+    if not isinstance(parent, str) or not parent:
         raise ParamsError(path, "inherit", "must name a profile or a file")
     if parent.endswith((".yaml", ".yml")) or "/" in parent:
         ppath = Path(parent) if Path(parent).is_absolute() else path.parent / parent
@@ -212,6 +286,8 @@ def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, pre
     """Merge ``update`` into ``base`` in place, checking keys and types against ``schema``."""
     for key, value in update.items():
         dotted = f"{prefix}{key}"
+        if not isinstance(key, str):
+            raise ParamsError(source, short(dotted), "a parameter name must be text")
         if key not in schema:
             close = [k for k in schema if k.lower()[:4] == str(key).lower()[:4]]
             hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
@@ -223,8 +299,20 @@ def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, pre
             _merge(base.setdefault(key, {}), value, source, default, dotted + ".")
             continue
         if not _type_ok(default, value):
-            raise ParamsError(source, dotted, f"must be {_type_name(default)}, got {value!r}")
+            raise ParamsError(source, dotted, f"must be {_type_name(default)}, got {short(value)}")
+        numbers = value if isinstance(value, list) else [value]
+        if (isinstance(default, float) or (isinstance(default, list) and default
+                                           and isinstance(default[0], float))):
+            if not all(_finite(v) for v in numbers):
+                raise ParamsError(source, dotted, f"must be a finite number, got {short(value)}")
         base[key] = float(value) if isinstance(default, float) else copy.deepcopy(value)
+
+
+def _finite(value: Any) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:        # an integer too large for a float
+        return False
 
 
 def _apply_overrides(data: dict, overrides: Mapping[str, Any], source: str) -> None:
@@ -317,10 +405,81 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
 
 
+# Every size has a range. STUDY DECISION: the upper bounds lie far above any study of the paper's
+# kind and below what would exhaust a machine or never end; rfstudy.budget then estimates the run's
+# memory against this machine's RAM. Sizes are integers; seeds are 32-bit non-negative integers.
+SIZE_RANGES: dict[str, tuple[int, int]] = {
+    "system.n_tx": (2, 4096), "system.n_rx": (2, 4096), "system.n_slots": (1, 65536),
+    "system.n_blocks": (2, 1_000_000), "system.n_train_blocks": (1, 1_000_000),
+    "system.n_beams": (1, 4096), "system.codebook_size": (1, 65536),
+    "scene.n_targets": (1, 1000), "scene.turn_duration_blocks": (1, 1_000_000),
+    "clutter.n_patches": (0, 100_000),
+    "vae.latent_dim": (1, 65536), "vae.hidden": (1, 65536), "vae.epochs_per_block": (0, 10_000),
+    "vae.buffer_size": (1, 10_000_000), "vae.batch_size": (1, 1_000_000),
+    "ddpm.hidden": (1, 65536), "ddpm.n_levels": (1, 16), "ddpm.epochs_per_block": (0, 10_000),
+    "ddpm.n_steps": (1, 100_000), "ddpm.n_samples": (1, 1_000_000),
+    "ddpm.buffer_size": (1, 10_000_000), "ddpm.batch_size": (1, 1_000_000),
+    "ddpm.time_embed_dim": (1, 65536),
+    "cnn.epochs_per_block": (0, 10_000), "cnn.batch_size": (1, 1_000_000),
+    "cnn.buffer_size": (1, 10_000_000), "cnn.kernel_size": (1, 1025),
+    "doa.music_grid": (16, 1 << 24), "metrics.gospa_p": (1, 100),
+    "run.checkpoint_every": (1, 1_000_000), "run.keep_checkpoints": (1, 1000),
+    "run.torch_threads": (0, 1024),
+}
+LIST_RANGES: dict[str, tuple[int, int, int]] = {   # key: (min length, max length, max element)
+    "seeds": (1, 1000, 2**32 - 1), "scene.q_values": (1, 100, 1000),
+}
+DEFAULT_SIZE_RANGE = (0, 1_000_000)   # an integer parameter not listed above (added later)
+# Physical values: finite (every float is, see _merge) and within these bounds.
+FLOAT_RANGES: dict[str, tuple[float, float]] = {
+    "system.carrier_hz": (1.0, 1e15), "system.slot_duration_s": (1e-12, 1e3),
+    "system.tx_power_dbm": (-300.0, 300.0), "system.noise_power_dbm": (-300.0, 300.0),
+    "system.reflectivity_offset_db": (-300.0, 300.0), "clutter.total_power_dbm": (-300.0, 300.0),
+    "system.r_cell_m": (0.0, 1e7), "scene.acceleration_std_mps2": (0.0, 1e4),
+    "scene.heading_jitter_deg": (0.0, 360.0), "scene.glint_aspect_deg": (0.0, 180.0),
+    "features.ema_eps": (1e-30, 1.0), "ddpm.guidance_weight": (0.0, 1e6),
+}
+PROFILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}")
+
+
+def _leaves(tree: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def _range_checks(d: dict) -> Iterator[tuple[str, bool, str]]:
+    """Ranges of every size (integer), list and physical value; the profile's name."""
+    for dotted, value in _leaves(d):
+        if isinstance(value, int) and not isinstance(value, bool):
+            lo, hi = SIZE_RANGES.get(dotted, DEFAULT_SIZE_RANGE)
+            yield dotted, lo <= value <= hi, f"must be in [{lo}, {hi}], got {short(value)}"
+        elif dotted in LIST_RANGES:
+            lo, hi, top = LIST_RANGES[dotted]
+            yield dotted, lo <= len(value) <= hi, f"needs {lo} to {hi} entries, got {len(value)}"
+            bad = [v for v in value if not 0 <= v <= top]
+            yield dotted, not bad, f"every entry must be in [0, {top}], got {short(bad[0] if bad else None)}"
+        elif dotted in FLOAT_RANGES:
+            lo, hi = FLOAT_RANGES[dotted]
+            yield dotted, lo <= value <= hi, f"must be in [{lo:g}, {hi:g}], got {short(value)}"
+    yield "cnn.kernel_size", d["cnn"]["kernel_size"] % 2 == 1, "must be odd ('same' padding)"
+    name = d.get("profile")
+    yield "profile", isinstance(name, str) and bool(PROFILE_NAME.fullmatch(name)) and ".." not in name, \
+        (f"must be a plain name (letters, digits, _ . + -; no path separators, no '..'), got {short(name)}; "
+         "it names the output folder results/<profile>/")
+
+
 def _validate(data: dict, source: str | Path) -> None:
-    for key, ok, message in _checks(data):
+    for key, ok, message in itertools.chain(_checks(data), _range_checks(data)):
         if not ok:
             raise ParamsError(source, key, message)
+    from rfstudy import budget   # late import: the memory estimate reads the validated sizes
+
+    too_big = budget.memory_refusal(data)
+    if too_big:
+        raise ParamsError(source, *too_big)
 
 
 def load(source: str | Path = "paper", **overrides: Any) -> Params:
@@ -336,13 +495,15 @@ def load(source: str | Path = "paper", **overrides: Any) -> Params:
     # still gets the defaults, and then re-merge (keys were already checked above).
     full = copy.deepcopy(_schema())
     _merge(full, data, path, _schema())
+    # The profile's name is the file's own `profile:`, else the file's name: never a parent's,
+    # so a file without `profile:` cannot write into its parent's results/<profile>/ folder.
+    full["profile"] = _read_yaml(path).get("profile", path.stem)
     _apply_overrides(full, overrides, f"{path} (overrides)")
     _validate(full, f"{path} (overrides)" if overrides else path)
-    full.setdefault("profile", path.stem)
     return Params(full, str(path))
 
 
-def parse_overrides(spec: str | Mapping[str, Any] | None) -> dict[str, Any]:
+def parse_overrides(spec: str | Mapping[str, Any] | None, source: str = "<overrides>") -> dict[str, Any]:
     """Overrides from a notebook or command line: a mapping, or ``"a.b=1; c.d=[3, 9]"``.
 
     Values are parsed as YAML scalars/lists. A YAML flow mapping (``"{a.b: 1}"``) works too.
@@ -351,21 +512,25 @@ def parse_overrides(spec: str | Mapping[str, Any] | None) -> dict[str, Any]:
         return {}
     if isinstance(spec, Mapping):
         return dict(spec)
+    if not isinstance(spec, str):
+        raise ParamsError(source, None, f"overrides must be text or a mapping, got {short(spec)}")
+    if len(spec) > MAX_FILE_BYTES:
+        raise ParamsError(source, None, f"{len(spec)} characters of overrides (limit {MAX_FILE_BYTES})")
     text = spec.strip()
     if text.startswith("{"):
-        parsed = yaml.load(text, Loader=_Loader)
+        parsed = _yaml(text, source)
         if not isinstance(parsed, dict):
-            raise ParamsError("<overrides>", None, f"cannot parse {spec!r}")
+            raise ParamsError(source, None, f"cannot parse {short(spec)} as a mapping")
+        bad = [k for k in parsed if not isinstance(k, str)]
+        if bad:
+            raise ParamsError(source, short(bad[0]), "a parameter name must be text")
         return parsed
     out: dict[str, Any] = {}
     for item in filter(None, (s.strip() for s in text.split(";"))):
         if "=" not in item:
-            raise ParamsError("<overrides>", item, "an override must read key=value")
+            raise ParamsError(source, item, "an override must read key=value")
         key, value = item.split("=", 1)
-        try:
-            out[key.strip()] = yaml.load(value, Loader=_Loader)
-        except yaml.YAMLError:
-            raise ParamsError("<overrides>", key.strip(), f"cannot parse value {value!r}") from None
+        out[key.strip()] = _yaml(value, source, key.strip())
     return out
 
 

@@ -25,7 +25,6 @@ wall-clock measurements, the only columns that are not bit-reproducible.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import subprocess
 import time
@@ -309,7 +308,7 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
     -------
     The combined tidy table (one row per seed, Q, method, block).
     """
-    from rfstudy import store
+    from rfstudy import safeio, store
     from rfstudy.trackers import METHODS
 
     methods = list(params.run.methods if methods is None else methods)
@@ -349,13 +348,8 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
     tables_dir = out / "tables"
     tables_dir.mkdir(parents=True, exist_ok=True)
     path = tables_dir / f"{table_name}.parquet"
-    tmp = path.with_name(f".{path.name}.tmp")
-    table.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
-    mpath = tables_dir / f"{table_name}.meta.json"
-    mtmp = mpath.with_name(f".{mpath.name}.tmp")
-    mtmp.write_text(json.dumps(meta, indent=1, default=str))
-    os.replace(mtmp, mpath)
+    safeio.atomic_write(path, lambda f: table.to_parquet(f, index=False))   # unique temp name
+    safeio.write_text(tables_dir / f"{table_name}.meta.json", json.dumps(meta, indent=1, default=str))
     return table
 
 

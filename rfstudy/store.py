@@ -5,14 +5,23 @@ block by block and keeps it on disk under ``root/runs/<method>-Q<q>-s<seed>-<key
 
     ckpt-<block>.pt     checkpoints: the loop's state_dict after <block> blocks (newest few kept)
     result.parquet      the finished result table (one row per block)
-    meta.json           what ran: key, parameters, code version, packages, git commit, timings
+    meta.json           what ran: key, parameters, code version, packages, git commit, timings,
+                        and the result's SHA-256 and row count
     run.log             every message execute wrote about this run (resumed, reused, skipped ...)
+    lock                flock'ed by the process working on the run (rfstudy.safeio.lock)
 
 *Key.* ``<key>`` is the hash of everything that can change the run's numbers: the effective
 parameters (minus presentation-only keys, :data:`PRESENTATION_KEYS`, and minus the sections only
 other methods read, :data:`SECTION_READERS`), the method, Q, the seed, ``rfstudy.__version__``
 and a hash of the library's sources (:func:`code_version`). A finished run whose key matches is
-*reused* (loaded, not recomputed); ``force=True`` recomputes it.
+*reused* (loaded, not recomputed) once its file matches the SHA-256 and the row count recorded
+in ``meta.json``; a result that does not (a damaged but still readable file, a file of another
+run, a missing checksum) is reported by name and recomputed. ``force=True`` recomputes it.
+
+*Concurrency.* Two processes may share a results folder: a run is computed under an exclusive
+lock on its ``lock`` file, so a second process asking for the same run waits, then reuses the
+first one's result; every file is written under a temp name unique to its writer
+(:mod:`rfstudy.safeio`).
 
 *Checkpoints.* Every ``params.run.checkpoint_every`` blocks the loop's ``state_dict()`` (models,
 optimisers, buffers, normalisers, generators, scene and partial table: tensors and Python
@@ -56,12 +65,14 @@ import pandas as pd
 import torch
 
 import rfstudy
+from rfstudy import safeio
 from rfstudy.progress import RunProgress
 
 FORMAT = 1                      # checkpoint envelope version; bump when the layout changes
 RESULT_NAME = "result.parquet"
 META_NAME = "meta.json"
 LOG_NAME = "run.log"
+LOCK_NAME = "lock"               # flock'ed while a process works on the run (rfstudy.safeio.lock)
 FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` (see execute)
 
 # Keys that never change a run's numbers: which runs exist (seeds, Q values, methods), the
@@ -87,7 +98,7 @@ _KNOWN_METHODS = frozenset({"ddpm", "cnn", "kf", "music", "esprit"})
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")
-_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py")
+_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py", "safeio.py")
 
 
 class CheckpointError(RuntimeError):
@@ -152,13 +163,9 @@ def run_dir(root, params, method: str, n_targets: int, seed: int) -> Path:
 
 # Atomic writes ----------------------------------------------------------------------------------
 def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "wb") -> None:
-    """``write(f)`` into ``.<name>.tmp`` next to ``path``, fsync, then ``os.replace``."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, mode) as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """``write(f)`` into a temp file unique to this writer next to ``path``, fsync, then
+    ``os.replace`` (:func:`rfstudy.safeio.atomic_write`)."""
+    safeio.atomic_write(path, write, mode)
 
 
 # Checkpoints ------------------------------------------------------------------------------------
@@ -277,8 +284,31 @@ def _read_result(path: Path) -> pd.DataFrame:
     return pd.read_parquet(path)
 
 
-def _write_result(path: Path, table: pd.DataFrame) -> None:
-    _atomic_write(path, lambda f: table.to_parquet(f, index=False))
+def _write_result(path: Path, table: pd.DataFrame) -> str:
+    """Write the result atomically; returns the SHA-256 of the bytes written."""
+    buf = io.BytesIO()
+    table.to_parquet(buf, index=False)
+    data = buf.getvalue()
+    _atomic_write(path, lambda f: f.write(data))
+    return hashlib.sha256(data).hexdigest()
+
+
+def check_result(directory: Path, meta: dict | None, key: str) -> str | None:
+    """Why the finished result in ``directory`` must not be reused, or None if it may be: the
+    metadata must say ``finished`` under ``key`` and record the file's SHA-256 and row count
+    (written by :func:`execute`), and the file must match both."""
+    path = Path(directory) / RESULT_NAME
+    if not meta or meta.get("status") != "finished" or not path.is_file():
+        return f"meta.json says {(meta or {}).get('status', 'nothing')!r}, not 'finished'"
+    if meta.get("key") != key:
+        return f"metadata of another key ({meta.get('key')}, this run {key})"
+    recorded = meta.get("result_sha256")
+    if not recorded:
+        return "no checksum recorded in meta.json"
+    actual = safeio.sha256_file(path)
+    if actual != recorded:
+        return f"checksum mismatch (meta.json {recorded[:12]}..., file {actual[:12]}...)"
+    return None
 
 
 def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
@@ -319,6 +349,24 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
         resumed or reused). ``table.attrs["store"]`` holds ``status`` (``computed`` |
         ``resumed`` | ``reused``), ``run_dir``, ``key`` and ``resumed_from`` (block or None).
     """
+    directory = run_dir(root, params, method, n_targets, seed)
+    directory.mkdir(parents=True, exist_ok=True)
+    out = stream if stream is not None else sys.stderr
+
+    def waiting(holder: str) -> None:
+        print(f"[{method} Q={int(n_targets)} seed={int(seed)}] waiting for process {holder}, which "
+              f"holds {directory.name}", file=out, flush=True)
+
+    # One process at a time per run: a second one waits here, then finds the result and reuses it.
+    with safeio.lock(directory / LOCK_NAME, on_wait=waiting):
+        return _execute_locked(make_loop, params=params, method=method, n_targets=n_targets,
+                               seed=seed, root=root, force=force, progress=progress, stream=stream)
+
+
+def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int, root,
+                     force: bool = False, progress: bool | str = True, stream: TextIO | None = None
+                     ) -> pd.DataFrame:
+    """:func:`execute` with the run's lock held."""
     mode = {True: "auto", False: "off"}.get(progress, progress)
     token = os.environ.get(FORCE_ENV, "").strip()
     if token.lower() in ("", "0", "false", "no"):
@@ -343,25 +391,29 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
         # RFSTUDY_FORCE=<token> recomputes every run once per token: a run already recomputed
         # under this token (by an earlier notebook of the same `regenerate --force`) is reused.
         force = token.lower() in ("1", "true", "yes") or not meta or meta.get("force_token") != token
-    if not force and result_path.is_file() and meta and meta.get("key") == key \
-            and meta.get("status") == "finished":
-        try:
-            table = _read_result(result_path)
-        except Exception as exc:  # a damaged result: recompute
-            say(f"result {result_path.name} unreadable ({type(exc).__name__}); recomputing")
-        else:
+    if not force and result_path.is_file():
+        why, table = check_result(directory, meta, key), None
+        if why is None:
+            try:
+                table = _read_result(result_path)
+            except Exception as exc:  # a damaged result: recompute
+                why = f"unreadable ({type(exc).__name__})"
+        if why is None and len(table) != meta.get("n_rows"):
+            why = f"{len(table)} rows, meta.json records {meta.get('n_rows')}"
+        if why is None:
             say(f"reused {directory.name} (finished {meta.get('finished')}, {len(table)} rows)")
             table.attrs["store"] = {"status": "reused", "run_dir": str(directory), "key": key,
                                     "resumed_from": None}
             return table
+        say(f"{result_path.name} of {directory.name} not reused: {why}; recomputing")
+        result_path.unlink(missing_ok=True)
     if force:
         for _, p in list_checkpoints(directory):
             p.unlink(missing_ok=True)
         result_path.unlink(missing_ok=True)
         say("force: recomputing from block 0")
-    for stale in directory.glob(".*.tmp"):  # a write interrupted by a kill
-        say(f"removing interrupted write {stale.name}")
-        stale.unlink(missing_ok=True)
+    for stale in safeio.remove_stale_temps(directory):  # writes interrupted by a kill
+        say(f"removed interrupted write {stale.name}")
 
     # 2. Build the loop and resume from the newest valid checkpoint. -------------------------
     loop = _build(make_loop, params, method, n_targets, seed)
@@ -417,9 +469,9 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
 
     # 4. Write the result atomically, then drop the checkpoints. -----------------------------
     table = loop.table()
-    _write_result(result_path, table)
+    digest = _write_result(result_path, table)
     meta.update(status="finished", finished=datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                wall_s=round(time.perf_counter() - t0, 3), n_rows=int(len(table)),
+                wall_s=round(time.perf_counter() - t0, 3), n_rows=int(len(table)), result_sha256=digest,
                 compute_s=round(before_s + time.perf_counter() - t0, 3),
                 checkpoint_bytes=ckpt_bytes)
     _write_meta(directory, meta)

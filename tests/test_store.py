@@ -98,7 +98,7 @@ def test_plain_run_writes_result_meta_and_no_checkpoints(params, tmp_path, capsy
     assert meta["status"] == "finished" and meta["key"] == store.run_key(params, "kf", 3, 0)
     assert meta["checkpoint_bytes"] > 0 and "torch" in meta["versions"]
     assert table.attrs["store"]["status"] == "computed"
-    assert not list(d.glob(".*.tmp"))
+    assert not list(d.glob(".*.tmp")) and not list(d.glob(".tmp-*"))
 
 
 def test_interrupted_run_resumes_exactly(params, tmp_path, capsys):

@@ -11,6 +11,8 @@ if not os.environ.get("DISPLAY") and "inline" not in matplotlib.get_backend():
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from rfstudy import safeio  # noqa: E402
+
 METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit": "C4"}
 METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "esprit": "ESPRIT"}
 TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
@@ -30,9 +32,12 @@ def savefig(fig, out: Path, name: str) -> list[Path]:
     for ext in ("png", "pdf"):
         path = Path(out) / "figures" / f"{name}.{ext}"
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
-        os.replace(tmp, path)
+        tmp = safeio.temp_path(path)   # unique to this writer: two processes may share `out`
+        try:
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         paths.append(path)
     return paths
 

@@ -171,7 +171,7 @@ def run_memory(d: Mapping, method: str, q: int) -> dict[str, tuple[str, float]]:
                                          + 8 * d["ddpm"]["n_samples"] * q * s["codebook_size"])
     terms["MUSIC grid"] = ("doa.music_grid", C128 * 4 * d["doa"]["music_grid"] + C128 * 4 * s["n_rx"] ** 2)
     row_mem, row_ser = 1850 + 75 * q, 450 + 75 * q
-    state = 0.0
+    state: dict[str, float] = {"system.n_blocks": row_ser * s["n_blocks"]}   # serialised, by key
     if fam in ("ddpm", "cnn"):
         v = d["vae"]
         nv = vae_weights(d)
@@ -179,7 +179,8 @@ def run_memory(d: Mapping, method: str, q: int) -> dict[str, tuple[str, float]]:
         terms["VAE replay buffer"] = ("vae.buffer_size", 2 * F32 * v["buffer_size"] * vae_input_dim(d))
         terms["VAE minibatch activations"] = ("vae.batch_size", 3 * F32 * min(v["batch_size"], v["buffer_size"])
                                               * (vae_input_dim(d) * 2 + 4 * v["hidden"] + 4 * v["latent_dim"]))
-        state += 3 * F32 * nv + F32 * v["buffer_size"] * vae_input_dim(d)
+        state["vae.hidden"] = 3 * F32 * nv
+        state["vae.buffer_size"] = F32 * v["buffer_size"] * vae_input_dim(d)
         m = d[fam]
         rows = 2 * F32 * m["buffer_size"] * (d["vae"]["latent_dim"] + 1 + 3 * q)
         terms[f"{fam} replay buffer"] = (f"{fam}.buffer_size", rows)
@@ -192,17 +193,17 @@ def run_memory(d: Mapping, method: str, q: int) -> dict[str, tuple[str, float]]:
             terms["U-Net minibatch activations"] = ("ddpm.batch_size", 3 * F32 * batch * (4 * width_sum + 2 * h))
             terms["guided sampler activations"] = ("ddpm.n_samples", 3 * F32 * 2 * m["n_samples"]
                                                    * (4 * width_sum + 2 * h + 3 * q))
-            state += 3 * F32 * n_all + rows / 2
+            state["ddpm.hidden"] = 3 * F32 * n_all
         else:
             n_all, _ = cnn_macs(d, q)
             length = d["vae"]["latent_dim"] + 1
             terms["CNN weights and Adam state"] = ("cnn.kernel_size", 4 * F32 * n_all)
             terms["CNN minibatch activations"] = ("cnn.batch_size", 2 * F32 * batch * length * (64 + 128 + 128))
-            state += 3 * F32 * n_all + rows / 2
+            state["cnn.kernel_size"] = 3 * F32 * n_all
+        state[f"{fam}.buffer_size"] = rows / 2
     rows_key = "system.n_blocks"
     terms["result rows carried by the loop"] = (rows_key, row_mem * s["n_blocks"])
-    terms["checkpoint being written"] = (rows_key,
-                                         2 * (state + row_ser * s["n_blocks"]))
+    terms["checkpoint being written"] = (max(state, key=state.get), 2 * sum(state.values()))
     return terms
 
 

@@ -472,7 +472,7 @@ def _range_checks(d: dict) -> Iterator[tuple[str, bool, str]]:
 
 
 def _validate(data: dict, source: str | Path) -> None:
-    for key, ok, message in itertools.chain(_checks(data), _range_checks(data)):
+    for key, ok, message in itertools.chain(_range_checks(data), _checks(data)):
         if not ok:
             raise ParamsError(source, key, message)
     from rfstudy import budget   # late import: the memory estimate reads the validated sizes

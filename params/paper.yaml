@@ -104,7 +104,7 @@ ddpm:
   batch_size: 256           # STUDY DECISION: minibatch size
   sigma: beta               # STUDY DECISION: reverse-step variance sigma_t^2 = tau_t (beta) | posterior tilde-tau_t
   time_embed_dim: 128       # STUDY DECISION: sinusoidal time-embedding size
-  device: auto              # auto | cpu | cuda
+  device: auto              # auto | cpu | cuda: where the DDPM tracker's U-Net and VAE run (auto = cuda when present)
 
 cnn:
   lr: 1.0e-3                # STUDY DECISION (paper: unstated)
@@ -112,6 +112,7 @@ cnn:
   batch_size: 256           # STUDY DECISION
   buffer_size: 4096         # STUDY DECISION: same replay buffer as the DDPM
   kernel_size: 3            # STUDY DECISION: Conv1d kernel ('same' padding; paper: unstated)
+  device: auto              # auto | cpu | cuda: where the CNN tracker's network and VAE run (auto = cuda when present)
 
 kf:
   mode: correct             # STUDY DECISION 8: correct (MUSIC+LS updates in inference) | predict (prediction only)

@@ -29,6 +29,12 @@ def dft_codebook(n: int) -> np.ndarray:
     return steering(codebook_angles(n), n)
 
 
+def codebook(n_beams: int, n_antennas: int) -> np.ndarray:
+    """The codebook C_s of ``n_beams`` DFT directions (sin theta_k = -1 + 2k/N_s) steered with an
+    ``n_antennas``-element array: ``(N_s, N_t)``; equals :func:`dft_codebook` when N_s = N_t."""
+    return steering(codebook_angles(n_beams), n_antennas)
+
+
 def beampattern(weights, theta, n: int | None = None) -> np.ndarray:
     """Power gain |a(theta)^H w|^2 of beam(s) ``weights`` (..., n) on the angles ``theta`` (G,).
 

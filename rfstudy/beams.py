@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rfstudy.array import codebook_angles, dft_codebook, steering
+from rfstudy.array import codebook, codebook_angles, dft_codebook, steering
 from rfstudy.echo import equal_powers  # P_{m,l+1} = P_Tx / M_s (Algorithm 1, line 16)
 
 WEIGHTS = ("d4", "none")
@@ -99,10 +99,8 @@ class BeamSelector:
         self.weight = weight
         self.n_beams = int(params.system.n_beams)
         self.params = params
-        n_s, n_t = int(params.system.codebook_size), int(params.system.n_tx)
-        # C_s: the N_s DFT directions (study decision 1) steered with the N_t-element array;
-        # equals dft_codebook(n_t) when N_s = N_t (the paper's 32-point codebook)
-        self.codebook = dft_codebook(n_t) if n_s == n_t else steering(codebook_angles(n_s), n_t)
+        # C_s: the N_s DFT directions (study decision 1) steered with the N_t-element array
+        self.codebook = codebook(int(params.system.codebook_size), int(params.system.n_tx))
 
     def scores(self, angles, distances) -> np.ndarray:
         """eq:beam-score of every codebook beam, averaged over the K samples."""

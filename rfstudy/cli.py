@@ -101,6 +101,9 @@ def regenerate(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rfstudy.runtime import limit_threads
+
+    limit_threads()
     args = _parser().parse_args(argv)
     try:
         if args.command == "regenerate":

@@ -63,12 +63,8 @@ def reference_predictors(table: pd.DataFrame, params) -> pd.DataFrame:
         for name, (ea, ed, scoring) in refs.items():
             ea, ed = np.broadcast_to(ea, ta.shape), np.broadcast_to(ed, td.shape)
             sc = metrics.score(ta, ea, td, ed, params)
-            cols = {
-                "rsse_angle_deg_index": sc["rsse_angle_deg"], "rsse_distance_m_index": sc["rsse_distance_m"],
-                "rsse_angle_deg_assign": sc["rsse_angle_deg_assigned"],
-                "rsse_distance_m_assign": sc["rsse_distance_m_assigned"],
-                "gospa": sc["gospa"],
-            }
+            cols = {k: sc[k] for k in ("rsse_angle_deg_index", "rsse_distance_m_index",
+                                       "rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa")}
             df = pd.DataFrame({"seed": seed, "Q": q, "method": name, "block": g["block"].to_numpy(),
                                "phase": g["phase"].astype(str).to_numpy(), **cols})
             df["rsse_angle_deg"] = df[f"rsse_angle_deg_{scoring}"]

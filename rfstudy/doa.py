@@ -15,7 +15,8 @@ estimators work in :math:`u` and map back with :math:`\theta = \arcsin u`.
   analytic derivatives, so the accuracy is not limited by the grid.
 * :func:`esprit`: rotational invariance of the two :math:`N_r - 1` element subarrays, solved by
   total least squares (default) or least squares.
-* :func:`ls_amplitudes` and :func:`distance_from_amplitude`: study decision 7 (DESIGN.md).
+* :func:`ls_amplitudes` and :func:`distance_from_amplitude`: distance from the least-squares
+  amplitude (docs/decisions.md, distance of the set estimators).
 """
 from __future__ import annotations
 
@@ -24,7 +25,10 @@ from typing import NamedTuple
 import numpy as np
 
 from rfstudy.array import steering
+from rfstudy.types import TargetState
 
+ESPRIT_METHODS = ("tls", "ls")     # doa.esprit: total or ordinary least squares
+DOA_METHODS = ("music", "esprit")  # estimate_targets(method=...)
 _U_EDGE = 1.0 - 1e-9          # keep arcsin(u) strictly inside (-pi/2, pi/2)
 
 
@@ -192,8 +196,8 @@ def esprit(echo, n_sources: int, *, method: str = "tls", sector: float | None = 
     ``sector`` (half width [rad]) clips the estimates into :math:`|\theta|\le` sector.
     Always returns K finite angles in (-pi/2, pi/2).
     """
-    if method not in ("tls", "ls"):
-        raise ValueError(f"unknown ESPRIT method {method!r} (tls | ls)")
+    if method not in ESPRIT_METHODS:
+        raise ValueError(f"unknown ESPRIT method {method!r}; known: {ESPRIT_METHODS}")
     n_sources = _check_sources(echo, n_sources)
     if n_sources == 0:
         return np.zeros(0)
@@ -281,98 +285,17 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
 
     Uses ``doa.music_grid``, ``doa.esprit``, ``doa.restrict_to_sector`` (search only the sector
     |theta| <= system.sector_half_width_deg where targets live) and the link budget of ``params``.
-    Returns a :class:`~rfstudy.trackers.base.TargetState` sorted by angle.
+    Returns a :class:`~rfstudy.types.TargetState` sorted by angle.
     """
-    from rfstudy.trackers.base import TargetState
-
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
     if method == "music":
         angles = music(echo, n_sources, grid=params.doa.music_grid, sector=sector)
     elif method == "esprit":
         angles = esprit(echo, n_sources, method=params.doa.esprit, sector=sector)
     else:
-        raise ValueError(f"unknown DOA method {method!r} (music | esprit)")
+        raise ValueError(f"unknown DOA method {method!r}; known: {DOA_METHODS}")
     amp = ls_amplitudes(echo, transmit, angles, noise_power=params.noise_power_w)
     d = distance_from_amplitude(amp.magnitude, wavelength=params.wavelength,
                                 r_min=params.system.r_min_m, r_max=params.system.r_cell_m,
                                 offset_db=params.system.reflectivity_offset_db)
     return TargetState(angles, d)
-
-
-# One block as a classical estimator sees it (notebook 01b) --------------------------------------
-def block_snapshot(params, *, seed: int, block: int = 0, extra_offsets_db=(0.0, 40.0), grid: int | None = None):
-    """MUSIC pseudo-spectrum and MUSIC/ESPRIT estimates of one block under several reflectivity offsets.
-
-    For each extra offset Delta (added to ``system.reflectivity_offset_db``) the same scene (seed),
-    initial beams, probing symbols and noise draws (``rfstudy.scene.block_generators``) are used,
-    so the views differ only by the target strength. Returns a dict of tidy DataFrames:
-
-    * ``spectrum``: case, offset_db, theta_deg, music_db (pseudo-spectrum, dB over its median);
-      also ``music_db_targets`` (the same on the target-only echo, no clutter, no noise);
-    * ``estimates``: case, offset_db, method (music | esprit), theta_deg, distance_m;
-    * ``truth``: case, offset_db, target, type, theta_deg, distance_m, snr_db (integrated target
-      SNR under the block's beams);
-    * ``beams``: case, offset_db, beam (codebook index), theta_deg (its steering direction);
-    * ``scores``: case, offset_db, method, rsse_angle_deg, rsse_distance_m (by assignment), gospa;
-    * ``power``: case, offset_db, component (targets | clutter | noise), dbm (per antenna per slot).
-    """
-    import pandas as pd
-
-    from rfstudy import metrics
-    from rfstudy.array import codebook_angles, dft_codebook
-    from rfstudy.echo import equal_powers, probing_symbols, transmit
-    from rfstudy.scene import Scene, block_generators, initial_beams
-
-    rows = {k: [] for k in ("spectrum", "estimates", "truth", "beams", "scores", "power")}
-    sy = params.system
-    grid = int(params.doa.music_grid if grid is None else grid)
-    sector = params.sector_half_width if params.doa.restrict_to_sector else None
-    for extra in extra_offsets_db:
-        offset = sy.reflectivity_offset_db + float(extra)
-        P = params.with_overrides(**{"system.reflectivity_offset_db": offset})
-        case = f"offset {offset:+.0f} dB"
-        scene = Scene(P, seed=seed)
-        for _ in range(int(block)):
-            scene.advance()
-        rng_sym, rng_noise = block_generators(seed, block)
-        beams = np.asarray(initial_beams(P, np.random.default_rng([seed, 3])))
-        V = dft_codebook(sy.codebook_size)[beams]
-        X = transmit(V, equal_powers(P, beams.size), probing_symbols(beams.size, sy.n_slots, rng_sym, sy.symbols))
-        R = scene.echo(X, rng=rng_noise)
-        truth = scene.truth()
-        Q = truth.angles.size
-        theta, Pm = music_spectrum(R, Q, grid=grid)
-        _, Pt = music_spectrum(scene.echo(X, rng=None, clutter=False, noise=False), Q, grid=grid)
-        keep = np.abs(theta) <= np.pi / 2 * 0.999
-        rows["spectrum"].append(pd.DataFrame({
-            "case": case, "offset_db": offset, "theta_deg": np.degrees(theta[keep]),
-            "music_db": 10 * np.log10(Pm[keep] / np.median(Pm[keep])),
-            "music_db_targets": 10 * np.log10(Pt[keep] / np.median(Pt[keep]))}))
-        for method in ("music", "esprit"):
-            est = estimate_targets(R, X, Q, P, method=method)
-            rows["estimates"].append(pd.DataFrame({"case": case, "offset_db": offset, "method": method,
-                                                   "theta_deg": np.degrees(est.angles),
-                                                   "distance_m": est.distances}))
-            s = metrics.rsse_by_assignment(truth.angles, est.angles, truth.distances, est.distances,
-                                           eta=P.metrics.eta)
-            g = metrics.gospa(truth.angles, est.angles, truth.distances, est.distances,
-                              c=P.metrics.gospa_c_deg, p=P.metrics.gospa_p, eta=P.metrics.eta)
-            rows["scores"].append(pd.DataFrame({"case": [case], "offset_db": offset, "method": method,
-                                                "rsse_angle_deg": s.angle_deg, "rsse_distance_m": s.distance_m,
-                                                "gospa": g.total}))
-        # integrated target SNR under these beams: |beta|^2 ||a_t^H X||^2 over sigma^2 (per target)
-        ang, beta, _ = scene.target_scatterers()
-        illum = np.sum(np.abs(steering(ang, sy.n_tx).conj() @ X) ** 2, axis=1)
-        rows["truth"].append(pd.DataFrame({
-            "case": case, "offset_db": offset, "target": np.arange(Q), "type": scene.types,
-            "theta_deg": np.degrees(truth.angles), "distance_m": truth.distances,
-            "snr_db": 10 * np.log10(np.abs(beta) ** 2 * illum / P.noise_power_w)}))
-        rows["beams"].append(pd.DataFrame({"case": case, "offset_db": offset, "beam": beams,
-                                           "theta_deg": np.degrees(codebook_angles(sy.codebook_size)[beams])}))
-        parts = {"targets": scene.echo(X, rng=None, clutter=False, noise=False),
-                 "clutter": scene.echo(X, rng=None, targets=False, noise=False)}
-        dbm = {k: 10 * np.log10(np.mean(np.abs(v) ** 2)) + 30 for k, v in parts.items()}
-        dbm["noise"] = sy.noise_power_dbm
-        rows["power"].append(pd.DataFrame({"case": case, "offset_db": offset, "component": list(dbm),
-                                           "dbm": list(dbm.values())}))
-    return {k: pd.concat(v, ignore_index=True) for k, v in rows.items()}

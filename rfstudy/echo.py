@@ -5,6 +5,8 @@ import numpy as np
 
 from rfstudy.array import steering
 
+SYMBOLS = ("qpsk", "gaussian")      # system.symbols: the probing symbols e_m[n]
+
 
 def probing_symbols(n_beams: int, n_slots: int, rng: np.random.Generator, kind: str = "qpsk") -> np.ndarray:
     """Normalised independent probing symbols e_m[n], shape ``(M, N)`` (study decision 2).
@@ -16,7 +18,7 @@ def probing_symbols(n_beams: int, n_slots: int, rng: np.random.Generator, kind: 
         return ((2 * bits[0] - 1) + 1j * (2 * bits[1] - 1)) / np.sqrt(2.0)
     if kind == "gaussian":
         return (rng.standard_normal((n_beams, n_slots)) + 1j * rng.standard_normal((n_beams, n_slots))) / np.sqrt(2.0)
-    raise ValueError(f"unknown probing symbols {kind!r}")
+    raise ValueError(f"unknown probing symbols {kind!r}; known: {SYMBOLS}")
 
 
 def transmit(beams, powers, symbols) -> np.ndarray:

@@ -2,7 +2,7 @@ r"""Error metrics of every figure: RSSE per block (by index, by assignment) and 
 
 All functions take arrays over blocks: angles [rad] and distances [m] of shape ``(B, Q)`` (one
 block may be passed as ``(Q,)``), and return per-block arrays ``(B,)``. Angle errors are reported
-in degrees, distance errors in metres (DESIGN.md decision 10):
+in degrees, distance errors in metres (docs/decisions.md, scoring):
 
 .. math:: \mathrm{RSSE}_\theta = \sqrt{\textstyle\sum_q (\theta_q - \hat\theta_q)^2}\ [\deg],\qquad
           \mathrm{RSSE}_d = \sqrt{\textstyle\sum_q (d_q - \hat d_q)^2}\ [\mathrm m].
@@ -151,20 +151,27 @@ def gospa(true_angles, est_angles, true_distances, est_distances, *, c: float, p
                  n_missed, n_false)
 
 
+# The names of :func:`score`'s metrics, also the columns of the closed-loop result table.
+SCORE_COLUMNS: tuple[str, ...] = (
+    "rsse_angle_deg_index", "rsse_distance_m_index",      # target q against output q
+    "rsse_angle_deg_assign", "rsse_distance_m_assign",    # under the optimal assignment
+    "gospa", "gospa_loc", "gospa_missed", "gospa_false",  # GOSPA and its parts
+)
+
+
 def score(true_angles, est_angles, true_distances, est_distances, params) -> dict[str, np.ndarray]:
     """Every metric of a method's per-block estimates with the study's settings: a dict of ``(B,)``.
 
-    Keys: ``rsse_angle_deg``, ``rsse_distance_m`` (by index), ``rsse_angle_deg_assigned``,
-    ``rsse_distance_m_assigned``, ``gospa``, ``gospa_localisation``, ``gospa_missed``,
-    ``gospa_false``. Which RSSE a figure shows for a method is the caller's choice
-    (``Tracker.keeps_identity``).
+    Keys (:data:`SCORE_COLUMNS`, the result table's column names): ``rsse_angle_deg_index``,
+    ``rsse_distance_m_index`` (by index), ``rsse_angle_deg_assign``, ``rsse_distance_m_assign``
+    (by optimal assignment), ``gospa``, ``gospa_loc``, ``gospa_missed``, ``gospa_false``. Which
+    RSSE a figure shows for a method is the caller's choice (``Tracker.keeps_identity``).
     """
     m = params.metrics
     idx = rsse_by_index(true_angles, est_angles, true_distances, est_distances)
     asg = rsse_by_assignment(true_angles, est_angles, true_distances, est_distances, eta=m.eta)
     g = gospa(true_angles, est_angles, true_distances, est_distances, c=m.gospa_c_deg, p=m.gospa_p,
               eta=m.eta)
-    return {"rsse_angle_deg": idx.angle_deg, "rsse_distance_m": idx.distance_m,
-            "rsse_angle_deg_assigned": asg.angle_deg, "rsse_distance_m_assigned": asg.distance_m,
-            "gospa": g.total, "gospa_localisation": g.localisation, "gospa_missed": g.missed,
-            "gospa_false": g.false}
+    values = (idx.angle_deg, idx.distance_m, asg.angle_deg, asg.distance_m,
+              g.total, g.localisation, g.missed, g.false)
+    return dict(zip(SCORE_COLUMNS, values))

@@ -238,6 +238,43 @@ def _apply_overrides(data: dict, overrides: Mapping[str, Any], source: str) -> N
     _merge(data, nested, source, _schema())
 
 
+# Allowed values of the options -------------------------------------------------------------------
+# Each option's allowed values are exported once, by the module that uses them; validation reads
+# them from there by name ("module:NAME", resolved when a profile is validated), so this module
+# imports nothing of the library at import time. A list-valued key (run.methods) must hold only
+# allowed values; a dict (METHODS) allows its keys.
+CHOICES: dict[str, str] = {
+    "system.symbols": "rfstudy.echo:SYMBOLS",
+    "system.initial_beams": "rfstudy.scene:INITIAL_BEAMS",
+    "scene.log_amp_noise": "rfstudy.scene:LOG_AMP_NOISE",
+    "clutter.power_reference": "rfstudy.scene:POWER_REFERENCES",
+    "features.echo_input": "rfstudy.features:ECHO_INPUTS",
+    "ddpm.sigma": "rfstudy.models.ddpm:SIGMAS",
+    "ddpm.device": "rfstudy.models:DEVICES",
+    "cnn.device": "rfstudy.models:DEVICES",
+    "beams.weight": "rfstudy.beams:WEIGHTS",
+    "beams.policy": "rfstudy.beams:POLICIES",
+    "kf.mode": "rfstudy.trackers.kalman:MODES",
+    "doa.esprit": "rfstudy.doa:ESPRIT_METHODS",
+    "run.methods": "rfstudy.trackers:METHODS",
+}
+
+
+def allowed(key: str) -> tuple:
+    """The allowed values of option ``key`` (a key of :data:`CHOICES`), from the owning module."""
+    import importlib
+
+    module, name = CHOICES[key].split(":")
+    values = getattr(importlib.import_module(module), name)
+    return tuple(values)
+
+
+def _get(d: dict, dotted: str):
+    for part in dotted.split("."):
+        d = d[part]
+    return d
+
+
 # Validation of ranges and relations -------------------------------------------------------------
 def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     s, sc, cl = d["system"], d["scene"], d["clutter"]
@@ -257,8 +294,6 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "system.r_min_m", s["r_min_m"] < s["r_cell_m"], \
         f"r_min = {s['r_min_m']} m must be below R_cell = system.r_cell_m = {s['r_cell_m']} m"
     yield "system.sector_half_width_deg", 0 < s["sector_half_width_deg"] < 90, "must be in (0, 90)"
-    yield "system.symbols", s["symbols"] in ("qpsk", "gaussian"), "must be qpsk or gaussian"
-    yield "system.initial_beams", s["initial_beams"] in ("spread", "random"), "must be spread or random"
     yield "scene.n_targets", sc["n_targets"] >= 1, "Q must be at least 1"
     yield "scene.q_values", len(sc["q_values"]) >= 1 and all(q >= 1 for q in sc["q_values"]), \
         "every Q must be at least 1"
@@ -267,8 +302,6 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "scene.log_amp_ar", 0 <= sc["log_amp_ar"] < 1, "must be in [0, 1)"
     yield "scene.turn_duration_blocks", sc["turn_duration_blocks"] >= 1, "must be at least 1"
     yield "scene.heading_follow", 0 < sc["heading_follow"] <= 1, "must be in (0, 1]"
-    yield "scene.log_amp_noise", sc["log_amp_noise"] in ("stationary", "innovation"), \
-        "must be stationary or innovation"
     for name, t in sc["types"].items():
         for key in ("turn_prob", "glint_prob", "sign_flip_prob"):
             yield f"scene.types.{name}.{key}", 0 <= t[key] <= 1, "a probability must be in [0, 1]"
@@ -278,11 +311,7 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "clutter.n_patches", cl["n_patches"] >= 0, "must not be negative"
     yield "clutter.ar_coef", 0 <= cl["ar_coef"] < 1, "must be in [0, 1)"
     yield "clutter.doppler_std_hz", cl["doppler_std_hz"] >= 0, "must not be negative"
-    yield "clutter.power_reference", cl["power_reference"] in ("block", "isotropic"), \
-        "must be block or isotropic"
     yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
-    yield "features.echo_input", d["features"]["echo_input"] in ("raw", "matched", "covariance"), \
-        "must be raw, matched or covariance"
     for model in ("vae", "ddpm", "cnn"):
         m = d[model]
         yield f"{model}.lr", m["lr"] > 0, "must be positive"
@@ -297,24 +326,22 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm.tau_start", 0 < dd["tau_start"] < 1, "must be in (0, 1)"
     yield "ddpm.tau_end", dd["tau_start"] <= dd["tau_end"] < 1, "must be in [tau_start, 1)"
     yield "ddpm.p_drop", 0 <= dd["p_drop"] <= 1, "must be in [0, 1]"
-    yield "ddpm.sigma", dd["sigma"] in ("beta", "posterior"), "must be beta or posterior"
-    yield "ddpm.device", dd["device"] in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"
     yield "ddpm.hidden", dd["hidden"] >= 2 ** dd["n_levels"], "too small for n_levels halvings"
-    yield "beams.weight", d["beams"]["weight"] in ("d4", "none"), "must be d4 or none"
-    yield "beams.policy", d["beams"]["policy"] in ("predicted", "fixed", "random", "oracle"), \
-        "must be predicted, fixed, random or oracle"
-    yield "kf.mode", d["kf"]["mode"] in ("correct", "predict"), "must be correct or predict"
-    yield "doa.esprit", d["doa"]["esprit"] in ("tls", "ls"), "must be tls or ls"
     yield "doa.music_grid", d["doa"]["music_grid"] >= 16, "must be at least 16"
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
     yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
-    from rfstudy.trackers import METHODS  # late import: trackers import params
-    unknown = [m for m in d["run"]["methods"] if m not in METHODS]
-    yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
+    for key in CHOICES:                      # option values: the owning module's list (CHOICES)
+        value, known = _get(d, key), allowed(key)
+        values = value if isinstance(value, list) else [value]
+        bad = [v for v in values if v not in known]
+        if isinstance(value, list):
+            yield key, not bad, f"unknown value(s) {bad}; known: {', '.join(map(str, known))}"
+        else:
+            yield key, not bad, f"must be one of {', '.join(map(str, known))}, got {value!r}"
 
 
 def _validate(data: dict, source: str | Path) -> None:

@@ -4,20 +4,21 @@ One :class:`ClosedLoop` drives one tracker (DDPM, CNN, KF, MUSIC, ESPRIT, or any
 :class:`~rfstudy.trackers.base.Tracker` registered in :data:`rfstudy.trackers.METHODS`) through
 the blocks of Algorithm 1. Per block l:
 
-1. transmit X_l with the current beams and powers (Algorithm 1 line 5; symbols from the per-block
-   generator ``default_rng([seed, 1, l])``),
-2. synthesise the echo R_l = scene.echo(X_l, rng=default_rng([seed, 2, l])),
-3. ``tracker.observe`` (R_l; the true state of block l only in training blocks l < L_train),
-4. ``tracker.predict`` the state of block l+1 (K samples),
-5. select the beams of block l+1 (eq:beam-score averaged over the K samples, top-M_s, equal power
+1. simulate the block (:func:`rfstudy.scene.simulate_block`): X_l from the current beams and
+   powers (Algorithm 1 line 5; symbols from the stream ``[seed, 1, l]``) and the echo R_l
+   (eq:vector-echo-mono-dopp; noise from ``[seed, 2, l]``),
+2. advance the scene to block l+1 (its evolution never depends on the beams),
+3. the driver loop (:func:`rfstudy.loop.step`): ``tracker.observe`` (R_l; the true state of block
+   l only in training blocks l < L_train), ``tracker.predict`` the state of block l+1 (K samples)
+   and, in training blocks, ``tracker.learn(truth_{l+1})``,
+4. select the beams of block l+1 (eq:beam-score averaged over the K samples, top-M_s, equal power
    P_Tx/M_s; Algorithm 1 lines 15-16) under ``params.beams.policy``,
-6. advance the scene to block l+1 and, in training blocks, ``tracker.learn(truth_{l+1})``,
-7. score the prediction against truth_{l+1} (rfstudy.metrics) and append the result row.
+5. score the prediction against truth_{l+1} (rfstudy.metrics) and append the result row.
 
-Common random numbers: the scene's evolution draws only from its own generator built from the
-seed, and the symbols and noise come from per-block generators keyed by (seed, l); so every method
-sees the same trajectories, reflectivities, clutter and noise draws, and two methods' echoes differ
-only through their beams.
+Common random numbers (:mod:`rfstudy.seeds`): the scene's evolution draws only from its own
+generators built from the seed, and the symbols and noise come from per-block streams keyed by
+(seed, l); so every method sees the same trajectories, reflectivities, clutter and noise draws,
+and two methods' echoes differ only through their beams.
 
 Result rows are tidy (one per block): see :data:`COLUMNS`. Columns starting with ``time_`` are
 wall-clock measurements, the only columns that are not bit-reproducible.
@@ -27,7 +28,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import time
 from pathlib import Path
 from typing import Any, Iterable
@@ -35,12 +35,14 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from rfstudy import loop, seeds
 from rfstudy.array import steering
 from rfstudy.beams import POLICIES, BeamSelector, random_beams, top_beams
-from rfstudy.echo import equal_powers, probing_symbols, transmit
-from rfstudy.scene import Scene, block_generators, initial_beams
+from rfstudy.echo import equal_powers
+from rfstudy.metrics import SCORE_COLUMNS
+from rfstudy.scene import Scene, initial_beams, simulate_block
 from rfstudy.trackers import make_tracker
-from rfstudy.trackers.base import Observation, TargetState
+from rfstudy.types import TargetState
 
 # Documented columns of a result row (tracker diagnostics follow as ``diag_<name>``).
 COLUMNS: dict[str, str] = {
@@ -100,7 +102,7 @@ class ClosedLoop:
     method : a name of :data:`rfstudy.trackers.METHODS`.
     n_targets : Q.
     seed : the scene seed; the tracker is built with the same seed, and the symbols and noise of
-        block l come from ``default_rng([seed, 1, l])`` and ``default_rng([seed, 2, l])``.
+        block l come from the streams ``[seed, 1, l]`` and ``[seed, 2, l]`` (:mod:`rfstudy.seeds`).
 
     Attributes
     ----------
@@ -142,36 +144,19 @@ class ClosedLoop:
             raise RuntimeError(f"all {self.n_blocks} blocks have run")
         p, l = self.params, self.block
         training = l < self.n_train
-        # 1. transmit X_l from v_{m,l}, P_{m,l} (Algorithm 1 line 5)
-        rng_sym, rng_noise = block_generators(self.seed, l)    # [seed, 1, l], [seed, 2, l]
-        sym = probing_symbols(len(self.beams), p.system.n_slots, rng_sym, kind=p.system.symbols)
-        V = self.selector.vectors(self.beams)                   # (M_s, N_t)
-        X = transmit(V, self.powers, sym)                       # (N_t, N)
-        # 2. echo R_l (eq:vector-echo-mono-dopp): clutter and noise draws shared by every method
-        truth = self.scene.truth()
-        R = self.scene.echo(X, rng=rng_noise)
-        target_echo_dbm = self._target_echo_dbm(X)            # block l's targets under X_l
-        illum = self._illumination(truth, V)
-        # 3. observe, 4. predict block l+1
-        obs = Observation(block=l, echo=R, transmit=X, beams=self.beams.copy(), powers=self.powers.copy(),
-                          training=training, truth=truth if training else None)
-        t0 = time.perf_counter()
-        self.tracker.observe(obs)
-        t1 = time.perf_counter()
-        pred = self.tracker.predict()
-        t2 = time.perf_counter()
-        # 6. advance the scene to block l+1 (never depends on the beams)
+        # 1. X_l from v_{m,l}, P_{m,l} and the echo R_l; clutter and noise draws shared by every method
+        blk = simulate_block(self.scene, self.beams, self.powers, target_echo=True)
+        illum = self._illumination(blk.truth, blk.vectors)
+        # 2. advance the scene to block l+1 (never depends on the beams)
         self.scene.advance()
         nxt = self.scene.truth()
-        # 5. beams of block l+1 (Algorithm 1 lines 15-16)
+        # 3. observe, predict block l+1, learn from truth_{l+1} in training blocks (Algorithm 1 lines 6-27)
+        st = loop.step(self.tracker, blk.observation(training), nxt)
+        pred = st.prediction
+        # 4. beams of block l+1 (Algorithm 1 lines 15-16)
         next_beams = self._next_beams(pred, nxt, l)
         self.last_prediction = pred
-        # 6b. supervised step with truth_{l+1} in training blocks (Algorithm 1 lines 20-25)
-        t3 = time.perf_counter()
-        if training:
-            self.tracker.learn(nxt)
-        t4 = time.perf_counter()
-        # 7. score the prediction of block l+1
+        # 5. score the prediction of block l+1
         row = {"seed": self.seed, "Q": self.n_targets, "method": self.method, "policy": self.policy,
                "block": l, "phase": "training" if training else "inference"}
         point = pred.point()
@@ -180,12 +165,12 @@ class ClosedLoop:
             "beams": ",".join(str(int(b)) for b in self.beams),
             "next_beams": ",".join(str(int(b)) for b in next_beams),
             "beam_hit_rate": illum["hit"], "illumination_db": illum["db"],
-            "echo_dbm": _dbm(float(np.mean(np.abs(R) ** 2))),
-            "target_echo_dbm": target_echo_dbm,
+            "echo_dbm": _dbm(float(np.mean(np.abs(blk.echo) ** 2))),
+            "target_echo_dbm": _dbm(float(np.mean(np.abs(blk.target_echo) ** 2))),
             "true_angles_deg": _fmt(np.degrees(nxt.angles)), "true_distances_m": _fmt(nxt.distances),
             "est_angles_deg": _fmt(np.degrees(point.angles)), "est_distances_m": _fmt(point.distances),
-            "time_observe_s": t1 - t0, "time_predict_s": t2 - t1, "time_learn_s": t4 - t3,
-            "time_s": (t2 - t0) + (t4 - t3),
+            "time_observe_s": st.time_observe_s, "time_predict_s": st.time_predict_s,
+            "time_learn_s": st.time_learn_s, "time_s": st.time_s,
         })
         for k, v in self.tracker.diagnostics().items():
             row[f"diag_{k}"] = float(v)
@@ -220,7 +205,7 @@ class ClosedLoop:
             return self.initial.copy()
         # random: stateless per-block generator, so nothing to checkpoint
         return random_beams(self.selector.n_beams, self.selector.codebook.shape[0],
-                            np.random.default_rng([self.seed, 3, l]))
+                            seeds.random_beams_generator(self.seed, l))
 
     def _illumination(self, truth: TargetState, V: np.ndarray) -> dict[str, float]:
         """Beam hit rate (the target's best codebook beam was probed) and the mean normalised
@@ -231,26 +216,14 @@ class ClosedLoop:
         hit = np.isin(best, self.beams).mean()
         return {"hit": float(hit), "db": float(10 * np.log10(max(illum.mean(), 1e-300)))}
 
-    def _target_echo_dbm(self, X) -> float:
-        """Received power of the target part of the echo alone (noiseless, no clutter) [dBm]."""
-        Rt = self.scene.echo(X, rng=None, targets=True, clutter=False, noise=False)
-        return _dbm(float(np.mean(np.abs(Rt) ** 2)))
-
     def _score(self, truth: TargetState, est: TargetState) -> dict[str, float]:
         """RSSE by index and by assignment, and GOSPA with its parts, of one block
         (:func:`rfstudy.metrics.score`); ``rsse_*`` follow the method's own scoring rule
-        (DESIGN.md decision 10: by index if it keeps identities, else by assignment)."""
+        (docs/decisions.md, scoring: by index if it keeps identities, else by assignment)."""
         from rfstudy import metrics
 
         sc = metrics.score(truth.angles, est.angles, truth.distances, est.distances, self.params)
-        out = {
-            "rsse_angle_deg_index": sc["rsse_angle_deg"], "rsse_distance_m_index": sc["rsse_distance_m"],
-            "rsse_angle_deg_assign": sc["rsse_angle_deg_assigned"],
-            "rsse_distance_m_assign": sc["rsse_distance_m_assigned"],
-            "gospa": sc["gospa"], "gospa_loc": sc["gospa_localisation"], "gospa_missed": sc["gospa_missed"],
-            "gospa_false": sc["gospa_false"],
-        }
-        out = {k: float(np.asarray(v).ravel()[0]) for k, v in out.items()}
+        out = {k: float(np.asarray(sc[k]).ravel()[0]) for k in SCORE_COLUMNS}
         suffix = "index" if self.tracker.keeps_identity else "assign"
         return {"rsse_angle_deg": out[f"rsse_angle_deg_{suffix}"],
                 "rsse_distance_m": out[f"rsse_distance_m_{suffix}"], **out}

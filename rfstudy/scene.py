@@ -4,8 +4,8 @@ advanced block by block (Table II, DESIGN.md study decisions 3-5).
 A :class:`Scene` owns two generators built from its seed, one for the targets and one for the
 clutter, and never draws from anything else: its trajectories, reflectivities and clutter are the
 same whatever beams are transmitted (common random numbers, study decision 6). Probing symbols and
-noise are drawn by the caller from per-block generators ``[seed, 1, l]`` and ``[seed, 2, l]``
-(:func:`block_generators`).
+noise of block l come from the per-block streams ``[seed, 1, l]`` and ``[seed, 2, l]``
+(:mod:`rfstudy.seeds`), drawn in :func:`simulate_block`, the one place a block is simulated.
 
 Mobility (study decision 4), per block of duration :math:`T_\mathrm{blk} = N T_s`:
 
@@ -34,6 +34,8 @@ per receive antenna per slot, summed over patches, is ``clutter.total_power_dbm`
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -41,15 +43,18 @@ import pandas as pd
 import torch
 
 from rfstudy import echo as _echo
-from rfstudy.array import codebook_angles, dft_codebook, steering
+from rfstudy.array import codebook as _codebook, codebook_angles, steering
+from rfstudy import seeds
 from rfstudy.params import dbm_to_w
-from rfstudy.trackers.base import TargetState
+from rfstudy.seeds import block_generators  # noqa: F401  (public here since the first release)
+from rfstudy.types import Observation, TargetState
 
 TYPES = ("pedestrian", "car", "drone")
 _TYPE_KEYS = ("speed_mps", "turn_prob", "turn_std_deg", "log_amp_std_db", "glint_prob", "glint_db",
               "phase_ar", "phase_velocity_std_deg", "sign_flip_prob")
-_LOG_AMP_NOISE = ("stationary", "innovation")
-_POWER_REFERENCE = ("block", "isotropic")
+LOG_AMP_NOISE = ("stationary", "innovation")    # scene.log_amp_noise
+POWER_REFERENCES = ("block", "isotropic")       # clutter.power_reference
+INITIAL_BEAMS = ("spread", "random")            # system.initial_beams
 
 
 def _wrap(x):
@@ -69,11 +74,6 @@ def split_types(n_targets: int) -> np.ndarray:
 def two_way_attenuation(distance, wavelength: float) -> np.ndarray:
     r"""Two-way free-space amplitude attenuation :math:`g = (\lambda / 4\pi d)^2` (Section IV)."""
     return (wavelength / (4.0 * np.pi * np.asarray(distance, dtype=float))) ** 2
-
-
-def block_generators(seed: int, block: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """The per-block generators of the probing symbols ``[seed, 1, l]`` and the noise ``[seed, 2, l]``."""
-    return np.random.default_rng([int(seed), 1, int(block)]), np.random.default_rng([int(seed), 2, int(block)])
 
 
 def initial_beams(params, rng: np.random.Generator | None = None) -> np.ndarray:
@@ -96,7 +96,7 @@ def initial_beams(params, rng: np.random.Generator | None = None) -> np.ndarray:
         if rng is None:
             raise ValueError("initial_beams='random' needs a generator rng")
         return np.sort(rng.choice(inside, size=m, replace=False))
-    raise ValueError(f"unknown initial beams {kind!r}")
+    raise ValueError(f"unknown initial beams {kind!r}; known: {INITIAL_BEAMS}")
 
 
 class Scene:
@@ -121,10 +121,10 @@ class Scene:
         if q < 1:
             raise ValueError(f"a scene needs at least one target, got Q = {q}")
         sc, cl, sy = params.scene, params.clutter, params.system
-        if sc.log_amp_noise not in _LOG_AMP_NOISE:
-            raise ValueError(f"unknown scene.log_amp_noise {sc.log_amp_noise!r}; known: {_LOG_AMP_NOISE}")
-        if cl.power_reference not in _POWER_REFERENCE:
-            raise ValueError(f"unknown clutter.power_reference {cl.power_reference!r}; known: {_POWER_REFERENCE}")
+        if sc.log_amp_noise not in LOG_AMP_NOISE:
+            raise ValueError(f"unknown scene.log_amp_noise {sc.log_amp_noise!r}; known: {LOG_AMP_NOISE}")
+        if cl.power_reference not in POWER_REFERENCES:
+            raise ValueError(f"unknown clutter.power_reference {cl.power_reference!r}; known: {POWER_REFERENCES}")
         self.n_targets = q
         self.types = split_types(q)
         self.block = 0
@@ -146,8 +146,7 @@ class Scene:
         self._jitter, self._follow = np.radians(sc.heading_jitter_deg), sc.heading_follow
         self._glint_gate = np.radians(sc.glint_aspect_deg)
 
-        self._rng = np.random.default_rng([self.seed, 0, 0])
-        self._rng_c = np.random.default_rng([self.seed, 0, 1])
+        self._rng, self._rng_c = seeds.scene_generators(self.seed)      # [seed, 0, 0], [seed, 0, 1]
         rng = self._rng
         # initial state: angles on the uniform grid of cell centres over [-pi/3, pi/3], d ~ U[r_min, R_cell]
         w = self.half_width
@@ -208,6 +207,11 @@ class Scene:
     def phase(self) -> np.ndarray:
         """phi_q of the current block [rad], (Q,)."""
         return self._phase.copy()
+
+    @cached_property
+    def codebook(self) -> np.ndarray:
+        """The DFT codebook C_s of ``system.codebook_size`` beams, ``(N_s, N_t)`` (rfstudy.array.codebook)."""
+        return _codebook(self.params.system.codebook_size, self.params.system.n_tx)
 
     def truth(self) -> TargetState:
         """The true state (angles [rad], distances [m]) of the current block."""
@@ -358,6 +362,53 @@ class Scene:
         self._c_alpha = a[:, 0] + 1j * a[:, 1]
 
 
+# ---------------------------------------------------------------------- the block simulator
+@dataclass(frozen=True)
+class Block:
+    """One simulated block l: what was transmitted, what came back, and the truth."""
+
+    block: int                      # l
+    beams: np.ndarray               # codebook indices of the M_s beams, (M_s,)
+    powers: np.ndarray              # P_m [W], (M_s,)
+    vectors: np.ndarray             # v_m, (M_s, N_t)
+    transmit: np.ndarray            # X_l, (N_t, N)
+    echo: np.ndarray                # R_l, (N_r, N): targets + clutter + noise
+    truth: TargetState              # the true state of block l
+    target_echo: np.ndarray | None  # the target part of R_l alone (no clutter, no noise), if asked
+
+    def observation(self, training: bool) -> Observation:
+        """The :class:`~rfstudy.types.Observation` a tracker gets (the truth in training blocks only)."""
+        return Observation(block=self.block, echo=self.echo, transmit=self.transmit, beams=self.beams.copy(),
+                           powers=self.powers.copy(), training=bool(training),
+                           truth=self.truth if training else None)
+
+
+def simulate_block(scene: Scene, beams, powers, *, seed: int | None = None, block: int | None = None,
+                   target_echo: bool = False) -> Block:
+    """Simulate block l of ``scene`` under ``beams`` (codebook indices) with ``powers`` [W].
+
+    1. probing symbols e_m[n] (``system.symbols``) from the stream ``[seed, 1, l]``;
+    2. X_l = sum_m sqrt(P_m) v_m e_m[n] (Algorithm 1 line 5, :func:`rfstudy.echo.transmit`);
+    3. R_l = :meth:`Scene.echo` (eq:vector-echo-mono-dopp) with noise from ``[seed, 2, l]``.
+
+    ``seed`` and ``block`` default to the scene's seed and current block (the common random
+    numbers of :mod:`rfstudy.seeds`). The scene is not advanced. ``target_echo`` also returns
+    the noiseless, clutter-free target part of the echo.
+    """
+    sy = scene.params.system
+    seed = scene.seed if seed is None else int(seed)
+    l = scene.block if block is None else int(block)
+    beams = np.asarray(beams, dtype=int)
+    powers = np.asarray(powers, dtype=float)
+    rng_sym, rng_noise = seeds.block_generators(seed, l)
+    V = scene.codebook[beams]                                                    # v_m, (M_s, N_t)
+    X = _echo.transmit(V, powers, _echo.probing_symbols(beams.size, sy.n_slots, rng_sym, kind=sy.symbols))
+    R = scene.echo(X, rng=rng_noise)
+    Rt = scene.echo(X, rng=None, targets=True, clutter=False, noise=False) if target_echo else None
+    return Block(block=l, beams=beams, powers=powers, vectors=V, transmit=X, echo=R, truth=scene.truth(),
+                 target_echo=Rt)
+
+
 # ---------------------------------------------------------------------- convenience
 def scene_table(params, n_blocks: int, *, seed: int, n_targets: int | None = None) -> pd.DataFrame:
     """A tidy table of a scene over ``n_blocks`` blocks, one row per block x target.
@@ -383,61 +434,28 @@ def simulate_fixed_beams(params, n_blocks: int, *, seed: int, n_targets: int | N
     """Echoes of ``n_blocks`` blocks under one fixed beam set with equal powers P_Tx/M_s.
 
     ``beams``: ``"spread"`` | ``"random"`` (:func:`initial_beams`, the random one drawn from
-    ``[seed, 3]``) or an explicit array of M_s codebook indices. Symbols and noise of block l come
-    from ``[seed, 1, l]`` and ``[seed, 2, l]`` (:func:`block_generators`).
+    ``[seed, 3]``) or an explicit array of M_s codebook indices. Each block is
+    :func:`simulate_block` (symbols ``[seed, 1, l]``, noise ``[seed, 2, l]``).
 
     Returns a dict: ``echoes`` (L, Nr, N) complex, ``transmit`` (L, Nt, N), ``angles`` (L, Q),
     ``distances`` (L, Q), ``types`` (Q,), ``beams`` (M_s,), ``powers`` (M_s,) [W].
     """
     sy = params.system
     if isinstance(beams, str):
-        if beams not in ("spread", "random"):
-            raise ValueError(f"unknown beams {beams!r}")
+        if beams not in INITIAL_BEAMS:
+            raise ValueError(f"unknown beams {beams!r}; known: {INITIAL_BEAMS}")
         beams = initial_beams(params.with_overrides(**{"system.initial_beams": beams}),
-                              np.random.default_rng([int(seed), 3]))
+                              seeds.random_beams_generator(seed))
     beams = np.asarray(beams, dtype=int)
-    V = dft_codebook(sy.codebook_size)[beams]                                     # v_m, (M_s, Nt)
     powers = _echo.equal_powers(params, beams.size)
     scene = Scene(params, n_targets, seed=seed)
     L = int(n_blocks)
     out = dict(echoes=np.empty((L, sy.n_rx, sy.n_slots), complex), transmit=np.empty((L, sy.n_tx, sy.n_slots), complex),
                angles=np.empty((L, scene.n_targets)), distances=np.empty((L, scene.n_targets)))
     for l in range(L):                      # sequential in l: block l+1 depends on block l
-        rng_sym, rng_noise = block_generators(seed, l)
-        X = _echo.transmit(V, powers, _echo.probing_symbols(beams.size, sy.n_slots, rng_sym, sy.symbols))
-        out["echoes"][l] = scene.echo(X, rng=rng_noise)
-        out["transmit"][l] = X
-        out["angles"][l], out["distances"][l] = scene.angles, scene.distances
+        b = simulate_block(scene, beams, powers)
+        out["echoes"][l], out["transmit"][l] = b.echo, b.transmit
+        out["angles"][l], out["distances"][l] = b.truth.angles, b.truth.distances
         scene.advance()
     out.update(types=scene.types.copy(), beams=beams, powers=powers)
     return out
-
-
-def echo_views(params, *, seed: int, n_targets: int | None = None, offset_db: float = 40.0) -> dict[str, Any]:
-    """Block 0's echo (N_r, N) under the spread initial beams, in the views of notebook 01.
-
-    Returns a dict: ``echoes``, a dict of views ``without targets`` (clutter + noise), ``with
-    targets`` (the profile's reflectivity offset), ``with targets, +X dB`` (offset raised by
-    ``offset_db``) and ``targets + noise, +X dB`` (no clutter); ``transmit`` X (N_t, N); the true
-    ``angles`` [rad] and ``dopplers`` [Hz] of block 0, (Q,); ``boosted`` (the "+X dB" label).
-    Every view uses the same symbols ``[seed, 1, 0]`` and noise ``[seed, 2, 0]``.
-    """
-    sy = params.system
-    beams = initial_beams(params, np.random.default_rng([int(seed), 3]))
-    rng_sym, _ = block_generators(seed, 0)
-    X = _echo.transmit(dft_codebook(sy.codebook_size)[beams], _echo.equal_powers(params, beams.size),
-                       _echo.probing_symbols(beams.size, sy.n_slots, rng_sym, sy.symbols))
-    loud = params.with_overrides(**{"system.reflectivity_offset_db": sy.reflectivity_offset_db + offset_db})
-    base, boosted = Scene(params, n_targets, seed=seed), Scene(loud, n_targets, seed=seed)
-
-    def noise():                                      # the same noise draw in every view
-        return block_generators(seed, 0)[1]
-
-    tag = f"{sy.reflectivity_offset_db + offset_db:+g} dB"
-    ang, _, dop = base.target_scatterers()
-    return dict(
-        echoes={"without targets": base.echo(X, rng=noise(), targets=False),
-                "with targets": base.echo(X, rng=noise()),
-                f"with targets, {tag}": boosted.echo(X, rng=noise()),
-                f"targets + noise, {tag}": boosted.echo(X, rng=noise(), clutter=False)},
-        transmit=X, angles=ang, dopplers=dop, boosted=tag)

@@ -10,7 +10,7 @@ block by block and keeps it on disk under ``root/runs/<method>-Q<q>-s<seed>-<key
 
 *Key.* ``<key>`` is the hash of everything that can change the run's numbers: the effective
 parameters (minus presentation-only keys, :data:`PRESENTATION_KEYS`, and minus the sections only
-other methods read, :data:`SECTION_READERS`), the method, Q, the seed, ``rfstudy.__version__``
+other methods read, :func:`section_readers`, derived from each tracker's ``sections``), the method, Q, the seed, ``rfstudy.__version__``
 and a hash of the library's sources (:func:`code_version`). A finished run whose key matches is
 *reused* (loaded, not recomputed); ``force=True`` recomputes it.
 
@@ -72,22 +72,40 @@ PRESENTATION_KEYS: tuple[str, ...] = (
     "run.methods", "run.checkpoint_every", "run.keep_checkpoints",
 )
 
-# Sections read by some methods only: a change there re-keys only the runs of those methods.
-# A section not listed here is read by every method (conservative: a method not named in the
-# registry below, e.g. a sixth one, keys on every section).
-# A dotted key listed under a section overrides the section's readers for that key.
-SECTION_READERS: dict[str, frozenset[str]] = {
-    "vae": frozenset({"ddpm", "cnn"}),   # the conditioner c_l feeds both learned trackers
-    "ddpm": frozenset({"ddpm"}),
-    "ddpm.device": frozenset({"ddpm", "cnn"}),   # both learned trackers run on this device
-    "cnn": frozenset({"cnn"}),
-    "kf": frozenset({"kf"}),
-}
-_KNOWN_METHODS = frozenset({"ddpm", "cnn", "kf", "music", "esprit"})
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")
 _CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py")
+
+
+@lru_cache(maxsize=1)
+def section_readers() -> dict[str, frozenset[str]]:
+    """Sections (or dotted keys) read by some methods only, and which methods read them: derived
+    from each registered tracker's ``sections`` (:class:`rfstudy.trackers.base.Tracker`).
+
+    A change in such a section re-keys only the runs of its readers. A section no tracker declares
+    is read by every method. A dotted key ``section.key`` overrides the section's readers for that
+    key. A method whose module cannot be imported declares nothing (so its own sections are keyed
+    by every method: conservative).
+    """
+    from rfstudy.trackers import METHODS, tracker_class
+
+    readers: dict[str, set[str]] = {}
+    for method in METHODS:
+        try:
+            declared = tracker_class(method).sections
+        except ImportError:
+            continue
+        for section in declared:
+            readers.setdefault(section, set()).add(method)
+    return {k: frozenset(v) for k, v in sorted(readers.items())}
+
+
+def known_methods() -> frozenset[str]:
+    """The registered method names (rfstudy.trackers.METHODS); other names key on every section."""
+    from rfstudy.trackers import METHODS
+
+    return frozenset(METHODS)
 
 
 class CheckpointError(RuntimeError):
@@ -124,11 +142,12 @@ def key_parameters(params, method: str, n_targets: int, seed: int) -> dict:
     tree = params.to_dict()
     for dotted in PRESENTATION_KEYS:
         _drop(tree, dotted)
-    if method in _KNOWN_METHODS:
-        for section, readers in SECTION_READERS.items():
+    if method in known_methods():
+        section_map = section_readers()
+        for section, readers in section_map.items():
             if "." in section or method in readers:
                 continue
-            kept = {k: tree.get(section, {}).get(k.split(".", 1)[1]) for k, r in SECTION_READERS.items()
+            kept = {k: tree.get(section, {}).get(k.split(".", 1)[1]) for k, r in section_map.items()
                     if k.startswith(section + ".") and method in r}
             tree.pop(section, None)
             for dotted, value in kept.items():
@@ -450,3 +469,12 @@ def inventory(root) -> pd.DataFrame:
                      "bytes": sum(p.stat().st_size for p in d.iterdir() if p.is_file())})
     return pd.DataFrame(rows, columns=["run", "method", "Q", "seed", "key", "status",
                                        "newest_checkpoint", "compute_s", "bytes"])
+
+
+def __getattr__(name: str):
+    # SECTION_READERS / KNOWN_METHODS: the derived maps under their former constant names
+    if name == "SECTION_READERS":
+        return section_readers()
+    if name == "KNOWN_METHODS":
+        return known_methods()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

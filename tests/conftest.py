@@ -6,7 +6,10 @@ import os
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: threading only costs (see rfstudy/__init__.py)
+
+from rfstudy.runtime import limit_threads  # noqa: E402
+
+limit_threads()  # small matrices: BLAS threading only costs (see rfstudy.runtime)
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,9 @@ from rfstudy.params import load
 from rfstudy.scene import simulate_fixed_beams
 from rfstudy.trackers import make_tracker
 from rfstudy.trackers.base import Prediction
-from rfstudy.trackers.learned import CNNTracker, DDPMTracker, drive, observations
+from rfstudy import loop
+from rfstudy.studies import drive, observations
+from rfstudy.trackers.learned import CNNTracker, DDPMTracker
 
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -19,19 +21,12 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 @pytest.fixture(scope="module")
 def setup():
-    p = load("ci", **{"system.reflectivity_offset_db": 40.0, "ddpm.device": "cpu"})
+    p = load("ci", **{"system.reflectivity_offset_db": 40.0, "ddpm.device": "cpu", "cnn.device": "cpu"})
     return p, simulate_fixed_beams(p, 14, seed=0)
 
 
 def run(tracker, blocks):
-    out = []
-    for obs, nxt in blocks:
-        tracker.observe(obs)
-        pred = tracker.predict()
-        if obs.training:
-            tracker.learn(nxt)
-        out.append((pred, tracker.diagnostics()))
-    return out
+    return [(st.prediction, tracker.diagnostics()) for _, _, st in loop.run_blocks(tracker, blocks)]
 
 
 @pytest.mark.parametrize("name", ["ddpm", "cnn"])
@@ -88,7 +83,7 @@ def test_cnn_is_frozen_after_training(setup):
 @pytest.mark.parametrize("kind, dim", [("raw", 2 * 8 * 32), ("matched", 2 * 8 * 16), ("covariance", 2 * 8 * 8)])
 def test_vae_input_size_follows_echo_input(kind, dim):
     """features.echo_input sets the VAE input (2 N_r N, 2 N_r N_t, 2 N_r N_r); observe() uses X_l."""
-    p = load("ci", **{"system.reflectivity_offset_db": 40.0, "ddpm.device": "cpu", "system.n_rx": 8,
+    p = load("ci", **{"system.reflectivity_offset_db": 40.0, "ddpm.device": "cpu", "cnn.device": "cpu", "system.n_rx": 8,
                       "system.n_slots": 32, "features.echo_input": kind})
     sim = simulate_fixed_beams(p, 4, seed=0)
     tr = CNNTracker(p, 3, seed=0)

@@ -84,6 +84,7 @@ def test_score_uses_the_profile_settings():
     rng = np.random.default_rng(2)
     ta, td = rng.uniform(-1, 1, (7, 3)), rng.uniform(10, 50, (7, 3))
     s = metrics.score(ta, ta[:, ::-1], td, td[:, ::-1], P)
-    assert set(s) >= {"rsse_angle_deg", "rsse_distance_m", "rsse_angle_deg_assigned", "gospa", "gospa_missed"}
+    assert tuple(s) == metrics.SCORE_COLUMNS
     assert all(v.shape == (7,) for v in s.values())
-    assert np.allclose(s["rsse_angle_deg_assigned"], 0) and np.allclose(s["gospa"], 0)
+    assert np.allclose(s["rsse_angle_deg_assign"], 0) and np.allclose(s["gospa"], 0)
+    assert not np.allclose(s["rsse_angle_deg_index"], 0)

@@ -44,6 +44,14 @@ def test_notebook_committed_clean(nb):
     import ast
 
     for node in ast.parse(src).body:   # literals only: papermill does not recompute derived values
-        assert isinstance(node, ast.Assign) and isinstance(node.value, (ast.Constant, ast.List, ast.Dict, ast.Tuple, ast.UnaryOp)), \
+        assert isinstance(node, ast.AnnAssign) and node.simple and node.value is not None, \
+            f"{nb.name}: every parameter must be an annotated assignment (name: type = literal)"
+        assert isinstance(node.value, (ast.Constant, ast.List, ast.Dict, ast.Tuple, ast.UnaryOp)), \
             f"{nb.name}: parameters cell must hold literal assignments only"
-        ast.literal_eval(node.value)
+        value = ast.literal_eval(node.value)
+        kind = ast.unparse(node.annotation)    # the annotation names the literal's type
+        base = {"str": str, "int": int, "float": (int, float), "bool": bool}.get(kind.split("[")[0])
+        if kind.startswith("list"):
+            assert isinstance(value, list), f"{nb.name}: {node.target.id} is annotated {kind}"
+        elif base is not None:
+            assert isinstance(value, base), f"{nb.name}: {node.target.id} is annotated {kind}"

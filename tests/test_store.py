@@ -212,8 +212,12 @@ def test_key_changes_only_with_what_matters(params):
     assert store.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "ddpm", 3, 0) == kd
     kc = store.run_key(params, "cnn", 3, 0)
     assert store.run_key(params.with_overrides(**{"ddpm.hidden": 64}), "cnn", 3, 0) == kc
-    assert store.run_key(params.with_overrides(**{"ddpm.device": "cpu"}), "cnn", 3, 0) != kc
-    assert store.run_key(params.with_overrides(**{"ddpm.device": "cpu"}), "kf", 3, 0) == k
+    assert store.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "cnn", 3, 0) != kc
+    assert store.run_key(params.with_overrides(**{"ddpm.device": "cpu"}), "cnn", 3, 0) == kc
+    assert store.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "kf", 3, 0) == k
+    # the map is derived from the trackers' declared sections
+    assert store.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"}}
+    assert store.known_methods() == set(__import__("rfstudy.trackers").trackers.METHODS)
     # an unknown (sixth) method keys on every section
     ku = store.run_key(params, "sixth", 3, 0)
     assert store.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "sixth", 3, 0) != ku

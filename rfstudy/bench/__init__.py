@@ -49,6 +49,9 @@ def run(name: str, argv: list[str] | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rfstudy.runtime import limit_threads
+
+    limit_threads()
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print("usage: python -m rfstudy.bench NAME [args] | all\nbenchmarks: " + ", ".join(names()))

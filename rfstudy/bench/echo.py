@@ -16,10 +16,12 @@ import os
 import numpy as np
 
 from rfstudy.bench import wall_times
-from rfstudy.array import dft_codebook, steering
-from rfstudy.echo import echo, equal_powers, probing_symbols, transmit
+from rfstudy.array import steering
+from rfstudy.echo import echo, equal_powers
 from rfstudy.params import load
-from rfstudy.scene import Scene, block_generators, initial_beams
+from rfstudy.runtime import limit_threads
+from rfstudy.scene import Scene, initial_beams, simulate_block
+from rfstudy.seeds import block_generators
 
 
 def echo_loop(X, angles, gains, dopplers, *, n_rx, slot_duration, noise):
@@ -46,13 +48,12 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--loop-repeats", type=int, default=3)
     a = ap.parse_args(argv)
+    limit_threads()
     P = load(a.profile)
     sy = P.system
     scene = Scene(P, seed=0)
-    rng_sym, rng_noise = block_generators(0, 0)
-    beams = initial_beams(P)
-    X = transmit(dft_codebook(sy.codebook_size)[beams], equal_powers(P),
-                 probing_symbols(beams.size, sy.n_slots, rng_sym, sy.symbols))
+    X = simulate_block(scene, initial_beams(P), equal_powers(P)).transmit
+    rng_noise = block_generators(0, 0)[1]
     parts = [scene.target_scatterers(), scene.clutter_scatterers(X)]
     ang, gain, dop = (np.concatenate(x) for x in zip(*parts))
     kw = dict(n_rx=sy.n_rx, slot_duration=sy.slot_duration_s)

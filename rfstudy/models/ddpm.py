@@ -6,14 +6,17 @@ r"""The conditional DDPM with classifier-free guidance of Section II-A / III (Al
 - :class:`Denoiser`: the U-Net-style MLP eps_psi(x_t, t, c) for a state of size 3Q.
 - :func:`ddpm_loss`: L_simple of eq:ddpm_loss_cf with the conditioner dropped (replaced by a
   learned null conditioner) with probability p_drop.
-- :func:`sample`: the guided sampler, eq:ddpm_score inside the reverse step eq:reverese_DDPM, all
-  K samples at once with the conditional and unconditional passes in one batched forward.
+- :func:`sample`: the guided sampler (the one place model and schedule meet, as in a diffusers
+  pipeline): the network's fast path :meth:`Denoiser.forward_planned` (all K samples, the
+  conditional and unconditional passes in one batched forward), eq:ddpm_score, and the reverse
+  step eq:reverese_DDPM, :meth:`Schedule.step`.
 
 Steps are numbered t = 1..T_d as in the paper; tensors indexed by step store step t at t - 1.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -47,6 +50,7 @@ class Schedule:
         as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)  # noqa: E731
         self.tau, self.alpha, self.alpha_bar = as32(tau), as32(alpha), as32(alpha_bar)
         self.posterior_variance = as32(posterior)
+        self._reverse: dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.sqrt_alpha_bar = as32(np.sqrt(alpha_bar))
         self.sqrt_one_minus_alpha_bar = as32(np.sqrt(1.0 - alpha_bar))
         self.device = torch.device(device)
@@ -66,11 +70,31 @@ class Schedule:
         then float32. ``sigma``: ``beta`` (sigma_t^2 = tau_t) or ``posterior`` (tilde tau_t)."""
         if sigma not in SIGMAS:
             raise ValueError(f"unknown reverse-step variance {sigma!r}; known: {SIGMAS}")
-        f = self._f64
-        var = f["tau"] if sigma == "beta" else f["posterior"]
-        as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
-        return (as32(1.0 / np.sqrt(f["alpha"])), as32(f["tau"] / np.sqrt(1.0 - f["alpha_bar"])),
-                as32(np.sqrt(var)))
+        if sigma not in self._reverse:
+            f = self._f64
+            var = f["tau"] if sigma == "beta" else f["posterior"]
+            as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
+            self._reverse[sigma] = (as32(1.0 / np.sqrt(f["alpha"])), as32(f["tau"] / np.sqrt(1.0 - f["alpha_bar"])),
+                                    as32(np.sqrt(var)))
+        return self._reverse[sigma]
+
+    def step(self, eps: torch.Tensor, t: int, x: torch.Tensor, z: torch.Tensor | None = None, *,
+             sigma: str = "beta") -> torch.Tensor:
+        r"""One reverse step x_t -> x_{t-1} of eq:reverese_DDPM (Ho et al. 2020, Algorithm 2, line 4):
+
+        .. math:: \mathbf x_{t-1} = \frac{1}{\sqrt{\alpha_t}}\Big(\mathbf x_t
+                  - \frac{\tau_t}{\sqrt{1-\bar\alpha_t}}\tilde\varepsilon\Big) + \sigma_t\mathbf z
+
+        ``eps`` is the (guided) noise estimate of eq:ddpm_score, ``t`` in T_d..1, ``z ~ N(0, I)``
+        (unscaled; ignored at t = 1, where z = 0). ``sigma``: ``beta`` | ``posterior``. Returns a
+        new tensor; ``x`` is not modified.
+        """
+        coef_x, coef_eps, sig = self.reverse_coefficients(sigma)
+        i = int(t) - 1
+        x = (x - coef_eps[i] * eps).mul_(coef_x[i])            # (x_t - tau_t / sqrt(1 - abar_t) eps) / sqrt(alpha_t)
+        if z is not None and t > 1:
+            x = x.add_(z * sig[i])                               # + sigma_t z
+        return x
 
 
 # 2. Denoiser ------------------------------------------------------------------------------------
@@ -138,6 +162,68 @@ class Denoiser(nn.Module):
             h = F.silu(self.up[i](torch.cat([h, skips[i]], dim=-1)) + self.inject[n + 1 + i](e))
         return self.out(h)
 
+    # The sampler's fast path: :meth:`forward` for every step of one sampling call ------------------
+    def sampling_plan(self, n_steps: int, conds: torch.Tensor) -> "SamplingPlan":
+        """Precompute for :meth:`forward_planned` what is shared by the T_d steps of one sampling
+        call with the G conditioners ``conds`` ``(G, d_c)`` (c and the null conditioner):
+
+        * per-level biases ``b_l + P_l e(t, c)`` for every step and conditioner, ``(T_d, G, w_l)``:
+          the conditioner does not change over the steps and t is shared by all samples, so the
+          embedding MLPs and projections run once per call (e = e_t + e_c and P_l is linear);
+        * the transposed weights, with each up layer's weight split into its h and skip parts so
+          that no concatenation is needed.
+        """
+        steps = torch.arange(1, int(n_steps) + 1, device=conds.device)
+        e_t = self.time_mlp(sinusoidal_embedding(steps, self.time_embed_dim))     # (T_d, E)
+        e_c = self.cond_mlp(conds)                                                 # (G, E)
+        n = len(self.down)
+        layers = list(self.down) + [self.mid] + [self.up[i] for i in reversed(range(n))]
+        injects = list(self.inject[:n + 1]) + [self.inject[n + 1 + i] for i in reversed(range(n))]
+        tables = []
+        for lin, inj in zip(layers, injects):
+            pt = e_t @ inj.weight.t() + lin.bias                                   # (T_d, w)
+            pc = e_c @ inj.weight.t()                                              # (G, w)
+            tables.append((pt[:, None, :] + pc[None, :, :]).contiguous())         # (T_d, G, w)
+        w_up = []
+        for i in reversed(range(n)):
+            wt = self.up[i].weight.t()
+            h_in = wt.shape[0] - self.widths[i]
+            w_up.append((wt[:h_in], wt[h_in:], i))
+        return SamplingPlan(tables, [lin.weight.t() for lin in self.down], self.mid.weight.t(), w_up,
+                            self.out.weight.t(), self.out.bias, int(conds.shape[0]))
+
+    def forward_planned(self, x: torch.Tensor, t: int, plan: "SamplingPlan") -> torch.Tensor:
+        """:meth:`forward` at step ``t`` for the K rows of ``x`` ``(K, 3Q)`` under each of the
+        plan's G conditioners at once: ``(G K, 3Q)``, rows g K .. (g+1) K - 1 for conditioner g.
+        The first layer acts on x_t once, shared by every conditioner."""
+        i, n, g, k = int(t) - 1, len(self.down), plan.n_conds, x.shape[0]
+        tables = plan.tables
+        h = torch.mm(x, plan.w_down[0]).unsqueeze(0).add(tables[0][i][:, None, :])    # (G, K, w0)
+        h = F.silu(h, inplace=True).reshape(g * k, -1)
+        skips = [h]
+        for lvl in range(1, n):
+            h = torch.mm(h, plan.w_down[lvl]).view(g, k, -1).add_(tables[lvl][i][:, None, :])
+            h = F.silu(h, inplace=True).view(g * k, -1)
+            skips.append(h)
+        h = torch.mm(h, plan.w_mid).view(g, k, -1).add_(tables[n][i][:, None, :])
+        h = F.silu(h, inplace=True).view(g * k, -1)
+        for j, (wa, wb, lvl) in enumerate(plan.w_up):
+            h = torch.mm(h, wa).addmm_(skips[lvl], wb).view(g, k, -1).add_(tables[n + 1 + j][i][:, None, :])
+            h = F.silu(h, inplace=True).view(g * k, -1)
+        return torch.addmm(plan.b_out, h, plan.w_out)                                # (G K, 3Q)
+
+
+class SamplingPlan(NamedTuple):
+    """What :meth:`Denoiser.sampling_plan` precomputes for one sampling call."""
+
+    tables: list            # per level (T_d, G, w_l): b_l + P_l e(t, c)
+    w_down: list            # transposed down-path weights
+    w_mid: torch.Tensor
+    w_up: list              # (W_h, W_skip, level) per up layer, in evaluation order
+    w_out: torch.Tensor
+    b_out: torch.Tensor
+    n_conds: int            # G
+
 
 def build_denoiser(params, n_targets: int, cond_dim: int) -> Denoiser:
     d = params.ddpm
@@ -164,26 +250,6 @@ def ddpm_loss(model: Denoiser, schedule: Schedule, x0: torch.Tensor, c: torch.Te
 
 
 # 4. Guided sampler ------------------------------------------------------------------------------
-def _layer_tables(model: Denoiser, schedule: Schedule, conds: torch.Tensor) -> list[torch.Tensor]:
-    """Per-level biases ``b_l + P_l e(t, c)`` for every step and conditioner: ``(T_d, G, w_l)``.
-
-    The conditioner does not change over the T_d steps and t is shared by all samples, so the
-    embedding MLPs and projections run once per sampling call (e = e_t + e_c and P_l is linear).
-    """
-    steps = torch.arange(1, schedule.n_steps + 1, device=conds.device)
-    e_t = model.time_mlp(sinusoidal_embedding(steps, model.time_embed_dim))     # (T_d, E)
-    e_c = model.cond_mlp(conds)                                                  # (G, E)
-    layers = list(model.down) + [model.mid] + [model.up[i] for i in reversed(range(len(model.up)))]
-    n = len(model.down)
-    injects = list(model.inject[:n + 1]) + [model.inject[n + 1 + i] for i in reversed(range(n))]
-    tables = []
-    for lin, inj in zip(layers, injects):
-        pt = e_t @ inj.weight.t() + lin.bias                                     # (T_d, w)
-        pc = e_c @ inj.weight.t()                                                # (G, w)
-        tables.append((pt[:, None, :] + pc[None, :, :]).contiguous())           # (T_d, G, w)
-    return tables
-
-
 @torch.inference_mode()
 def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int, guidance_weight: float | None,
            generator: torch.Generator, sigma: str = "beta") -> torch.Tensor:
@@ -209,49 +275,23 @@ def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: i
 
     Returns ``(K, 3Q)`` float32 on the model's device.
     """
-    coef_x, coef_eps, sig = schedule.reverse_coefficients(sigma)
+    schedule.reverse_coefficients(sigma)                                             # validates sigma
     k, dim, dev = int(n_samples), model.state_dim, c.device
     guided = guidance_weight is not None
     w = float(guidance_weight) if guided else 0.0
     x = torch.randn((k, dim), generator=generator, device=dev)                     # x_T ~ N(0, I)
     z = torch.randn((schedule.n_steps, k, dim), generator=generator, device=dev)   # z for every step
-    z[0].zero_()                                                                     # no noise at t = 1
-    z.mul_(sig[:, None, None])                                                       # sigma_t z
     conds = torch.stack([c, model.null_cond]) if guided else c[None]
-    g = conds.shape[0]                                                               # 2 (guided) or 1
-    tables = _layer_tables(model, schedule, conds)
-    n = len(model.down)
-    w_down = [lin.weight.t() for lin in model.down]
-    w_mid = model.mid.weight.t()
-    # up layer i acts on [h, skip_i]: split its weight so no concatenation is needed
-    w_up = []
-    for i in reversed(range(n)):
-        wt = model.up[i].weight.t()
-        h_in = wt.shape[0] - model.widths[i]
-        w_up.append((wt[:h_in], wt[h_in:], i))
-    w_out, b_out = model.out.weight.t(), model.out.bias
+    plan = model.sampling_plan(schedule.n_steps, conds)
     for t in range(schedule.n_steps, 0, -1):
-        i = t - 1
-        # 1. batched forward: the first layer acts on x_t once, shared by both passes
-        h = torch.mm(x, w_down[0]).unsqueeze(0).add(tables[0][i][:, None, :])      # (G, K, w0)
-        h = F.silu(h, inplace=True).reshape(g * k, -1)
-        skips = [h]
-        for lvl in range(1, n):
-            h = torch.mm(h, w_down[lvl]).view(g, k, -1).add_(tables[lvl][i][:, None, :])
-            h = F.silu(h, inplace=True).view(g * k, -1)
-            skips.append(h)
-        h = torch.mm(h, w_mid).view(g, k, -1).add_(tables[n][i][:, None, :])
-        h = F.silu(h, inplace=True).view(g * k, -1)
-        for j, (wa, wb, lvl) in enumerate(w_up):
-            h = torch.mm(h, wa).addmm_(skips[lvl], wb).view(g, k, -1).add_(tables[n + 1 + j][i][:, None, :])
-            h = F.silu(h, inplace=True).view(g * k, -1)
-        eps = torch.addmm(b_out, h, w_out)                                          # (G K, 3Q)
-        # 2. eq:ddpm_score
+        # 1. batched forward: eps_psi(x_t, t, c) (rows 0..K-1) and eps_psi(x_t, t) (rows K..2K-1)
+        eps = model.forward_planned(x, t, plan)
+        # 2. eq:ddpm_score: eps~ = (1 + w) eps_psi(x_t, t, c) - w eps_psi(x_t, t)
         if guided:
             eps_c, eps_u = eps[:k], eps[k:]
             eps = eps_c.mul(1.0 + w).sub_(eps_u, alpha=w)
         # 3. eq:reverese_DDPM
-        x = (x - coef_eps[i] * eps).mul_(coef_x[i]).add_(z[i])
+        x = schedule.step(eps, t, x, z[t - 1], sigma=sigma)
     return x
 
 

@@ -27,7 +27,7 @@ from rfstudy import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-_MODES = ("correct", "predict")
+MODES = ("correct", "predict")    # kf.mode
 
 
 class ConstantVelocityKF:
@@ -122,12 +122,13 @@ class KalmanTracker(Tracker):
 
     name = "kf"
     keeps_identity = True
+    sections = frozenset({"kf"})
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
         k, s = params.kf, params.system
-        if k.mode not in _MODES:
-            raise ValueError(f"unknown kf.mode {k.mode!r}; known: {_MODES}")
+        if k.mode not in MODES:
+            raise ValueError(f"unknown kf.mode {k.mode!r}; known: {MODES}")
         self.mode = k.mode
         self.kf = ConstantVelocityKF(s.n_slots * s.slot_duration_s,
                                      (np.radians(k.accel_std_angle_deg_s2), k.accel_std_distance_mps2))

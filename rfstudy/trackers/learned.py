@@ -20,13 +20,11 @@ block, as Algorithm 1 line 22 asks.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
-import pandas as pd
 import torch
 
-from rfstudy.metrics import rsse_by_index
 from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner,
                               rms_normalise_two_channel, state_bounds, unpack_state, vae_input)
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
@@ -39,16 +37,17 @@ from rfstudy.trackers.base import Observation, Prediction, TargetState, Tracker
 class LearnedTracker(Tracker):
     """Shared base of :class:`DDPMTracker` and :class:`CNNTracker` (see the module docstring).
 
-    Subclasses set ``section`` (the parameter section of the model: ``ddpm`` or ``cnn``) and
-    implement :meth:`_build_model`, :meth:`_loss` and :meth:`predict`.
+    Subclasses set ``section`` (the parameter section of the model: ``ddpm`` or ``cnn``; its
+    ``device`` key places the model and the VAE) and implement :meth:`_build_model`,
+    :meth:`_loss` and :meth:`predict`.
     """
 
     keeps_identity = True
-    section: str
+    section: ClassVar[str]
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
-        self.device = resolve_device(params.ddpm.device)
+        self.device = resolve_device(params[self.section].device)
         s_vae, s_model, s_train, s_sample = (int(s) for s in np.random.SeedSequence(self.seed).generate_state(4))
         self.vae = OnlineVAE(params, seed=s_vae, device=self.device)
         self.cond_dim = int(params.vae.latent_dim) + 1          # c_raw = [z, E]
@@ -168,6 +167,7 @@ class DDPMTracker(LearnedTracker):
 
     name = "ddpm"
     section = "ddpm"
+    sections = frozenset({"vae", "ddpm"})
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
@@ -201,6 +201,7 @@ class CNNTracker(LearnedTracker):
 
     name = "cnn"
     section = "cnn"
+    sections = frozenset({"vae", "cnn"})
 
     def _build_model(self):
         return build_cnn(self.params, self.n_targets)
@@ -213,98 +214,3 @@ class CNNTracker(LearnedTracker):
         with torch.inference_mode():
             x = self.model(self.conditioner()[None])
         return self._to_prediction(x)
-
-
-# Driving a tracker over simulated blocks with a fixed beam policy (notebooks 02-03) -------------
-def observations(sim: dict, params, *, n_train: int):
-    """Yield (Observation of block l, true state of block l+1) for l = 0..L-2 of a simulation
-    ``sim`` from ``rfstudy.scene.simulate_fixed_beams`` (fixed beams at equal power P_Tx / M_s)."""
-    echoes = np.asarray(sim["echoes"])
-    n_blocks = echoes.shape[0]
-    beams = np.asarray(sim["beams"])
-    beams = np.broadcast_to(beams, (n_blocks,) + beams.shape[-1:])
-    m = beams.shape[-1]
-    powers = np.asarray(sim["powers"]) if "powers" in sim else np.full(m, params.tx_power_w / m)
-    for l in range(n_blocks - 1):
-        training = l < n_train
-        truth = TargetState(np.asarray(sim["angles"][l]), np.asarray(sim["distances"][l]))
-        obs = Observation(block=l, echo=echoes[l], transmit=np.asarray(sim["transmit"][l]), beams=beams[l],
-                          powers=powers, training=training, truth=truth if training else None)
-        yield obs, TargetState(np.asarray(sim["angles"][l + 1]), np.asarray(sim["distances"][l + 1]))
-
-
-def drive(tracker: LearnedTracker, sim: dict, params, *, n_train: int, predict_training: bool = True) -> dict:
-    """Run ``tracker`` over the blocks of ``sim`` in the order of rfstudy.trackers.base
-    (observe -> predict -> learn in training blocks), with the simulation's fixed beams.
-
-    Returns ``{"table": DataFrame (one row per block: block, phase, diagnostics, point-estimate
-    errors), "conditioners": (L-1, d_c) normalised c_l, "predictions": {block: Prediction}}``.
-    """
-    rows, conds, preds = [], [], {}
-    for obs, nxt in observations(sim, params, n_train=n_train):
-        tracker.observe(obs)
-        conds.append(tracker.conditioner().cpu().numpy())
-        row = {"block": obs.block, "phase": "training" if obs.training else "inference"}
-        if predict_training or not obs.training:
-            pred = tracker.predict()
-            preds[obs.block] = pred
-            row.update(_scores(pred, nxt))
-        if obs.training:
-            tracker.learn(nxt)
-        row.update(tracker.diagnostics())
-        rows.append(row)
-    return {"table": pd.DataFrame(rows), "conditioners": np.asarray(conds), "predictions": preds}
-
-
-def _scores(pred: Prediction, truth: TargetState) -> dict[str, float]:
-    """RSSE by index of the point estimate (rfstudy.metrics) and the sample spread (per-target
-    standard deviation, root-summed over targets) of a K-sample prediction."""
-    point = pred.point()
-    r = rsse_by_index(truth.angles, point.angles, truth.distances, point.distances)
-    spread_a = np.degrees(np.sqrt(np.sum(np.var(pred.angles, axis=0))))
-    spread_d = np.sqrt(np.sum(np.var(pred.distances, axis=0)))
-    return {"rsse_angle_deg": float(r.angle_deg[0]), "rsse_distance_m": float(r.distance_m[0]),
-            "spread_angle_deg": float(spread_a), "spread_distance_m": float(spread_d)}
-
-
-def guidance_sweep(tracker: DDPMTracker, conditioners, truths, *, weights, n_samples) -> pd.DataFrame:
-    """Score K guided samples for every normalised conditioner c_l against the true x_{l+1}, for
-    every guidance weight w in ``weights`` and K in ``n_samples`` (held-out blocks of notebook 03).
-
-    ``truths`` is a sequence of TargetState. Adds the rows of the reference predictor that ignores
-    the echo (``w = nan``): the Norm_x mean state, i.e. the running mean of the training states.
-    Returns one row per (w, K, block) with the columns of the scores.
-    """
-    rows = []
-    for w in weights:
-        for k in n_samples:
-            for i, (c, truth) in enumerate(zip(conditioners, truths)):
-                pred = tracker.sample(torch.as_tensor(c, dtype=torch.float32, device=tracker.device),
-                                      n_samples=int(k), guidance_weight=float(w))
-                rows.append({"w": float(w), "K": int(k), "block": i, **_scores(pred, truth)})
-    mean = tracker._to_prediction(torch.zeros((1, tracker.state_dim)))      # Norm_x^{-1}(0) = mu_x
-    for i, truth in enumerate(truths):
-        rows.append({"w": float("nan"), "K": 1, "block": i, "reference": "training mean state",
-                     **_scores(mean, truth)})
-    return pd.DataFrame(rows)
-
-
-def prediction_table(predictions: dict) -> pd.DataFrame:
-    """Tidy samples of ``{block: Prediction}``: block, sample, target, angle_deg, distance_m."""
-    frames = []
-    for block, pred in predictions.items():
-        k, q = pred.angles.shape
-        frames.append(pd.DataFrame({"block": block, "sample": np.repeat(np.arange(k), q),
-                                    "target": np.tile(np.arange(q), k), "angle_deg": np.degrees(pred.angles).ravel(),
-                                    "distance_m": pred.distances.ravel()}))
-    return pd.concat(frames, ignore_index=True)
-
-
-def truth_table(sim: dict, blocks, *, shift: int = 1) -> pd.DataFrame:
-    """The true state of block l + ``shift`` for every l in ``blocks`` (what the prediction made
-    in block l is scored against): block, target, angle_deg, distance_m."""
-    blocks = np.asarray(list(blocks))
-    a, d = np.asarray(sim["angles"])[blocks + shift], np.asarray(sim["distances"])[blocks + shift]
-    q = a.shape[1]
-    return pd.DataFrame({"block": np.repeat(blocks, q), "target": np.tile(np.arange(q), len(blocks)),
-                         "angle_deg": np.degrees(a).ravel(), "distance_m": d.ravel()})

@@ -8,6 +8,7 @@ from rfstudy.array import dft_codebook
 from rfstudy.echo import echo, probing_symbols, transmit
 from rfstudy.params import load
 from rfstudy.trackers import make_tracker
+from rfstudy import loop
 from rfstudy.trackers.base import Observation, TargetState
 from rfstudy.trackers.kalman import ConstantVelocityKF, KalmanTracker
 
@@ -94,8 +95,7 @@ def _run(P, n_blocks=50, n_train=20, seed=0, tracker=None):
     tr = tracker or make_tracker("kf", P, 3, seed=seed)
     err = []
     for l in range(n_blocks):
-        tr.observe(_observation(P, l, traj[l], l < n_train, rng))
-        pred = tr.predict().point()
+        pred = loop.step(tr, _observation(P, l, traj[l], l < n_train, rng), traj[l + 1]).prediction.point()
         err.append(np.degrees(np.sqrt(np.sum((pred.angles - traj[l + 1].angles) ** 2))))
     return np.array(err), tr
 

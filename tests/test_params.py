@@ -130,3 +130,18 @@ def test_cli_one_line_error_no_traceback(tmp_path, args):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("key", sorted(__import__("rfstudy.params").params.CHOICES))
+def test_every_option_is_checked_against_its_modules_values(key):
+    """Each option's allowed values come from the module that uses them (rfstudy.params.CHOICES)."""
+    from rfstudy.params import allowed
+
+    known = allowed(key)
+    assert known and all(isinstance(v, str) for v in known)
+    paper = load("paper")
+    value = paper.get_path(key)
+    assert (set(value) if isinstance(value, list) else {value}) <= set(known)   # the defaults are allowed
+    bad = ["no-such-value"] if isinstance(value, list) else "no-such-value"
+    with pytest.raises(ParamsError, match=f"'{key}'.*no-such-value"):
+        load("ci", **{key: bad})

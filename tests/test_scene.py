@@ -177,3 +177,32 @@ def test_initial_beams_and_unknown_options(paper):
         Scene(paper.with_overrides(**{"clutter.power_reference": "sometimes"}), seed=0)
     with pytest.raises(ValueError):
         simulate_fixed_beams(paper, 1, seed=0, beams="widest")
+
+
+def test_simulate_block_is_transmit_then_echo_with_the_named_streams():
+    """One block: symbols from [seed, 1, l], X = sum_m sqrt(P_m) v_m e_m, R from [seed, 2, l]."""
+    from rfstudy import seeds
+    from rfstudy.array import codebook
+    from rfstudy.echo import equal_powers, probing_symbols, transmit
+    from rfstudy.scene import simulate_block
+
+    P = load("ci")
+    scene = Scene(P, seed=5)
+    scene.advance()
+    scene.advance()
+    beams = initial_beams(P)
+    blk = simulate_block(scene, beams, equal_powers(P), target_echo=True)
+    sym = probing_symbols(beams.size, P.system.n_slots, seeds.stream(5, seeds.SYMBOLS, 2), P.system.symbols)
+    X = transmit(codebook(P.system.codebook_size, P.system.n_tx)[beams], equal_powers(P), sym)
+    np.testing.assert_array_equal(blk.transmit, X)
+    np.testing.assert_array_equal(blk.echo, scene.echo(X, rng=seeds.stream(5, seeds.NOISE, 2)))
+    np.testing.assert_array_equal(blk.target_echo, scene.echo(X, rng=None, clutter=False, noise=False))
+    assert blk.block == 2 and np.array_equal(blk.truth.angles, scene.angles)
+    obs = blk.observation(training=False)
+    assert obs.truth is None and obs.block == 2 and np.array_equal(obs.echo, blk.echo)
+    assert blk.observation(training=True).truth is blk.truth
+    # the named streams are the literal ones the tables were made with
+    assert (seeds.SYMBOLS, seeds.NOISE, seeds.RANDOM_BEAMS) == (1, 2, 3)
+    a, b = seeds.block_generators(5, 2)
+    assert a.random() == np.random.default_rng([5, 1, 2]).random()
+    assert b.random() == np.random.default_rng([5, 2, 2]).random()

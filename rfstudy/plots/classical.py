@@ -1,5 +1,5 @@
 """Figures of notebook 01b (what a classical estimator sees in one block), as functions of the tidy
-tables of :func:`rfstudy.doa.block_snapshot`."""
+tables of :func:`rfstudy.studies.block_snapshot`."""
 from __future__ import annotations
 
 import numpy as np

@@ -77,7 +77,7 @@ def reflectivity(table: pd.DataFrame):
 
 
 def echo_magnitude(views: dict, params):
-    """|R|^2 in dBm over receive antennas x slots for each echo of ``rfstudy.scene.echo_views``."""
+    """|R|^2 in dBm over receive antennas x slots for each echo of ``rfstudy.studies.echo_views``."""
     echoes = views["echoes"]
     n = len(echoes)
     fig, ax = plt.subplots(1, n, figsize=(3.3 * n + 1, 3.4), sharey=True)
@@ -98,7 +98,7 @@ def echo_magnitude(views: dict, params):
 
 def angle_doppler(views: dict, params, *, names=None, floor_db: float = -10.0):
     """Matched-filter SNR over angle x Doppler (:func:`rfstudy.echo.angle_doppler_map`) of chosen
-    echoes of ``rfstudy.scene.echo_views``; circles: the true targets (aliased Doppler)."""
+    echoes of ``rfstudy.studies.echo_views``; circles: the true targets (aliased Doppler)."""
     sy = params.system
     names = list(names or [k for k in views["echoes"] if views["boosted"] in k])
     fig, ax = plt.subplots(1, len(names), figsize=(6 * len(names), 3.8), squeeze=False)

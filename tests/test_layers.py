@@ -1,0 +1,72 @@
+"""The library's layers: no import runs back up, and importing the package changes nothing."""
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parent.parent / "rfstudy"
+
+# types -> simulator -> estimators -> trackers -> loop -> evaluation (README, "Layout")
+LAYERS: dict[str, int] = {
+    "rfstudy": 0, "rfstudy.types": 0, "rfstudy.seeds": 0, "rfstudy.params": 0, "rfstudy.runtime": 0,
+    "rfstudy.array": 1, "rfstudy.echo": 1, "rfstudy.scene": 1, "rfstudy.linkbudget": 1,
+    "rfstudy.doa": 2, "rfstudy.beams": 2, "rfstudy.features": 2, "rfstudy.metrics": 2, "rfstudy.models": 2,
+    "rfstudy.trackers": 3,
+    "rfstudy.loop": 4, "rfstudy.runner": 4, "rfstudy.store": 4, "rfstudy.progress": 4,
+    "rfstudy.studies": 5, "rfstudy.diagnostics": 5, "rfstudy.plots": 5, "rfstudy.notebooks": 5,
+    "rfstudy.cli": 5, "rfstudy.__main__": 5, "rfstudy.bench": 5,
+}
+
+
+def layer(module: str) -> int:
+    """The layer of ``module``: that of its longest listed prefix (a package gives its modules')."""
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        name = ".".join(parts[:n])
+        if name in LAYERS:
+            return LAYERS[name]
+    raise KeyError(f"{module} has no layer in tests/test_layers.py LAYERS")
+
+
+def _modules():
+    for path in sorted(PKG.rglob("*.py")):
+        rel = path.relative_to(PKG.parent).with_suffix("")
+        name = ".".join(rel.parts).removesuffix(".__init__")
+        yield name, path
+
+
+def _imports(path: Path):
+    """Every rfstudy module imported anywhere in the file (module level or inside functions)."""
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "rfstudy":
+            if node.module == "rfstudy":
+                yield from (f"rfstudy.{a.name}" for a in node.names)
+            else:
+                yield node.module
+        elif isinstance(node, ast.Import):
+            yield from (a.name for a in node.names if a.name.split(".")[0] == "rfstudy")
+
+
+@pytest.mark.parametrize("name,path", list(_modules()), ids=[n for n, _ in _modules()])
+def test_no_import_runs_back_up_the_layers(name, path):
+    mine = layer(name)
+    upward = [m for m in _imports(path) if layer(m) > mine]
+    assert not upward, f"{name} (layer {mine}) imports {upward} from a layer above"
+
+
+def test_import_has_no_side_effects():
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "RFSTUDY_BLAS_THREADS")}
+    code = ("import os, rfstudy, rfstudy.params, rfstudy.scene, rfstudy.runner; "
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                         cwd=PKG.parent)
+    assert out.stdout.strip() == "None"
+    code = "import os, rfstudy.runtime; rfstudy.runtime.limit_threads(); print(os.environ['OPENBLAS_NUM_THREADS'])"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                         cwd=PKG.parent)
+    assert out.stdout.strip() == "1"

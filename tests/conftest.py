@@ -34,3 +34,8 @@ def torch_one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(old)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The notebook-number tests read what the notebook tests wrote: run them last (stable order)."""
+    items.sort(key=lambda item: item.path.name == "test_notebook_numbers.py")

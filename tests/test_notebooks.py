@@ -39,10 +39,11 @@ def test_notebook_committed_clean(nb):
     first = code[0]
     assert "parameters" in first.get("metadata", {}).get("tags", []), f"{nb.name}: no parameters cell"
     src = "".join(first["source"])
-    for name in ("profile", "params_file", "overrides", "out_dir"):
-        assert f"{name} =" in src, f"{nb.name}: parameters cell lacks {name}"
     import ast
 
+    declared = {node.target.id for node in ast.parse(src).body if isinstance(node, ast.AnnAssign)}
+    for name in ("profile", "params_file", "overrides", "out_dir"):
+        assert name in declared, f"{nb.name}: parameters cell lacks {name}"
     for node in ast.parse(src).body:   # literals only: papermill does not recompute derived values
         assert isinstance(node, ast.AnnAssign) and node.simple and node.value is not None, \
             f"{nb.name}: every parameter must be an annotated assignment (name: type = literal)"

@@ -2,7 +2,7 @@
 # This file is the single source of defaults AND the schema: other profiles inherit from it and
 # may only override keys that exist here, with values of the same type.
 # Units: powers in dBm (key says so), angles in degrees in this file (key says so), distances in m.
-# "STUDY DECISION" marks a value the paper leaves open (../shared/DESIGN.md, "Study decisions").
+# "STUDY DECISION" marks a value the paper (arXiv 2510.25464) leaves open; docs/decisions.md says why for each.
 
 profile: paper
 seeds: [0, 1, 2]            # STUDY DECISION: seeds for the confidence bands over scenes (paper: unstated)

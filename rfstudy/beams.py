@@ -3,7 +3,7 @@
 Every tracker's prediction of block l+1 -- K samples of the Q angles and distances -- scores each
 beam of the DFT codebook C_s by its path-loss-compensated array gain towards the predicted
 targets, averaged over the K samples; the top-M_s beams are probed in block l+1 with equal power
-P_Tx / M_s. All methods use this same rule (DESIGN.md study decision 6).
+P_Tx / M_s. All methods use this same rule (docs/decisions.md, decision 6).
 """
 from __future__ import annotations
 

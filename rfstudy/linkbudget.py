@@ -1,4 +1,4 @@
-r"""The link budget of the paper's numbers (DESIGN.md, "A physical fact to keep in view").
+r"""The link budget of the paper's numbers (docs/decisions.md, "The system and the link budget").
 
 A target at distance d, illuminated by one beam v_m = a_t(theta) of power P_m, with unit mean
 reflectivity E[A^2] = 1, gives per receive antenna and slot the mean power

@@ -1,9 +1,9 @@
 r"""The sensing scene of Section II and IV: Q point targets of three types and N_c clutter patches,
-advanced block by block (Table II, DESIGN.md study decisions 3-5).
+advanced block by block (Table II; docs/decisions.md, decisions 3-5).
 
 A :class:`Scene` owns two generators built from its seed, one for the targets and one for the
 clutter, and never draws from anything else: its trajectories, reflectivities and clutter are the
-same whatever beams are transmitted (common random numbers, study decision 6). Probing symbols and
+same whatever beams are transmitted (common random numbers, decision 6). Probing symbols and
 noise of block l come from the per-block streams ``[seed, 1, l]`` and ``[seed, 2, l]``
 (:mod:`rfstudy.seeds`), drawn in :func:`simulate_block`, the one place a block is simulated.
 

@@ -2,8 +2,8 @@ r"""The CNN regressor of the paper's benchmark (iii): the conditioner c_l -> the
 
 Three 1-D convolutions over the conditioner read as a one-channel sequence (channels
 1 -> 64 -> 128 -> 128, ReLU), global average pooling over the sequence, and two fully connected
-layers 128 -> 128 -> 3Q. Its input is the same normalised conditioner the DDPM sees (DESIGN.md
-decision 9), its target the Norm_x-normalised state; trained by the mean squared error.
+layers 128 -> 128 -> 3Q. Its input is the same normalised conditioner the DDPM sees
+(docs/decisions.md, decision 9), its target the Norm_x-normalised state; trained by the mean squared error.
 Kernel size ``cnn.kernel_size`` with 'same' padding (study decision).
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-r"""Benchmark (iv): a Kalman filter per target, constant velocity in (theta, d) (DESIGN.md decision 8).
+r"""Benchmark (iv): a Kalman filter per target, constant velocity in (theta, d) (docs/decisions.md, decision 8).
 
 State of target q in block l: :math:`\mathbf x_q = [\theta_q, \dot\theta_q, d_q, \dot d_q]^T`,
 block period :math:`T = T_\mathrm{blk} = N T_s`,

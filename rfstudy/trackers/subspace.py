@@ -2,7 +2,7 @@
 
 Each block's echo gives Q angles (:func:`rfstudy.doa.music` / :func:`rfstudy.doa.esprit`, sorted,
 searched inside the sector when ``doa.restrict_to_sector``) and Q distances from the
-least-squares amplitudes (DESIGN.md decision 7). There is no motion model: the block-l estimate
+least-squares amplitudes (docs/decisions.md, decision 7). There is no motion model: the block-l estimate
 is the prediction of block l+1. Outputs carry no target identity (``keeps_identity = False``),
 so they are scored by the optimal assignment (decision 10). They use no truth, in any block.
 """

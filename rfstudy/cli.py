@@ -220,6 +220,9 @@ def _warn_duration(params) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rfstudy.runtime import limit_threads
+
+    limit_threads()
     args = _parser().parse_args(argv)
     try:
         if args.command == "regenerate":

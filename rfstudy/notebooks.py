@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
+
+from rfstudy import safeio
 
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 
@@ -51,9 +52,7 @@ def record_summary(out_dir, name: str, values: Mapping[str, float]) -> Path:
         v = float(value)
         clean[str(key)] = v if math.isfinite(v) else None
     path = tables / f"{name}.summary.json"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(clean, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    safeio.write_text(path, json.dumps(clean, indent=1, sort_keys=True) + "\n")   # unique temp name
     return path
 
 

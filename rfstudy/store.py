@@ -86,7 +86,8 @@ PRESENTATION_KEYS: tuple[str, ...] = (
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")
-_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py", "safeio.py")
+_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py", "safeio.py",
+                       "budget.py")
 
 
 @lru_cache(maxsize=1)

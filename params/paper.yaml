@@ -123,6 +123,28 @@ kf:
   truth_meas_std_distance_m: 0.1
   init_rate_std_angle_deg_s: 60.0   # STUDY DECISION: prior std of the angular rate when a track starts (a car at 15 m/s crossing at 10 m: ~86 deg/s)
   init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track starts
+  gate_prob: 0.0            # STUDY DECISION (beyond the paper): chi-square gate on the inference corrections; a matched MUSIC+LS estimate corrects its track only if its squared Mahalanobis innovation is below the chi2(2) quantile of this probability; 0 = no gate (the default: the numbers of the study as it was)
+
+stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines stonesoup_gnn / stonesoup_jpda on Stone Soup (rfstudy.trackers.stonesoup)
+  detector: music           # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (music | esprit)
+  coordinates: polar        # STUDY DECISION: state space: polar = nearly-constant velocity in (theta, d), linear (theta, d) measurement, Kalman update | cartesian = NCV in (x, y), bearing-range measurement
+  updater: extended         # cartesian only: extended (EKF) | unscented (UKF)
+  meas_std_angle_deg: 2.0         # STUDY DECISION: detection angle std (MUSIC's accuracy on a lit target at high SNR is well below this; set equal to kf.meas_std_angle_deg so that the two differ by association only)
+  meas_std_distance_m: 10.0       # STUDY DECISION: detection distance std of the LS amplitude inversion (= kf.meas_std_distance_m)
+  truth_meas_std_angle_deg: 0.1   # STUDY DECISION: training corrections with the truth, as the KF (kf.truth_meas_std_*)
+  truth_meas_std_distance_m: 0.1
+  accel_std_angle_deg_s2: 30.0    # STUDY DECISION: polar NCV acceleration std (= kf.accel_std_angle_deg_s2); spectral density q = std^2 T
+  accel_std_distance_mps2: 5.0    # STUDY DECISION: polar NCV radial acceleration std (= kf.accel_std_distance_mps2)
+  accel_std_xy_mps2: 5.0          # STUDY DECISION: cartesian NCV acceleration std per axis
+  init_rate_std_angle_deg_s: 60.0   # STUDY DECISION: polar prior std of the angular rate of a new track (= kf)
+  init_rate_std_distance_mps: 15.0  # STUDY DECISION: polar prior std of the range rate of a new track (= kf)
+  init_speed_std_mps: 15.0          # STUDY DECISION: cartesian prior std of each velocity component of a new track
+  gate_prob: 0.99           # STUDY DECISION: gate probability P_G; GNN: Mahalanobis gate sqrt(chi2_2(P_G)) (1.0 = no gate); JPDA: the PDA gate
+  prob_detect: 0.9          # STUDY DECISION: JPDA detection probability P_D (clutter density Q (1 - P_D) / V over the sector x [r_min, R_cell])
+  confirm_m: 2              # STUDY DECISION: M of M-of-N confirmation of a tentative track
+  confirm_n: 3              # STUDY DECISION: N of M-of-N (blocks since the tentative track's first detection)
+  delete_misses: 3          # STUDY DECISION: a confirmed track with no detection in its last this-many blocks is deleted
+  jpda_max_q: 0             # STUDY DECISION: above this Q stonesoup_jpda associates by GNN (diag_ss_jpda = 0); 0 = JPDA at every Q
 
 doa:
   music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid, uniform in sin(theta) over [-1, 1), before Newton refinement
@@ -140,6 +162,7 @@ beams:                      # beam selection (Section III-C, eq:beam-score; Algo
 
 run:
   methods: [ddpm, cnn, kf, music, esprit]   # trackers driven by the one closed-loop runner
+  extra_methods: [stonesoup_gnn, stonesoup_jpda]   # BEYOND THE PAPER: further trackers of notebooks 05-07 (rfstudy.trackers.METHODS)
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
   torch_threads: 0          # 0 = torch default

@@ -304,6 +304,22 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "beams.policy", d["beams"]["policy"] in ("predicted", "fixed", "random", "oracle"), \
         "must be predicted, fixed, random or oracle"
     yield "kf.mode", d["kf"]["mode"] in ("correct", "predict"), "must be correct or predict"
+    yield "kf.gate_prob", 0 <= d["kf"]["gate_prob"] < 1, "must be in [0, 1) (0 = no gate)"
+    st = d["stonesoup"]
+    yield "stonesoup.detector", st["detector"] in ("music", "esprit"), "must be music or esprit"
+    yield "stonesoup.coordinates", st["coordinates"] in ("polar", "cartesian"), "must be polar or cartesian"
+    yield "stonesoup.updater", st["updater"] in ("extended", "unscented"), "must be extended or unscented"
+    for key in ("meas_std_angle_deg", "meas_std_distance_m", "truth_meas_std_angle_deg",
+                "truth_meas_std_distance_m", "init_rate_std_angle_deg_s", "init_rate_std_distance_mps",
+                "init_speed_std_mps"):
+        yield f"stonesoup.{key}", st[key] > 0, "must be positive"
+    for key in ("accel_std_angle_deg_s2", "accel_std_distance_mps2", "accel_std_xy_mps2"):
+        yield f"stonesoup.{key}", st[key] >= 0, "must not be negative"
+    yield "stonesoup.gate_prob", 0 < st["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
+    yield "stonesoup.prob_detect", 0 < st["prob_detect"] < 1, "must be in (0, 1)"
+    yield "stonesoup.confirm_m", 1 <= st["confirm_m"] <= st["confirm_n"], "M must be in [1, confirm_n]"
+    yield "stonesoup.delete_misses", st["delete_misses"] >= 1, "must be at least 1"
+    yield "stonesoup.jpda_max_q", st["jpda_max_q"] >= 0, "must not be negative (0 = no limit)"
     yield "doa.esprit", d["doa"]["esprit"] in ("tls", "ls"), "must be tls or ls"
     yield "doa.music_grid", d["doa"]["music_grid"] >= 16, "must be at least 16"
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
@@ -312,6 +328,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     from rfstudy.trackers import METHODS  # late import: trackers import params
     unknown = [m for m in d["run"]["methods"] if m not in METHODS]
     yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    unknown = [m for m in d["run"]["extra_methods"] if m not in METHODS]
+    yield "run.extra_methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"

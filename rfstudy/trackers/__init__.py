@@ -14,6 +14,8 @@ METHODS: dict[str, str] = {
     "kf": "rfstudy.trackers.kalman:KalmanTracker",
     "music": "rfstudy.trackers.subspace:MusicTracker",
     "esprit": "rfstudy.trackers.subspace:EspritTracker",
+    "stonesoup_gnn": "rfstudy.trackers.stonesoup:StoneSoupGNNTracker",
+    "stonesoup_jpda": "rfstudy.trackers.stonesoup:StoneSoupJPDATracker",
 }
 
 

@@ -97,6 +97,13 @@ class ConstantVelocityKF:
             self.x = np.where(m[:, None], x_new, self.x)
             self.P = np.where(m[:, None, None], P_new, self.P)
 
+    def innovation_nis(self, z, meas_std) -> np.ndarray:
+        """Squared Mahalanobis distance of the innovation z - H x under S = H P H^T + R, per target (Q,)."""
+        Rm = np.diag(np.asarray(meas_std, dtype=float) ** 2)
+        S = _H @ self.P @ _H.T + Rm
+        innov = np.asarray(z, dtype=float) - self.x @ _H.T
+        return np.einsum("qi,qi->q", innov, np.linalg.solve(S, innov[..., None])[..., 0])
+
     def nees(self, x_true) -> np.ndarray:
         """Normalised estimation error squared (x - x_true)^T P^{-1} (x - x_true) per target, (Q,)."""
         e = self.x - np.asarray(x_true, dtype=float)
@@ -112,6 +119,9 @@ class KalmanTracker(Tracker):
       distances (:func:`rfstudy.doa.estimate_targets`), matched to the predicted tracks by the
       optimal assignment (scipy ``linear_sum_assignment``) under eq:per-target-loss-split with
       ``metrics.eta``; measurement std ``kf.meas_std_*``.
+    * ``kf.gate_prob`` > 0 (beyond the paper; default 0 = no gate): in inference a matched estimate
+      corrects its track only if its squared Mahalanobis innovation is below the
+      :math:`\chi^2_2` quantile of ``gate_prob``; a gated-out track coasts on its prediction.
     * ``kf.mode == "predict"``: the paper's other reading; no correction in inference, the filter
       coasts on its training-phase state.
 
@@ -135,6 +145,11 @@ class KalmanTracker(Tracker):
         self.truth_std = (np.radians(k.truth_meas_std_angle_deg), k.truth_meas_std_distance_m)
         self.rate_std = (np.radians(k.init_rate_std_angle_deg_s), k.init_rate_std_distance_mps)
         self.eta = float(params.metrics.eta)
+        self.gate = None                       # chi2_2 quantile on the squared innovation distance
+        if k.gate_prob > 0:
+            from scipy.stats import chi2
+
+            self.gate = float(chi2.ppf(k.gate_prob, 2))
         self.n_corrections = 0                # diagnostics: blocks corrected so far
 
     def _measure(self, obs: Observation) -> tuple[np.ndarray, tuple[float, float]]:
@@ -159,7 +174,10 @@ class KalmanTracker(Tracker):
         if not self.kf.initialised:
             self.kf.initialise(z, std, self.rate_std)
             return
-        self.kf.update(z, std)                                        # x_{l|l}
+        if self.gate is not None and not obs.training:
+            self.kf.update(z, std, mask=self.kf.innovation_nis(z, std) <= self.gate)   # gated x_{l|l}
+        else:
+            self.kf.update(z, std)                                    # x_{l|l}
         self.n_corrections += 1
 
     def predict(self) -> Prediction:

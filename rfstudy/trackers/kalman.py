@@ -121,7 +121,7 @@ class KalmanTracker(Tracker):
       ``metrics.eta``; measurement std ``kf.meas_std_*``.
     * ``kf.gate_prob`` > 0 (beyond the paper; default 0 = no gate): in inference a matched estimate
       corrects its track only if its squared Mahalanobis innovation is below the
-      :math:`\chi^2_2` quantile of ``gate_prob``; a gated-out track coasts on its prediction.
+      :math:`\\chi^2_2` quantile of ``gate_prob``; a gated-out track coasts on its prediction.
     * ``kf.mode == "predict"``: the paper's other reading; no correction in inference, the filter
       coasts on its training-phase state.
 

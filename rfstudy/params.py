@@ -330,6 +330,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
     unknown = [m for m in d["run"]["extra_methods"] if m not in METHODS]
     yield "run.extra_methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))
+    yield "run.extra_methods", not both, f"method(s) {both} already in run.methods"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"

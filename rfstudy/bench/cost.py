@@ -159,7 +159,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench cost", description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="paper", help="profile whose sizes are measured (default paper)")
-    ap.add_argument("--methods", default="", help="comma-separated methods (default: run.methods)")
+    ap.add_argument("--methods", default="", help="comma-separated methods (default: run.methods + run.extra_methods)")
     ap.add_argument("--q", type=int, default=0, help="Q of the timed loops (default: scene.n_targets)")
     ap.add_argument("--train", type=int, default=2, help="early training blocks timed (plus one set-up block, not used)")
     ap.add_argument("--late", type=int, default=2, help="training blocks timed with L_train-full buffers")
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
 
     if params.run.torch_threads:
         torch.set_num_threads(int(params.run.torch_threads))
-    methods = [m for m in args.methods.split(",") if m] or list(params.run.methods)
+    methods = [m for m in args.methods.split(",") if m] or list(params.run.methods) + list(params.run.extra_methods)
     q = args.q or int(params.scene.n_targets)
     s = params.system
     print(f"cost: profile {params.profile}, Q = {q}, timing at least {args.train} early + {args.late} late "
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     print(f"projection: L = {s.n_blocks}, L_train = {s.n_train_blocks}, Q values {list(params.scene.q_values)}, "
           f"seeds {list(params.seeds)}")
-    header = (f"{'method':8s} {'build':>8s} {'train/blk':>10s} {'infer/blk':>10s} {'per run':>10s} "
+    header = (f"{'method':14s} {'build':>8s} {'train/blk':>10s} {'infer/blk':>10s} {'per run':>10s} "
               f"{'runs':>5s} {'per method':>11s} {'ckpt':>10s} {'ckpt@L':>10s}")
     print(header)
     total, total_min, disk = 0.0, 0.0, 0.0
@@ -199,15 +199,15 @@ def main(argv=None) -> int:
         total += pr["per_method_s"]
         total_min += pr["per_method_min_s"]
         disk = max(disk, pr["ckpt_late_bytes"])
-        print(f"{method:8s} {_fmt_s(m['build_s']):>8s} {m['t_train']:10.4f} {m['t_infer']:10.4f} "
+        print(f"{method:14s} {_fmt_s(m['build_s']):>8s} {m['t_train']:10.4f} {m['t_infer']:10.4f} "
               f"{_fmt_s(pr['per_run_s']):>10s} {pr['n_runs']:5d} {_fmt_s(pr['per_method_s']):>11s} "
               f"{_fmt_b(m['ckpt_bytes']):>10s} {_fmt_b(pr['ckpt_late_bytes']):>10s}", flush=True)
         short = lambda ts: [round(t, 4) for t in ts[:6]] + (["..."] if len(ts) > 6 else [])  # noqa: E731
-        print(f"{'':8s} blocks [s]: early training {short(m['early_s'])}, late training "
+        print(f"{'':14s} blocks [s]: early training {short(m['early_s'])}, late training "
               f"{short(m['late_s'])} (replay buffers fill/capacity {m['fills']}), "
               f"inference {short(m['infer_s'])}; fastest-block projection {_fmt_s(pr['per_method_min_s'])}",
               flush=True)
-        print(f"{'':8s} tracker medians [s]: " + "; ".join(
+        print(f"{'':14s} tracker medians [s]: " + "; ".join(
             f"{ph}: " + ", ".join(f"{k} {v:.4f}" for k, v in d.items()) for ph, d in m["parts"].items())
             + " (the rest of a block is the scene, echo and beam selection)", flush=True)
     keep = int(params.run.keep_checkpoints)

@@ -11,8 +11,10 @@ if not os.environ.get("DISPLAY") and "inline" not in matplotlib.get_backend():
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit": "C4"}
-METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "esprit": "ESPRIT"}
+METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit": "C4",
+                 "stonesoup_gnn": "C5", "stonesoup_jpda": "C6"}
+METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "esprit": "ESPRIT",
+                 "stonesoup_gnn": "Stone Soup GNN", "stonesoup_jpda": "Stone Soup JPDA"}
 TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
 
 

@@ -146,12 +146,13 @@ def test_gate_rejects_a_far_off_false_detection(ci, gate_prob, rejected):
     assert np.degrees(abs(pred.angles[0, 1] - ang[bad + 1, 1])) < 0.5
 
 
-def test_a_dead_track_holds_its_last_prediction_then_adopts_a_new_track(ci):
+@pytest.mark.parametrize("method", ["stonesoup_gnn", "stonesoup_jpda"])
+def test_a_dead_track_holds_its_last_prediction_then_adopts_a_new_track(ci, method):
     n_train = 10
     dt = ci.system.n_slots * ci.system.slot_duration_s
     ang, dist = _crossing(60, dt)
     ss = ci.stonesoup
-    tr = make_tracker("stonesoup_gnn", ci, 2, seed=0)
+    tr = make_tracker(method, ci, 2, seed=0)
     _train(tr, ang, dist, n_train, ci)
     l = n_train
     # target 0 vanishes from the detections until its track is deleted

@@ -254,8 +254,8 @@ class _StoneSoupTracker(Tracker):
                     else:
                         track.append(hyp.prediction)
                     continue
-                if not hyp:                               # only the missed-detection hypothesis
-                    track.append(hyp[0].prediction)
+                if not any(h for h in hyp):   # only the missed-detection hypothesis (a
+                    track.append(hyp[0].prediction)   # MultipleHypothesis is truthy when non-empty)
                     continue
                 posts, weights = [], []
                 for h in hyp:

@@ -58,7 +58,6 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
-from scipy.stats import chi2
 
 from rfstudy import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
@@ -100,11 +99,12 @@ def mofn_deleter(m: int, n: int):
 class _StoneSoupTracker(Tracker):
     keeps_identity = True
     association: ClassVar[str] = ""
-    sections: ClassVar[tuple[str, ...]] = ("stonesoup", "doa", "metrics")
+    sections: ClassVar[frozenset[str]] = frozenset({"stonesoup"})   # beyond the common sections
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
         from ordered_set import OrderedSet
+        from scipy.stats import chi2
         from stonesoup.dataassociator.neighbour import GNNWith2DAssignment
         from stonesoup.dataassociator.probability import JPDAwithEHM
         from stonesoup.deleter.time import UpdateTimeStepsDeleter

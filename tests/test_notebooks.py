@@ -39,11 +39,20 @@ def test_notebook_committed_clean(nb):
     first = code[0]
     assert "parameters" in first.get("metadata", {}).get("tags", []), f"{nb.name}: no parameters cell"
     src = "".join(first["source"])
-    for name in ("profile", "params_file", "overrides", "out_dir"):
-        assert f"{name} =" in src, f"{nb.name}: parameters cell lacks {name}"
     import ast
 
+    declared = {node.target.id for node in ast.parse(src).body if isinstance(node, ast.AnnAssign)}
+    for name in ("profile", "params_file", "overrides", "out_dir"):
+        assert name in declared, f"{nb.name}: parameters cell lacks {name}"
     for node in ast.parse(src).body:   # literals only: papermill does not recompute derived values
-        assert isinstance(node, ast.Assign) and isinstance(node.value, (ast.Constant, ast.List, ast.Dict, ast.Tuple, ast.UnaryOp)), \
+        assert isinstance(node, ast.AnnAssign) and node.simple and node.value is not None, \
+            f"{nb.name}: every parameter must be an annotated assignment (name: type = literal)"
+        assert isinstance(node.value, (ast.Constant, ast.List, ast.Dict, ast.Tuple, ast.UnaryOp)), \
             f"{nb.name}: parameters cell must hold literal assignments only"
-        ast.literal_eval(node.value)
+        value = ast.literal_eval(node.value)
+        kind = ast.unparse(node.annotation)    # the annotation names the literal's type
+        base = {"str": str, "int": int, "float": (int, float), "bool": bool}.get(kind.split("[")[0])
+        if kind.startswith("list"):
+            assert isinstance(value, list), f"{nb.name}: {node.target.id} is annotated {kind}"
+        elif base is not None:
+            assert isinstance(value, base), f"{nb.name}: {node.target.id} is annotated {kind}"

@@ -216,7 +216,14 @@ def test_key_changes_only_with_what_matters(params):
     assert store.run_key(params.with_overrides(**{"ddpm.device": "cpu"}), "cnn", 3, 0) == kc
     assert store.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "kf", 3, 0) == k
     # the map is derived from the trackers' declared sections
-    assert store.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"}}
+    assert store.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"},
+                                       "stonesoup": {"stonesoup_gnn", "stonesoup_jpda"}}
+    # the Stone Soup trackers key on their section, the others do not
+    kg = store.run_key(params, "stonesoup_gnn", 3, 0)
+    assert store.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "stonesoup_gnn", 3, 0) != kg
+    assert store.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "stonesoup_gnn", 3, 0) == kg
+    assert store.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "kf", 3, 0) == k
+    assert store.run_key(params.with_overrides(**{"run.extra_methods": []}), "kf", 3, 0) == k
     assert store.known_methods() == set(__import__("rfstudy.trackers").trackers.METHODS)
     # an unknown (sixth) method keys on every section
     ku = store.run_key(params, "sixth", 3, 0)

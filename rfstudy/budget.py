@@ -39,7 +39,8 @@ Q = ``scene.n_targets``), each ``L_train`` training blocks and ``L - L_train`` i
 with FLOP counts of the study's code: the echo synthesis, MUSIC/ESPRIT, the online VAE's
 ``epochs x filled buffer`` ELBO steps (6 FLOP per weight per row, forward and backward), the
 DDPM's ``epochs x filled buffer`` denoising steps in training blocks and its ``T_d x 2K`` guided
-sampler passes (2 FLOP per weight per row), and the CNN's convolutions. The rates are calibrated on
+sampler passes (2 FLOP per weight per row), the CNN's convolutions, and the Stone Soup trackers'
+pure-Python time per target (:data:`STONESOUP_TARGET_S`). The rates are calibrated on
 the per-block costs measured by ``python -m rfstudy.bench cost`` at the paper's sizes on a 2-core
 CPU (README, "What it costs"): the model gives DDPM 1.15 / 0.89 s per training / inference block
 (measured 1.10 / 0.92), CNN 1.47 / 0.39 (0.80 / 0.31), classical methods 2.5 ms (1.8-2.8 ms), and
@@ -62,6 +63,9 @@ FORWARD_FLOPS = 226e9             # the guided sampler's batched forward passes 
 NUMPY_FLOPS = 5e9                 # complex128 NumPy work of one block (echo, MUSIC/ESPRIT, beam scores)
 OPT_STEP_S = 1.0e-3               # fixed cost of one optimiser step of a small model (torch op overheads)
 SAMPLER_STEP_S = 0.2e-3           # fixed cost of one reverse step of the guided sampler
+# Stone Soup trackers are pure Python per target and block: seconds per target on top of the KF's
+# (README: 3.1x / 5.4x the KF's block at Q = 9, measured side by side)
+STONESOUP_TARGET_S = {"stonesoup_gnn": 0.7e-3, "stonesoup_jpda": 1.4e-3}
 MEMORY_ENV = "RFSTUDY_MEMORY_BYTES"
 F32, C128 = 4, 16
 
@@ -82,7 +86,7 @@ def family(method: str) -> str:
     if method in ("music", "esprit"):
         return "subspace"
     if method.startswith("stonesoup"):
-        return "kf"
+        return method
     return "ddpm"                   # unknown: the most expensive, to be safe
 
 
@@ -254,11 +258,12 @@ def block_seconds(params: Any, method: str, q: int) -> tuple[float, float]:
     scatterers = q + d["clutter"]["n_patches"]
     numpy = 8 * (scatterers * (s["n_tx"] + s["n_rx"] + 2 * s["n_slots"]) + s["n_rx"] * s["n_tx"] * s["n_slots"])
     numpy += 8 * s["n_beams"] * s["n_tx"] * s["n_slots"] + 8 * d["ddpm"]["n_samples"] * q * s["codebook_size"]
-    if fam in ("kf", "subspace"):
+    if fam in ("kf", "subspace") or fam.startswith("stonesoup"):
         n_rx = s["n_rx"]
         numpy += 8 * n_rx * n_rx * s["n_slots"] + 30 * n_rx ** 3 \
             + 5 * d["doa"]["music_grid"] * math.log2(d["doa"]["music_grid"])
-        t = OVERHEAD_S + numpy / NUMPY_FLOPS
+        t = OVERHEAD_S + numpy / NUMPY_FLOPS + STONESOUP_TARGET_S.get(fam, 2 * STONESOUP_TARGET_S["stonesoup_jpda"]
+                                                                      if fam.startswith("stonesoup") else 0.0) * q
         return t, t
     train = forward = 0.0
     v = d["vae"]

@@ -40,7 +40,7 @@ from rfstudy.runner import ClosedLoop  # noqa: E402
 
 METHODS = ["kf", "music"]
 SMALL = ["--profile", "ci", "--only", "05", "--set", f"run.methods=[{', '.join(METHODS)}]",
-         "-p", 'second_study=""']
+         "--set", "run.extra_methods=[]", "-p", 'second_study=""']
 
 
 def bomb(levels: int) -> str:
@@ -168,7 +168,7 @@ def temps(root: Path) -> list[Path]:
 class Faults:
     def __init__(self, tmp: Path):
         self.tmp = tmp
-        self.p = load("ci", **{"run.methods": METHODS})
+        self.p = load("ci", **{"run.methods": METHODS, "run.extra_methods": []})
         self.clean = runner.run_study(self.p, out=tmp / "clean", progress=False)
         self.devnull = open(os.devnull, "w")
 
@@ -280,7 +280,7 @@ class Faults:
     def sigkill_worker_mid_run(self):
         root = self.tmp / "sigkill"
         worker = [sys.executable, str(REPO / "tests" / "store_worker.py"), str(root), "kf", "--delay", "0.1",
-                  "--set", f"run.methods=[{', '.join(METHODS)}]"]
+                  "--set", f"run.methods=[{', '.join(METHODS)}]", "--set", "run.extra_methods=[]"]
         proc = subprocess.Popen(worker, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         d = Path(proc.stdout.readline().strip().removeprefix("run_dir="))
         while not store.list_checkpoints(d) and proc.poll() is None:
@@ -292,7 +292,7 @@ class Faults:
     def two_workers_one_run(self):
         root = self.tmp / "two"
         worker = [sys.executable, str(REPO / "tests" / "store_worker.py"), str(root), "kf", "--delay", "0.05",
-                  "--set", f"run.methods=[{', '.join(METHODS)}]"]
+                  "--set", f"run.methods=[{', '.join(METHODS)}]", "--set", "run.extra_methods=[]"]
         procs = [subprocess.Popen(worker, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                  for _ in range(2)]
         codes = [p.wait() for p in procs]

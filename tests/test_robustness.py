@@ -30,7 +30,8 @@ from rfstudy.runner import ClosedLoop
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = Path(__file__).resolve().parent / "store_worker.py"
-SMALL = ["--profile", "ci", "--only", "05", "--set", "run.methods=[kf, music]", "-p", 'second_study=""']
+SMALL = ["--profile", "ci", "--only", "05", "--set", "run.methods=[kf, music]", "--set", "run.extra_methods=[]",
+         "-p", 'second_study=""']
 
 
 def numbers(table: pd.DataFrame) -> pd.DataFrame:
@@ -50,7 +51,8 @@ def ci():
 def small_reference(tmp_path_factory):
     """The study of notebook 05 on SMALL's parameters, computed once in this process."""
     out = tmp_path_factory.mktemp("small-reference")
-    return runner.run_study(load("ci", **{"run.methods": ["kf", "music"]}), out=out, progress=False)
+    return runner.run_study(load("ci", **{"run.methods": ["kf", "music"], "run.extra_methods": []}), out=out,
+                             progress=False)
 
 
 def one_line_error(stderr: str) -> str:
@@ -88,7 +90,7 @@ def readable_flip(path: Path) -> bytes:
 
 def test_damaged_but_readable_result_is_recomputed_and_the_study_equals_a_clean_run(ci, small_reference,
                                                                                    tmp_path, capsys):
-    p = ci.with_overrides(**{"run.methods": ["kf", "music"]})
+    p = ci.with_overrides(**{"run.methods": ["kf", "music"], "run.extra_methods": []})
     runner.run_study(p, out=tmp_path, progress=False)
     d = store.run_dir(tmp_path, p, "kf", 3, 0)
     (d / store.RESULT_NAME).write_bytes(readable_flip(d / store.RESULT_NAME))
@@ -368,7 +370,7 @@ def test_the_issues_absurd_values_are_refused_naming_the_key():
 
 def test_memory_estimate_refuses_what_does_not_fit_this_machine(monkeypatch):
     monkeypatch.setenv(budget.MEMORY_ENV, str(4 * 2**30))
-    load("paper")                                       # about 2.3 GiB: fits
+    load("paper")                                       # about 2.9 GiB: fits
     with pytest.raises(ParamsError, match="key 'ddpm.n_samples': the profile needs about") as exc:
         load("paper", **{"ddpm.n_samples": 200_000})   # the guided sampler's activations
     assert "this machine has 4 GiB" in str(exc.value)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rfstudy.array import codebook, codebook_angles, dft_codebook, steering
+from rfstudy.array import codebook, steering
 from rfstudy.echo import equal_powers  # P_{m,l+1} = P_Tx / M_s (Algorithm 1, line 16)
 
 WEIGHTS = ("d4", "none")
@@ -48,7 +48,7 @@ def beam_scores(angles, distances, codebook, *, weight: str = "d4") -> np.ndarra
     Parameters
     ----------
     angles, distances : (K, Q) or (Q,) predicted angles [rad] and distances [m] of block l+1.
-    codebook : (N_s, N_t) complex, row s is beam v_s (``rfstudy.array.dft_codebook``).
+    codebook : (N_s, N_t) complex, row s is beam v_s (``rfstudy.array.codebook``).
     weight : ``"d4"`` (varrho = d^4, the paper) or ``"none"``.
 
     Returns

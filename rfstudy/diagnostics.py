@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy import metrics
-from rfstudy.array import dft_codebook, steering
+from rfstudy.array import codebook as beam_codebook, steering
 from rfstudy.runner import parse_list
 
 REFERENCES = ("train-mean", "grid")
@@ -87,7 +87,7 @@ def detection_by_illumination(table: pd.DataFrame, params, *, method: str = "mus
     uniformly over the sector, :math:`1-(1-2\\,\\mathrm{tol}/\\mathrm{width})^Q`.
     """
     sy = params.system
-    codebook = dft_codebook(sy.codebook_size)
+    codebook = beam_codebook(sy.codebook_size, sy.n_tx)
     edges = (np.linspace(sy.r_min_m, sy.r_cell_m, 5) if distance_bins is None else np.asarray(distance_bins, float))
     rows = []
     for seed, g in table[table["method"] == method].groupby("seed", observed=True):

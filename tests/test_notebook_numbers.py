@@ -1,0 +1,279 @@
+"""The notebooks' numbers: each notebook records a few summary values with
+``rfstudy.notebooks.record_summary`` (``<results>/tables/<notebook>.summary.json``).
+
+Two kinds of checks:
+
+* **Regression** (ci profile): the values measured on the ci profile when these tests were written
+  (``EXPECTED``), with tolerances a real change of the numbers breaks. NumPy-only quantities are
+  deterministic to rounding (``rel=1e-9``); quantities that pass through torch training are
+  deterministic on one machine and get ``rel=1e-4`` so that a different BLAS/CPU kernel does not
+  fail them while any change of the algorithm (a different draw, a changed loss, a bug in the
+  sampler) moves them by far more.
+* **Physics** that holds on any profile: the d^-4 link budget, powers adding up, the reflectivity
+  offset moving only the targets, common random numbers making beam statistics independent of the
+  method, and MUSIC finding a lit, strong, clutter-free target.
+
+The tests run after the notebook tests (tests/conftest.py orders them) and read the session's
+results folder; a notebook whose summary is missing is executed here first. To check a finished
+``python -m rfstudy regenerate --profile ci --out DIR`` instead:
+``RFSTUDY_CI_RESULTS=DIR python -m pytest tests/test_notebook_numbers.py``.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import papermill as pm
+import pytest
+
+from rfstudy.notebooks import NOTEBOOKS, read_summary
+from rfstudy.params import load
+
+NAMES = [nb.name for nb in NOTEBOOKS]
+TORCH = ("02_vae", "03_ddpm", "04_beam_selection", "05_evaluation")   # numbers through torch training
+
+# Measured on the ci profile (python -m rfstudy regenerate --profile ci; tables/*.summary.json), 2026-12-14.
+EXPECTED: dict[str, dict[str, float | None]] = {
+    '01_system_model': {
+        'clutter_to_noise_db': 35.0,
+        'echo_dbm_targets_noise_boosted': -89.53922326380217,
+        'echo_dbm_with_targets': -59.075237426254034,
+        'echo_dbm_without_targets': -59.07523825594602,
+        'scene_max_abs_angle_deg': 59.93626194856258,
+        'scene_mean_distance_m': 32.52682926760975,
+        'target_snr_db_r_cell': -51.72008795761664,
+        'target_snr_db_r_min': -23.76128778417589,
+    },
+    '01b_classical_estimators': {
+        'clutter_dbm_offset+0': -59.071213237013396,
+        'clutter_dbm_offset+40': -59.071213237013396,
+        'esprit_offset+0_gospa': 16.326321858734953,
+        'esprit_offset+0_rsse_angle_deg': 11.079864957194793,
+        'esprit_offset+0_rsse_distance_m': 27.71812090896935,
+        'esprit_offset+40_gospa': 16.3262811039868,
+        'esprit_offset+40_rsse_angle_deg': 11.085541787188058,
+        'esprit_offset+40_rsse_distance_m': 27.71812090896935,
+        'music_offset+0_gospa': 16.306516054050302,
+        'music_offset+0_rsse_angle_deg': 20.344670841277836,
+        'music_offset+0_rsse_distance_m': 27.71812090896935,
+        'music_offset+40_gospa': 16.30641166518826,
+        'music_offset+40_rsse_angle_deg': 20.345456758022934,
+        'music_offset+40_rsse_distance_m': 27.71812090896935,
+        'noise_dbm_offset+0': -90.0,
+        'noise_dbm_offset+40': -90.0,
+        'targets_dbm_offset+0': -161.65655111459714,
+        'targets_dbm_offset+40': -121.65655111459716,
+    },
+    '02_vae': {
+        'final_elbo_offset_buffer': -729.566162109375,
+        'final_elbo_offset_held-out': -729.5746459960938,
+        'final_elbo_paper_buffer': -729.4027709960938,
+        'final_elbo_paper_held-out': -730.164794921875,
+        'mean_energy_db_offset+0': -86.09196516351369,
+        'mean_energy_db_offset+100': -85.88607968407273,
+    },
+    '03_ddpm': {
+        'final_train_loss_offset': 1.0185378789901733,
+        'final_train_loss_paper': 1.0152671337127686,
+        'first_train_loss_offset': 0.7175394892692566,
+        'first_train_loss_paper': 0.7175394892692566,
+        'guided_rsse_angle_deg_offset': 14.054211226590246,
+        'guided_rsse_angle_deg_paper': 14.14702713903485,
+        'inference_rsse_angle_deg_offset': 14.032643106667027,
+        'inference_rsse_angle_deg_paper': 14.12955457197261,
+        'inference_rsse_distance_m_offset': 1.1447260461854074,
+        'inference_rsse_distance_m_paper': 1.1505413548107621,
+        'reference_rsse_angle_deg_offset': 13.91380004899625,
+        'reference_rsse_angle_deg_paper': 13.91380004899625,
+    },
+    '04_beam_selection': {
+        'ddpm_fixed_beam_hit_rate': 0.38888888888888884,
+        'ddpm_fixed_illumination_db': -11.883347270840112,
+        'ddpm_fixed_rsse_angle_deg': 9.96718498057423,
+        'ddpm_fixed_rsse_distance_m': 0.7281253694431625,
+        'ddpm_oracle_beam_hit_rate': 0.6666666666666666,
+        'ddpm_oracle_illumination_db': -8.194608191022683,
+        'ddpm_oracle_rsse_angle_deg': 9.782569054691004,
+        'ddpm_oracle_rsse_distance_m': 0.7262589893064778,
+        'ddpm_predicted_beam_hit_rate': 0.47222222222222215,
+        'ddpm_predicted_illumination_db': -9.676258176424577,
+        'ddpm_predicted_rsse_angle_deg': 9.843981057263893,
+        'ddpm_predicted_rsse_distance_m': 0.7242293349808332,
+        'ddpm_random_beam_hit_rate': 0.3055555555555555,
+        'ddpm_random_illumination_db': -14.03345286618491,
+        'ddpm_random_rsse_angle_deg': 9.88943849701815,
+        'ddpm_random_rsse_distance_m': 0.7274040753730864,
+        'kf_fixed_beam_hit_rate': 0.38888888888888884,
+        'kf_fixed_illumination_db': -11.883347270840112,
+        'kf_fixed_rsse_angle_deg': 9.319390457334924,
+        'kf_fixed_rsse_distance_m': 1.2785079112160618,
+        'kf_oracle_beam_hit_rate': 0.6666666666666666,
+        'kf_oracle_illumination_db': -8.194608191022683,
+        'kf_oracle_rsse_angle_deg': 9.77211608046185,
+        'kf_oracle_rsse_distance_m': 1.2785079112160618,
+        'kf_predicted_beam_hit_rate': 0.47222222222222215,
+        'kf_predicted_illumination_db': -9.647546915813232,
+        'kf_predicted_rsse_angle_deg': 9.7891284498876,
+        'kf_predicted_rsse_distance_m': 1.2785079112160618,
+        'kf_random_beam_hit_rate': 0.3055555555555555,
+        'kf_random_illumination_db': -14.03345286618491,
+        'kf_random_rsse_angle_deg': 9.425675150254694,
+        'kf_random_rsse_distance_m': 1.2785079112160618,
+    },
+    '05_evaluation': {
+        'cnn_gospa': 9.45849881949968,
+        'cnn_rsse_angle_deg': 9.588666701688558,
+        'cnn_rsse_distance_m': 0.7606273045158222,
+        'ddpm_gospa': 9.656215285794664,
+        'ddpm_rsse_angle_deg': 9.843981057263893,
+        'ddpm_rsse_distance_m': 0.7242293349808332,
+        'esprit_gospa': 15.583670056087664,
+        'esprit_rsse_angle_deg': 45.52452933352628,
+        'esprit_rsse_distance_m': 27.22226282908312,
+        'kf_gospa': 8.214610548459115,
+        'kf_rsse_angle_deg': 9.7891284498876,
+        'kf_rsse_distance_m': 1.2785079112160618,
+        'music_gospa': 15.625436324618276,
+        'music_rsse_angle_deg': 10.325106386085464,
+        'music_rsse_distance_m': 27.22226282908312,
+        'second_cnn_rsse_angle_deg': 9.62273784225467,
+        'second_cnn_rsse_distance_m': 0.7583723022925062,
+        'second_ddpm_rsse_angle_deg': 9.886012429913581,
+        'second_ddpm_rsse_distance_m': 0.7178733205217537,
+        'second_esprit_rsse_angle_deg': 69.61964991135746,
+        'second_esprit_rsse_distance_m': 20.097277614620065,
+        'second_kf_rsse_angle_deg': 9.860761432037476,
+        'second_kf_rsse_distance_m': 1.2624368825622467,
+        'second_music_found_rate_chance': 0.09670370370370374,
+        'second_music_found_rate_lit': 0.7857142857142857,
+        'second_music_found_rate_unlit': 0.25,
+        'second_music_rsse_angle_deg': 26.831599051994456,
+        'second_music_rsse_distance_m': 11.38167144321897,
+    },
+}
+
+
+def _summary(name: str, results) -> dict:
+    path = results / "tables" / f"{name}.summary.json"
+    if not path.exists():                     # run alone: execute the notebook first
+        nb = next(n for n in NOTEBOOKS if n.name == name)
+        out_nb = results / "notebooks" / f"{name}.ipynb"
+        out_nb.parent.mkdir(parents=True, exist_ok=True)
+        pm.execute_notebook(str(nb.path), str(out_nb), kernel_name="python3", cwd=str(nb.path.parent),
+                            progress_bar=False, parameters={"profile": "ci", "out_dir": str(results)})
+    return read_summary(results, name)
+
+
+@pytest.fixture(scope="module")
+def results(session_results):
+    """The session's results folder, or ``$RFSTUDY_CI_RESULTS`` (a finished ``regenerate --profile
+    ci --out DIR``) to check an existing run without executing the notebooks again."""
+    env = os.environ.get("RFSTUDY_CI_RESULTS")
+    return Path(env) if env else session_results
+
+
+@pytest.fixture(scope="module")
+def summaries(results):
+    return {name: _summary(name, results) for name in NAMES}
+
+
+@pytest.mark.notebooks
+@pytest.mark.parametrize("name", NAMES)
+def test_summary_matches_the_ci_measurement(summaries, name):
+    got, want = summaries[name], EXPECTED[name]
+    assert set(got) == set(want), f"{name}: keys changed: {sorted(set(got) ^ set(want))}"
+    rel = 1e-4 if name in TORCH else 1e-9
+    for key, value in want.items():
+        if value is None:
+            assert got[key] is None, f"{name}.{key}"
+        else:
+            assert got[key] == pytest.approx(value, rel=rel, abs=1e-12), f"{name}.{key}"
+
+
+# Physics, on the recorded numbers (any profile) ---------------------------------------------------
+@pytest.mark.notebooks
+def test_link_budget_and_echo_powers(summaries):
+    s, P = summaries["01_system_model"], load("ci")
+    # SNR ~ g^2 ~ d^-4 after integration: 40 log10(R_cell / r_min) dB from r_min to R_cell
+    assert s["target_snr_db_r_min"] - s["target_snr_db_r_cell"] == pytest.approx(
+        40 * math.log10(P.system.r_cell_m / P.system.r_min_m), rel=1e-12)
+    # on the profile's link budget (offset 0) the targets add nothing visible to clutter + noise,
+    # which is above the noise floor; boosted targets without clutter are above the noise too
+    assert P.system.reflectivity_offset_db == 0.0
+    assert s["echo_dbm_with_targets"] == pytest.approx(s["echo_dbm_without_targets"], abs=0.01)
+    assert s["echo_dbm_without_targets"] > P.system.noise_power_dbm + 10
+    assert s["echo_dbm_targets_noise_boosted"] > P.system.noise_power_dbm
+    assert s["scene_max_abs_angle_deg"] <= P.system.sector_half_width_deg + 1e-9
+    assert P.system.r_min_m <= s["scene_mean_distance_m"] <= P.system.r_cell_m
+
+
+@pytest.mark.notebooks
+def test_offset_moves_only_the_targets(summaries):
+    s = summaries["01b_classical_estimators"]
+    offsets = sorted({k.split("_offset")[1] for k in s if k.startswith("targets_dbm_offset")}, key=float)
+    lo, hi = offsets[0], offsets[-1]
+    assert s[f"targets_dbm_offset{hi}"] - s[f"targets_dbm_offset{lo}"] == pytest.approx(float(hi) - float(lo), rel=1e-9)
+    assert s[f"clutter_dbm_offset{hi}"] == pytest.approx(s[f"clutter_dbm_offset{lo}"], rel=1e-12)
+
+
+@pytest.mark.notebooks
+def test_the_offset_changes_the_echo_not_the_scene(summaries):
+    """The echo-free reference (the running mean of the training states, Norm_x) is the same in
+    both scenarios of notebook 03: the reflectivity offset changes the echo only."""
+    s = summaries["03_ddpm"]
+    assert s["reference_rsse_angle_deg_offset"] == s["reference_rsse_angle_deg_paper"]
+
+
+@pytest.mark.notebooks
+def test_beam_statistics_do_not_depend_on_the_method_under_prediction_free_policies(results):
+    """Common random numbers: under fixed / random / oracle beams the probed beams, and so the beam
+    hit rate and the illumination, are the same for every method."""
+    t = pd.read_csv(results / "tables" / "beam_policies.csv")
+    for policy, g in t[t["policy"] != "predicted"].groupby("policy"):
+        assert g["beam_hit_rate"].nunique() == 1 and np.ptp(g["illumination_db"]) < 1e-9, policy
+
+
+@pytest.mark.notebooks
+def test_every_method_sees_the_same_scene(results):
+    t = pd.read_parquet(results / "tables" / "closed_loop.parquet")
+    truth = t.groupby(["seed", "Q", "block"])[["true_angles_deg", "true_distances_m"]].nunique()
+    assert (truth == 1).all().all()
+
+
+@pytest.mark.notebooks
+def test_lit_targets_are_found_more_often_than_chance(summaries):
+    s = summaries["05_evaluation"]
+    if "second_music_found_rate_lit" in s and s["second_music_found_rate_lit"] is not None:
+        assert s["second_music_found_rate_lit"] >= s["second_music_found_rate_chance"]
+
+
+# Physics of the estimators on any profile (no notebook) -------------------------------------------
+@pytest.mark.parametrize("profile", ["ci", "quick", "paper"])
+def test_music_finds_a_lit_strong_clutter_free_target(profile):
+    """One target, no clutter, reflectivity raised 60 dB, a beam pointed at it: MUSIC's estimate is
+    within 2 deg (on the paper's link budget the same target is 21 dB under the noise at 10 m)."""
+    from rfstudy import doa
+    from rfstudy.array import codebook_angles
+    from rfstudy.echo import equal_powers
+    from rfstudy.scene import Scene, simulate_block
+
+    P = load(profile, **{"clutter.n_patches": 0, "system.reflectivity_offset_db": 60.0})
+    scene = Scene(P, 1, seed=3)
+    theta = scene.truth().angles[0]
+    beams = np.argsort(np.abs(codebook_angles(P.system.codebook_size) - theta))[:P.system.n_beams]
+    blk = simulate_block(scene, np.sort(beams), equal_powers(P))
+    est = doa.music(blk.echo, 1, grid=P.doa.music_grid, sector=P.sector_half_width)
+    assert abs(np.degrees(est[0] - theta)) < 2.0
+
+
+def test_paper_link_budget():
+    """The paper's literal numbers: a perfectly illuminated target at 10 m is -20.8 dB after
+    coherent integration, -48.7 dB at 50 m; the clutter is 35 dB above the noise."""
+    from rfstudy import linkbudget
+
+    P = load("paper")
+    np.testing.assert_allclose(linkbudget.target_snr_db(P, [10.0, 50.0]), [-20.751, -48.710], atol=1e-3)
+    assert linkbudget.clutter_to_noise_db(P) == pytest.approx(35.0, abs=1e-9)

@@ -175,14 +175,28 @@ def results(session_results):
     return Path(env) if env else session_results
 
 
+class _Summaries(dict):
+    """Each notebook's summary, read (or produced) when a test first asks for it."""
+
+    def __init__(self, results):
+        super().__init__()
+        self.results = results
+
+    def __missing__(self, name):
+        self[name] = _summary(name, self.results)
+        return self[name]
+
+
 @pytest.fixture(scope="module")
 def summaries(results):
-    return {name: _summary(name, results) for name in NAMES}
+    return _Summaries(results)
 
 
 @pytest.mark.notebooks
 @pytest.mark.parametrize("name", NAMES)
 def test_summary_matches_the_ci_measurement(summaries, name):
+    if name not in EXPECTED:
+        pytest.skip(f"no ci values recorded for {name}: add its record_summary keys to EXPECTED")
     got, want = summaries[name], EXPECTED[name]
     assert set(got) == set(want), f"{name}: keys changed: {sorted(set(got) ^ set(want))}"
     rel = 1e-4 if name in TORCH else 1e-9

@@ -152,6 +152,16 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'second_music_found_rate_unlit': 0.25,
         'second_music_rsse_angle_deg': 26.831599051994456,
         'second_music_rsse_distance_m': 11.38167144321897,
+        'second_stonesoup_gnn_rsse_angle_deg': 100.1268448919201,
+        'second_stonesoup_gnn_rsse_distance_m': 18.150829193146418,
+        'second_stonesoup_jpda_rsse_angle_deg': 79.69824764902948,
+        'second_stonesoup_jpda_rsse_distance_m': 12.525611501757771,
+        'stonesoup_gnn_gospa': 12.361396146152694,
+        'stonesoup_gnn_rsse_angle_deg': 82.85253020658925,
+        'stonesoup_gnn_rsse_distance_m': 9.705901162526116,
+        'stonesoup_jpda_gospa': 12.096731987132932,
+        'stonesoup_jpda_rsse_angle_deg': 82.89142205511452,
+        'stonesoup_jpda_rsse_distance_m': 8.262550756456998,
     },
 }
 

@@ -171,13 +171,17 @@ class Faults:
         self.p = load("ci", **{"run.methods": METHODS, "run.extra_methods": []})
         self.clean = runner.run_study(self.p, out=tmp / "clean", progress=False)
         self.devnull = open(os.devnull, "w")
+        self.clean_runs: dict[str, pd.DataFrame] = {}
 
     def run(self, root, method="kf", make=ClosedLoop):
         return store.execute(make, params=self.p, method=method, n_targets=3, seed=0, root=root,
                              progress=False, stream=self.devnull)
 
     def ref(self, method="kf"):
-        return self.clean[self.clean["method"].astype(str) == method]
+        """The clean run's own table (the study table carries every method's columns)."""
+        if method not in self.clean_runs:
+            self.clean_runs[method] = self.run(self.tmp / "clean-runs", method)
+        return self.clean_runs[method]
 
     def fresh(self, name):
         root = self.tmp / name

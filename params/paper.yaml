@@ -138,8 +138,58 @@ beams:                      # beam selection (Section III-C, eq:beam-score; Algo
   weight: d4                # varrho_q of eq:beam-score: d4 = d_q^4 (Section IV) | none (varrho_q = 1)
   policy: predicted         # beams probed in block l+1: predicted (eq:beam-score on the tracker's own K samples, Algorithm 1) | fixed (the initial beams, never changed) | random (M_s distinct random codebook beams per block) | oracle (eq:beam-score on the true next state: an upper bound); STUDY DECISION: the non-predicted policies exist only for the comparison of notebook 04
 
+# Beyond the paper (notebook 07, rfstudy.trackers.plus): a learned tracker whose conditioner the echo can
+# identify. Evaluation seeds are the profile's `seeds` (quick: [0, 1] plus 2 for the 3-seed claim, fixed
+# before any tuning); tuning used seeds 100-104 only; pre-training uses scenes pretrain_seed + i, i <
+# pretrain_scenes (>= 10000, disjoint from both). Every key is a STUDY DECISION (the paper has no such method).
+ddpm_plus:
+  subspace: esprit          # the block's subspace estimate in the conditioner: esprit | music (angles + LS distances, rfstudy.doa)
+  recurrent: true           # condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it; identity kept by the recursion (scored by index); false = rows are the sorted subspace estimates (a set estimator, scored by assignment)
+  residual: true            # predict x_{l+1,q} minus the packed base state (own estimate, or subspace estimate when not recurrent); false = the state itself
+  gate_deg: 3.0             # association gate: a subspace estimate farther than this from the track is not associated
+  prior_noise_deg: [0.05, 3.0]  # training rows: the truth of blocks l, l-1 perturbed by a per-target error, log-uniform in this range [deg]
+  prior_noise_m: 1.0        # ... and this many metres of distance error per degree of angle error
+  pretrain_scenes: 10       # offline pre-training on this many simulated scenes (0 = none, the paper's online phase only)
+  pretrain_seed: 10000      # first pre-training scene seed (must exceed every evaluation seed)
+  pretrain_blocks: 300      # blocks per pre-training scene (0 = system.n_blocks)
+  pretrain_epochs: 10       # epochs over the pre-training rows
+  hidden: 128               # Denoiser base width (rfstudy.models.ddpm.Denoiser on one target: state 3, conditioner 8 or 3)
+  n_levels: 2               # Denoiser depth
+  time_embed_dim: 64        # sinusoidal time-embedding size
+  n_steps: 50               # T_d of this model
+  tau_start: 1.0e-4         # linear variance schedule
+  tau_end: 0.05             # larger than the paper's 1e-2 so that alpha_bar_T = 0.29 leaves less of x_0 (T_d = 50)
+  sigma: beta               # reverse-step variance: beta | posterior
+  n_samples: 32             # K draws per target
+  guidance_weight: 0.0      # w of eq:ddpm_score (swept in notebook 07)
+  p_drop: 0.1               # conditioner-drop probability in training (classifier-free guidance)
+  lr: 1.0e-3
+  epochs_per_block: 1       # online epochs over the replay buffer in each training block
+  buffer_size: 4096         # replay buffer of per-target rows (Q rows per block)
+  batch_size: 256
+  device: auto              # auto | cpu | cuda
+
+cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same per-target rows as ddpm_plus
+  subspace: esprit
+  recurrent: true
+  residual: true
+  gate_deg: 3.0
+  prior_noise_deg: [0.05, 3.0]
+  prior_noise_m: 1.0
+  pretrain_scenes: 10
+  pretrain_seed: 10000
+  pretrain_blocks: 300
+  pretrain_epochs: 10
+  kernel_size: 3
+  lr: 1.0e-3
+  epochs_per_block: 1
+  buffer_size: 4096
+  batch_size: 256
+  device: auto
+
 run:
   methods: [ddpm, cnn, kf, music, esprit]   # trackers driven by the one closed-loop runner
+  extra_methods: []         # methods beyond the paper that notebooks 05-07 add (ddpm_plus, cnn_plus, ...); notebook 07 always runs ddpm_plus and cnn_plus
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
   torch_threads: 0          # 0 = torch default

@@ -26,9 +26,24 @@ NOTEBOOKS: tuple[Notebook, ...] = (
     Notebook("04_beam_selection", ("beam_scores", "beams_over_time", "echo_energy", "beam_policies",
                                    "beam_policies_echo")),
     Notebook("05_evaluation", ("rsse_over_blocks", "rsse_vs_q", "gospa", "rsse_over_blocks_second")),
+    Notebook("07_beyond_the_paper", ("beyond_ablation", "beyond_regimes")),
 )
 
 
 def existing() -> tuple[Notebook, ...]:
     """The notebooks of the ordered list that exist so far."""
     return tuple(nb for nb in NOTEBOOKS if nb.path.exists())
+
+
+def record_summary(out_dir, name: str, values: dict) -> Path:
+    """Write ``<out_dir>/tables/<name>.summary.json`` (the notebook's summary numbers, floats)
+    atomically; returns its path."""
+    import json
+    import os
+
+    path = Path(out_dir) / "tables" / f"{name}.summary.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps({str(k): float(v) for k, v in values.items()}, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+    return path

@@ -309,9 +309,38 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
     yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
+    for sec in ("ddpm_plus", "cnn_plus"):
+        m = d[sec]
+        yield f"{sec}.subspace", m["subspace"] in ("esprit", "music"), "must be esprit or music"
+        yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
+        lo_hi = m["prior_noise_deg"]
+        yield f"{sec}.prior_noise_deg", len(lo_hi) == 2 and 0 <= lo_hi[0] <= lo_hi[1], \
+            "must be [low, high] with 0 <= low <= high"
+        yield f"{sec}.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
+        yield f"{sec}.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
+        yield f"{sec}.pretrain_seed", m["pretrain_scenes"] == 0 or m["pretrain_seed"] > max(d["seeds"]), \
+            "pre-training scenes must have seeds above every evaluation seed"
+        yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
+        yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
+        yield f"{sec}.lr", m["lr"] > 0, "must be positive"
+        yield f"{sec}.epochs_per_block", m["epochs_per_block"] >= 0, "must not be negative"
+        yield f"{sec}.buffer_size", m["buffer_size"] >= 1, "must be at least 1"
+        yield f"{sec}.batch_size", m["batch_size"] >= 1, "must be at least 1"
+        yield f"{sec}.device", m["device"] in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"
+    dp = d["ddpm_plus"]
+    yield "ddpm_plus.n_steps", dp["n_steps"] >= 1, "T_d must be at least 1"
+    yield "ddpm_plus.n_samples", dp["n_samples"] >= 1, "K must be at least 1"
+    yield "ddpm_plus.guidance_weight", dp["guidance_weight"] >= 0, "w must not be negative"
+    yield "ddpm_plus.tau_start", 0 < dp["tau_start"] < 1, "must be in (0, 1)"
+    yield "ddpm_plus.tau_end", dp["tau_start"] <= dp["tau_end"] < 1, "must be in [tau_start, 1)"
+    yield "ddpm_plus.p_drop", 0 <= dp["p_drop"] <= 1, "must be in [0, 1]"
+    yield "ddpm_plus.sigma", dp["sigma"] in ("beta", "posterior"), "must be beta or posterior"
+    yield "ddpm_plus.hidden", dp["hidden"] >= 2 ** dp["n_levels"], "too small for n_levels halvings"
+    yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
     from rfstudy.trackers import METHODS  # late import: trackers import params
-    unknown = [m for m in d["run"]["methods"] if m not in METHODS]
-    yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    for key in ("methods", "extra_methods"):
+        unknown = [m for m in d["run"][key] if m not in METHODS]
+        yield f"run.{key}", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"

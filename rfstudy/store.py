@@ -69,7 +69,7 @@ FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` 
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
-    "run.methods", "run.checkpoint_every", "run.keep_checkpoints",
+    "run.methods", "run.extra_methods", "run.checkpoint_every", "run.keep_checkpoints",
 )
 
 # Sections read by some methods only: a change there re-keys only the runs of those methods.
@@ -82,8 +82,10 @@ SECTION_READERS: dict[str, frozenset[str]] = {
     "ddpm.device": frozenset({"ddpm", "cnn"}),   # both learned trackers run on this device
     "cnn": frozenset({"cnn"}),
     "kf": frozenset({"kf"}),
+    "ddpm_plus": frozenset({"ddpm_plus"}),
+    "cnn_plus": frozenset({"cnn_plus"}),
 }
-_KNOWN_METHODS = frozenset({"ddpm", "cnn", "kf", "music", "esprit"})
+_KNOWN_METHODS = frozenset({"ddpm", "cnn", "kf", "music", "esprit", "ddpm_plus", "cnn_plus"})
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")

@@ -14,6 +14,8 @@ METHODS: dict[str, str] = {
     "kf": "rfstudy.trackers.kalman:KalmanTracker",
     "music": "rfstudy.trackers.subspace:MusicTracker",
     "esprit": "rfstudy.trackers.subspace:EspritTracker",
+    "ddpm_plus": "rfstudy.trackers.plus:DDPMPlusTracker",
+    "cnn_plus": "rfstudy.trackers.plus:CNNPlusTracker",
 }
 
 

@@ -78,7 +78,7 @@ clutter:
 features:
   ema_rate: 0.01            # STUDY DECISION: EMA rate of Norm_c and Norm_x (mu <- (1-r) mu + r x)
   ema_eps: 1.0e-6           # epsilon of eq:cond_norm_sinonly
-  echo_input: raw           # STUDY DECISION (beyond the paper): what the VAE encodes: raw = the paper's R_l (eq:vae_rms_norm) | matched = R_l X_l^H / N, free of the probing symbols | covariance = R_l R_l^H / N
+  echo_input: raw           # STUDY DECISION (beyond the paper): what the VAE encodes: raw = the paper's R_l (eq:vae_rms_norm) | beamspace = |F_r^H R_l| / sqrt(N), the receive-beam magnitudes, free of the Doppler phase (replaces a zero-Doppler matched filter R X^H / N that lost 10-18 dB at target speeds) | covariance = R_l R_l^H / N
 
 vae:
   latent_dim: 128           # d_z (Table I)

@@ -41,16 +41,16 @@ def rms_normalise_two_channel(bar) -> np.ndarray:
     return (bar * scale).astype(np.float32)
 
 
-ECHO_INPUTS = ("raw", "matched", "covariance")
+ECHO_INPUTS = ("raw", "beamspace", "covariance")
 
 
 def vae_input_shape(kind: str, *, n_rx: int, n_tx: int, n_slots: int) -> tuple[int, int, int]:
-    """Shape ``(2, A, B)`` of :func:`vae_input` for ``features.echo_input = kind``:
-    raw ``(2, N_r, N)``, matched ``(2, N_r, N_t)``, covariance ``(2, N_r, N_r)``."""
+    """Shape ``(C, A, B)`` of :func:`vae_input` for ``features.echo_input = kind``:
+    raw ``(2, N_r, N)``, beamspace ``(1, N_r, N)``, covariance ``(2, N_r, N_r)``."""
     if kind == "raw":
         return 2, int(n_rx), int(n_slots)
-    if kind == "matched":
-        return 2, int(n_rx), int(n_tx)
+    if kind == "beamspace":
+        return 1, int(n_rx), int(n_slots)
     if kind == "covariance":
         return 2, int(n_rx), int(n_rx)
     raise ValueError(f"unknown echo input {kind!r}; known: {ECHO_INPUTS}")
@@ -61,28 +61,27 @@ def vae_input(echo, transmit, kind: str = "raw") -> np.ndarray:
     the paper), before the RMS normalisation of eq:vae_rms_norm (:func:`rms_normalise_two_channel`).
 
     - ``raw``: :math:`\bar{\mathbf R}_l` of the paper, ``(..., 2, N_r, N)``;
-    - ``matched``: the two-channel form of :math:`\mathbf R_l \mathbf X_l^H / N`, ``(..., 2, N_r, N_t)``.
-      Since :math:`\mathbf R_l = \mathbf H_l \mathbf X_l + \mathbf Z_l` and
-      :math:`\mathbf X_l \mathbf X_l^H / N \to \sum_m P_m \mathbf v_m \mathbf v_m^H` for independent
-      unit-power symbols, it tends to :math:`\mathbf H_l \sum_m P_m \mathbf v_m \mathbf v_m^H`, free
-      of the block's probing symbols (the BS knows X_l);
+    - ``beamspace``: the receive-beamspace magnitude :math:`|\mathbf F_r^H \mathbf R_l|/\sqrt N`
+      (:math:`\mathbf F_r` the unitary N_r-point DFT), ``(..., 1, N_r, N)``. A target's Doppler
+      only rotates the phase of its slots, so the magnitude in its receive beam does not depend on
+      it (exactly so for a target alone in its beam). It replaces an earlier ``matched`` input
+      :math:`\mathbf R_l\mathbf X_l^H/N`, a zero-Doppler matched filter: the phase rotation
+      :math:`e^{j2\pi f' n T_s}` over the N slots decorrelates it from X_l, which at N = 64 cost
+      10-18 dB of target power at 0.2-20 m/s (its limit is the 1/N leakage of the random symbols);
     - ``covariance``: the two-channel form of the sample covariance
       :math:`\mathbf R_l \mathbf R_l^H / N`, ``(..., 2, N_r, N_r)`` (needs no X_l).
 
-    ``echo`` complex ``(..., N_r, N)``, ``transmit`` complex ``(..., N_t, N)`` (used only by
-    ``matched``; may be None otherwise).
+    ``echo`` complex ``(..., N_r, N)``; ``transmit`` complex ``(..., N_t, N)`` is not used by any
+    of these inputs (kept so that a probing-aware input can be added) and may be None.
     """
     echo = np.asarray(echo)
     if kind == "raw":
         return real_two_channel(echo)
     n = echo.shape[-1]
-    if kind == "matched":
-        if transmit is None:
-            raise ValueError("the matched echo input needs the transmit matrix X_l")
-        x = np.asarray(transmit)
-        if x.shape[-1] != n:
-            raise ValueError(f"X_l has {x.shape[-1]} slots, the echo {n}")
-        return real_two_channel(echo @ np.conj(np.swapaxes(x, -1, -2)) / n)
+    if kind == "beamspace":
+        n_rx = echo.shape[-2]
+        F = np.fft.fft(np.eye(n_rx), axis=0) / np.sqrt(n_rx)          # F^H r = unitary DFT of r
+        return np.abs(F @ echo)[..., None, :, :] / np.sqrt(n)
     if kind == "covariance":
         return real_two_channel(echo @ np.conj(np.swapaxes(echo, -1, -2)) / n)
     raise ValueError(f"unknown echo input {kind!r}; known: {ECHO_INPUTS}")

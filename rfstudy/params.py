@@ -281,8 +281,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "clutter.power_reference", cl["power_reference"] in ("block", "isotropic"), \
         "must be block or isotropic"
     yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
-    yield "features.echo_input", d["features"]["echo_input"] in ("raw", "matched", "covariance"), \
-        "must be raw, matched or covariance"
+    yield "features.echo_input", d["features"]["echo_input"] in ("raw", "beamspace", "covariance"), \
+        "must be raw, beamspace or covariance"
     for model in ("vae", "ddpm", "cnn"):
         m = d[model]
         yield f"{model}.lr", m["lr"] > 0, "must be positive"

@@ -31,7 +31,7 @@ def test_vae_input_shapes_and_raw_is_the_paper():
     rng = np.random.default_rng(2)
     n_rx, n_tx, n = 6, 10, 24
     R, X = complex_normal(rng, (3, n_rx, n)), complex_normal(rng, (3, n_tx, n))
-    for kind, shape in (("raw", (2, n_rx, n)), ("matched", (2, n_rx, n_tx)), ("covariance", (2, n_rx, n_rx))):
+    for kind, shape in (("raw", (2, n_rx, n)), ("beamspace", (1, n_rx, n)), ("covariance", (2, n_rx, n_rx))):
         assert vae_input_shape(kind, n_rx=n_rx, n_tx=n_tx, n_slots=n) == shape
         v = vae_input(R, X, kind)
         assert v.shape == (3,) + shape and np.isrealobj(v)
@@ -39,14 +39,14 @@ def test_vae_input_shapes_and_raw_is_the_paper():
         np.testing.assert_allclose(np.mean(v_tilde.astype(float) ** 2, axis=(1, 2, 3)), 1.0, rtol=1e-5)
         np.testing.assert_array_equal(vae_input(R[1], X[1], kind), v[1])   # batch = per block
     np.testing.assert_array_equal(rms_normalise_two_channel(vae_input(R, None, "raw")), rms_normalise(R))
-    m = vae_input(R, X, "matched")
-    np.testing.assert_allclose(m[:, 0] + 1j * m[:, 1], R @ np.conj(np.swapaxes(X, 1, 2)) / n)
+    b = vae_input(R, None, "beamspace")[:, 0]
+    u = (2.0 * np.arange(n_rx) / n_rx + 1.0) % 2.0 - 1.0                 # DFT receive beams, sin theta_j
+    A = steering(np.arcsin(u), n_rx)
+    np.testing.assert_allclose(b, np.abs(A.conj() @ R) / np.sqrt(n), atol=1e-12)   # |a_r(theta_j)^H r[n]| / sqrt(N)
     c = vae_input(R, None, "covariance")
     cov = c[:, 0] + 1j * c[:, 1]
     np.testing.assert_allclose(cov, np.conj(np.swapaxes(cov, 1, 2)))         # Hermitian
     assert np.all(np.linalg.eigvalsh(cov) > -1e-12)                          # positive semi-definite
-    with pytest.raises(ValueError, match="transmit"):
-        vae_input(R, None, "matched")
     with pytest.raises(ValueError, match="unknown echo input"):
         vae_input(R, X, "bogus")
     assert load("ci").features.echo_input == "raw"
@@ -54,10 +54,27 @@ def test_vae_input_shapes_and_raw_is_the_paper():
         load("ci", **{"features.echo_input": "bogus"})
 
 
-@pytest.mark.parametrize("kind", ["matched", "covariance"])
-def test_matched_and_covariance_inputs_are_free_of_the_probing_symbols(kind):
+def test_beamspace_input_is_free_of_the_doppler_phase():
+    """One target alone in its receive beam: |F^H R| is the same at any Doppler (raw echo and the
+    zero-Doppler matched filter R X^H / N are not; the latter loses > 10 dB at 1.5 m/s)."""
+    from rfstudy.echo import echo
+    rng = np.random.default_rng(4)
+    n_rx, n_tx, n, ts = 8, 16, 64, 1e-3
+    V = steering(np.radians([-10.0, 0.0, 12.0]), n_tx)
+    X = transmit(V, np.full(3, 1 / 3), probing_symbols(3, n, rng))
+    th = np.array([np.radians(5.0)])
+    R0, R1 = (echo(X, th, np.array([1.0 + 0j]), np.array([f]), n_rx=n_rx, slot_duration=ts, noise_power=0.0, rng=None)
+              for f in (0.0, 280.0))
+    np.testing.assert_allclose(vae_input(R1, X, "beamspace"), vae_input(R0, X, "beamspace"), atol=1e-12)
+    assert np.linalg.norm(R1 - R0) > 0.5 * np.linalg.norm(R0)
+    loss_db = 10 * np.log10(np.sum(np.abs(R0 @ X.conj().T) ** 2) / np.sum(np.abs(R1 @ X.conj().T) ** 2))
+    assert loss_db > 10.0
+
+
+def test_covariance_input_is_free_of_the_probing_symbols():
     """R = H X with the same channel H and two independent QPSK symbol draws: the raw echoes differ
-    completely, while R X^H / N -> H V P V^H and R R^H / N -> H V P V^H H^H when N >> N_t."""
+    completely, while R R^H / N -> H V P V^H H^H when N >> N_t."""
+    kind = "covariance"
     rng = np.random.default_rng(3)
     n_rx, n_tx, n_beams, n = 8, 16, 4, 4096
     angles = np.radians([-40.0, -5.0, 30.0])
@@ -73,7 +90,7 @@ def test_matched_and_covariance_inputs_are_free_of_the_probing_symbols(kind):
     assert rel(raw[0], raw[1]) > 1.0                                  # the raw echo follows the symbols
     assert rel(ins[0], ins[1]) < 0.1                                  # the chosen input does not
     G = (V.T * P) @ V.conj()                                          # sum_m P_m v_m v_m^H
-    limit = H @ G if kind == "matched" else H @ G @ H.conj().T
+    limit = H @ G @ H.conj().T
     assert rel(ins[0], rms_normalise(limit)) < 0.1
 
 

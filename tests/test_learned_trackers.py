@@ -85,9 +85,9 @@ def test_cnn_is_frozen_after_training(setup):
         assert torch.equal(q0, q1)
 
 
-@pytest.mark.parametrize("kind, dim", [("raw", 2 * 8 * 32), ("matched", 2 * 8 * 16), ("covariance", 2 * 8 * 8)])
+@pytest.mark.parametrize("kind, dim", [("raw", 2 * 8 * 32), ("beamspace", 8 * 32), ("covariance", 2 * 8 * 8)])
 def test_vae_input_size_follows_echo_input(kind, dim):
-    """features.echo_input sets the VAE input (2 N_r N, 2 N_r N_t, 2 N_r N_r); observe() uses X_l."""
+    """features.echo_input sets the VAE input (2 N_r N, N_r N, 2 N_r N_r)."""
     p = load("ci", **{"system.reflectivity_offset_db": 40.0, "ddpm.device": "cpu", "system.n_rx": 8,
                       "system.n_slots": 32, "features.echo_input": kind})
     sim = simulate_fixed_beams(p, 4, seed=0)

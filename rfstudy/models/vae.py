@@ -4,8 +4,8 @@ r"""The VAE echo encoder of Section II-B / III-B (eq:elbo, eq:vae_encode) and it
 Architecture (study decision; the paper gives only the sizes d_z = 128 and hidden 256): an MLP
 encoder ``2 N_r N -> hidden -> hidden -> (mu, log sigma^2) in R^{2 d_z}`` and a mirrored MLP
 decoder, SiLU activations, over the flattened RMS-normalised echo R~ (eq:vae_rms_norm). With
-``features.echo_input`` matched or covariance (study decision beyond the paper) the input is the
-RMS-normalised R X^H / N (2 N_r N_t) or R R^H / N (2 N_r N_r) instead (rfstudy.features.vae_input). The decoder
+``features.echo_input`` beamspace or covariance (study decision beyond the paper) the input is the
+RMS-normalised |F_r^H R| / sqrt(N) (N_r N) or R R^H / N (2 N_r N_r) instead (rfstudy.features.vae_input). The decoder
 is Gaussian with unit variance, p_theta(r | z) = N(r; D_theta(z), I), since R~ has unit mean
 square per entry (study decision).
 """
@@ -55,8 +55,8 @@ class VAE(nn.Module):
 
 
 def build_vae(params, n_rx: int | None = None, n_slots: int | None = None, n_tx: int | None = None) -> VAE:
-    """The VAE for the echo input ``features.echo_input``: input size 2 N_r N (raw), 2 N_r N_t
-    (matched) or 2 N_r N_r (covariance); see rfstudy.features.vae_input."""
+    """The VAE for the echo input ``features.echo_input``: input size 2 N_r N (raw), N_r N
+    (beamspace) or 2 N_r N_r (covariance); see rfstudy.features.vae_input."""
     s, v = params.system, params.vae
     n_rx = s.n_rx if n_rx is None else n_rx
     n_slots = s.n_slots if n_slots is None else n_slots

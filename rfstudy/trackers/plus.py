@@ -21,9 +21,10 @@ reads that conditioner. The trackers here change four things, each a named param
    (a velocity), the associated subspace estimate relative to it (Hungarian assignment on angle
    inside ``gate_deg``, else a zero offset and a 0 flag) and the illumination of the track's
    direction; so a target the beams miss in a block is carried by the learned motion prior.
-   Tracks start from the truth of block 0 (a training block) in target-index order and keep that
-   identity, so the method is scored by index (``keeps_identity``); the table also holds the
-   assignment RSSE and GOSPA. With ``recurrent: false`` the rows are the Q subspace estimates of
+   Tracks start from the truth of block 0 (a training block) in target-index order and carry that
+   identity; the association uses angles only, so tracks swap where targets cross, and the
+   method is scored by assignment (``keeps_identity = False``); the table also holds the by-index
+   RSSE (how much identity survives) and GOSPA. With ``recurrent: false`` the rows are the Q subspace estimates of
    the block sorted by angle, the label of row q the true target assigned to estimate q (optimal
    assignment on angle): a set estimator, scored by assignment.
 4. **Residual prediction** (``residual: true``): the model predicts x_{l+1,q} minus the packed
@@ -296,13 +297,15 @@ class _FrozenNorm:
 class PlusTracker(Tracker):
     """Shared machinery of :class:`DDPMPlusTracker` and :class:`CNNPlusTracker` (module docstring)."""
 
+    # tracks carry the target order of block 0 through the recursion, but the association is on
+    # angle only and tracks swap where targets cross: scored by assignment (the table has both)
+    keeps_identity = False
     section: str
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
         m = params[self.section]
         self.m = m
-        self.keeps_identity = bool(m.recurrent)
         self.device = resolve_device(m.device)
         self.bounds = state_bounds(params)
         self.d_range = float(np.log(self.bounds["d_max"] / self.bounds["d_min"]))

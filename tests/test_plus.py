@@ -1,0 +1,120 @@
+"""ddpm_plus / cnn_plus (rfstudy.trackers.plus): the conditional machinery on an informative
+conditioner, guidance as in eq:ddpm_score, features, association, checkpoints, parameter checks."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from rfstudy.models import generator, init_parameters_, train_epochs
+from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
+from rfstudy.params import ParamsError, load
+from rfstudy.runner import ClosedLoop
+from rfstudy.trackers.plus import (associate, guided_sample, pack_rows, recurrent_features, simulate_rows,
+                                   unpack_rows)
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """A Denoiser (state 3, conditioner 1) trained on x = 2 c (1, 1, 1) + 0.05 noise, c ~ U(-1, 1)."""
+    torch.set_num_threads(1)
+    g = generator(0)
+    c = torch.rand((2048, 1), generator=g) * 2 - 1
+    x = 2.0 * c.repeat(1, 3) + 0.05 * torch.randn((2048, 3), generator=g)
+    sched = Schedule(30, tau_start=1e-4, tau_end=0.2)
+    model = init_parameters_(Denoiser(3, 1, hidden=64, n_levels=2, time_embed_dim=16), generator(1))
+    opt = torch.optim.Adam(model.parameters(), lr=2e-3)
+    gen = generator(2)
+    loss = lambda xb, cb: ddpm_loss(model, sched, xb, cb, p_drop=0.2, generator=gen)  # noqa: E731
+    model.train()
+    train_epochs(loss, opt, [x, c], epochs=40, batch_size=256, generator=gen)
+    model.eval()
+    return model, sched
+
+
+def test_sample_mean_follows_an_informative_conditioner(trained):
+    model, sched = trained
+    conds = torch.tensor([[-0.8], [0.0], [0.7]])
+    with torch.inference_mode():
+        x = guided_sample(model, sched, conds, n_samples=256, guidance_weight=0.0, generator=generator(3))
+    mean = x.mean(0).numpy()                                      # (3 conditioners, 3)
+    np.testing.assert_allclose(mean, 2.0 * conds.numpy().repeat(3, 1), atol=0.25)
+    assert np.all(np.diff(mean[:, 0]) > 0.8)                      # ordered as the conditioner
+
+
+def test_guidance_is_eq_ddpm_score(trained):
+    """guided_sample with weight w equals the reverse chain run by hand with
+    eps = (1 + w) eps(x, t, c) - w eps(x, t) on the same noise; and w > 0 moves the sample mean
+    away from the unconditional one, along the conditional-minus-unconditional direction."""
+    model, sched = trained
+    c = torch.tensor([[0.9]])
+    w = 2.0
+    with torch.inference_mode():
+        got = guided_sample(model, sched, c, n_samples=16, guidance_weight=w, generator=generator(5))
+        g = generator(5)
+        x = torch.randn((16, 3), generator=g)
+        z = torch.randn((sched.n_steps, 16, 3), generator=g)
+        a, b, s = sched.reverse_coefficients("beta")
+        for t in range(sched.n_steps, 0, -1):
+            tt = torch.full((16,), t)
+            eps = (1 + w) * model(x, tt, c.repeat(16, 1)) - w * model(x, tt, None)
+            x = a[t - 1] * (x - b[t - 1] * eps) + (s[t - 1] * z[t - 1] if t > 1 else 0)
+        torch.testing.assert_close(got[:, 0], x)
+        m0 = guided_sample(model, sched, c, n_samples=512, guidance_weight=0.0, generator=generator(6)).mean((0, 1))
+        mw = guided_sample(model, sched, c, n_samples=512, guidance_weight=w, generator=generator(6)).mean((0, 1))
+        mu = guided_sample(model, sched, c, n_samples=512, guidance_weight=-1.0, generator=generator(6)).mean((0, 1))
+    # w = -1 is the unconditional model (eps = eps_u): its mean is the data mean, about 0
+    assert abs(float(mu.mean())) < 0.5
+    assert float((mw - mu).mean()) > float((m0 - mu).mean()) > 0.5
+
+
+def test_rows_pack_and_association():
+    a = np.radians([-30.0, 5.0, 40.0])
+    np.testing.assert_allclose(unpack_rows(pack_rows(a, np.array([0.1, 0.5, 0.9])))[0], a)
+    idx, ok = associate(a, np.radians([41.0, -29.5, 20.0]), np.radians(3.0))
+    assert idx.tolist() == [1, 2, 0] and ok.tolist() == [True, False, True]
+    f = recurrent_features(a, np.zeros(3), a - 0.01, np.zeros(3), np.radians([41.0, -29.5, 20.0]), np.ones(3),
+                           np.array([1.0, 0.0, 0.5]), np.radians(3.0))
+    assert f.shape == (3, 8) and f[1, 4] == 0 and f[1, 6] == 0 and f[0, 6] == 1
+    np.testing.assert_allclose(f[:, 2], np.sin(a) - np.sin(a - 0.01))
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load("ci", **{"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0,
+                         "ddpm_plus.device": "cpu", "cnn_plus.device": "cpu"})
+
+
+def test_pretraining_rows_use_their_own_seeds(params):
+    c, x, base = simulate_rows(params, "ddpm_plus", 3, [10000])
+    n = params.ddpm_plus.pretrain_blocks * 3
+    assert c.shape == (n, 8) and x.shape == (n, 3) and base.shape == (n, 3)
+    assert np.isfinite(c).all() and np.all(c[:, 6] >= 0)
+    c2, _, _ = simulate_rows(params, "ddpm_plus", 3, [10001])
+    assert not np.allclose(c, c2)
+    with pytest.raises(ParamsError, match="pretrain_seed"):
+        load("ci", **{"ddpm_plus.pretrain_seed": 0})
+
+
+@pytest.mark.parametrize("method", ["ddpm_plus", "cnn_plus"])
+def test_closed_loop_resumes_bit_identically_and_freezes(params, method):
+    loop = ClosedLoop(params, method, 3, 0)
+    assert loop.tracker.keeps_identity is False
+    loop.run(14)                                            # past L_train = 12
+    buf = io.BytesIO()
+    torch.save(loop.state_dict(), buf)
+    frozen = [p.detach().clone() for p in loop.tracker.model.parameters()]
+    a = loop.run().copy()
+    for p0, p1 in zip(frozen, loop.tracker.model.parameters()):
+        assert torch.equal(p0, p1)                          # nothing learned in inference
+    other = ClosedLoop(params, method, 3, 0)
+    buf.seek(0)
+    other.load_state_dict(torch.load(buf, weights_only=True))
+    b = other.run()
+    cols = [c for c in a.columns if not c.startswith("time_")]
+    assert a[cols].equals(b[cols])
+    assert np.isfinite(a["rsse_angle_deg_assign"]).all()

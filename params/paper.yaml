@@ -147,8 +147,11 @@ ddpm_plus:
   recurrent: true           # condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it; identity kept by the recursion (scored by index); false = rows are the sorted subspace estimates (a set estimator, scored by assignment)
   residual: true            # predict x_{l+1,q} minus the packed base state (own estimate, or subspace estimate when not recurrent); false = the state itself
   gate_deg: 3.0             # association gate: a subspace estimate farther than this from the track is not associated
+  reacquire_blocks: 3       # track management: a track unassociated this many blocks in a row jumps to the nearest free, lit subspace estimate (0 = never)
+  reacquire_illumination: 0.1   # ... lit = transmit illumination of its direction at least this (1 = on a beam peak at full power)
   prior_noise_deg: [0.05, 3.0]  # training rows: the truth of blocks l, l-1 perturbed by a per-target error, log-uniform in this range [deg]
   prior_noise_m: 1.0        # ... and this many metres of distance error per degree of angle error
+  prior_correlation: 0.8    # correlation of the perturbations of blocks l-1 and l (the velocity feature's noise shrinks as it grows)
   pretrain_scenes: 10       # offline pre-training on this many simulated scenes (0 = none, the paper's online phase only)
   pretrain_seed: 10000      # first pre-training scene seed (must exceed every evaluation seed)
   pretrain_blocks: 300      # blocks per pre-training scene (0 = system.n_blocks)
@@ -174,8 +177,11 @@ cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same
   recurrent: true
   residual: true
   gate_deg: 3.0
+  reacquire_blocks: 3
+  reacquire_illumination: 0.1
   prior_noise_deg: [0.05, 3.0]
   prior_noise_m: 1.0
+  prior_correlation: 0.8
   pretrain_scenes: 10
   pretrain_seed: 10000
   pretrain_blocks: 300

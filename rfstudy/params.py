@@ -313,10 +313,13 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         m = d[sec]
         yield f"{sec}.subspace", m["subspace"] in ("esprit", "music"), "must be esprit or music"
         yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
+        yield f"{sec}.reacquire_blocks", m["reacquire_blocks"] >= 0, "must not be negative"
+        yield f"{sec}.reacquire_illumination", m["reacquire_illumination"] >= 0, "must not be negative"
         lo_hi = m["prior_noise_deg"]
         yield f"{sec}.prior_noise_deg", len(lo_hi) == 2 and 0 <= lo_hi[0] <= lo_hi[1], \
             "must be [low, high] with 0 <= low <= high"
         yield f"{sec}.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
+        yield f"{sec}.prior_correlation", -1 <= m["prior_correlation"] <= 1, "must be in [-1, 1]"
         yield f"{sec}.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
         yield f"{sec}.pretrain_seed", m["pretrain_scenes"] == 0 or m["pretrain_seed"] > max(d["seeds"]), \
             "pre-training scenes must have seeds above every evaluation seed"

@@ -32,7 +32,8 @@ reads that conditioner. The trackers here change four things, each a named param
 
 **Training.** In training blocks the recurrent input is the truth of blocks l and l-1 plus a
 perturbation of random size (``prior_noise_deg``: log-uniform per row between the two values, in
-angle; ``prior_noise_m`` per degree in distance; consecutive errors correlated by 0.8), so the
+angle; ``prior_noise_m`` per degree in distance; the errors of blocks l-1 and l correlated by
+``prior_correlation``), so the
 model sees priors as good and as bad as its own and learns how far to trust each input. In
 inference the input is the tracker's own estimate (the K-sample mean). Optional **offline
 pre-training** (``pretrain_scenes`` > 0): blocks simulated from scenes of seeds
@@ -74,7 +75,6 @@ SUBSPACES = ("esprit", "music")
 FEATURES_RECURRENT = ("u", "rho", "du_velocity", "drho_velocity", "du_measured", "drho_measured",
                       "associated", "illumination")
 FEATURES_SNAPSHOT = ("u", "rho", "illumination")
-_PRIOR_CORRELATION = 0.8       # correlation of the perturbations of blocks l-1 and l in training rows
 
 
 # Features -----------------------------------------------------------------------------------------
@@ -127,7 +127,7 @@ def snapshot_features(meas_angles, meas_rho, illum) -> np.ndarray:
 
 
 def _perturb(rng: np.random.Generator, angles, rho, lo_deg: float, hi_deg: float, m_per_deg: float,
-             d_range: float, n: int = 2) -> list[tuple[np.ndarray, np.ndarray]]:
+             d_range: float, n: int = 2, corr: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
     """``n`` correlated perturbations of (angles, rho) of one block: per-target size log-uniform in
     [lo_deg, hi_deg] (angle) and ``m_per_deg`` metres per degree (distance, in rho units)."""
     q = np.shape(angles)[-1]
@@ -135,7 +135,7 @@ def _perturb(rng: np.random.Generator, angles, rho, lo_deg: float, hi_deg: float
         return [(np.asarray(angles, float).copy(), np.asarray(rho, float).copy()) for _ in range(n)]
     size = np.exp(rng.uniform(np.log(max(lo_deg, 1e-6)), np.log(hi_deg), q))          # (Q,) deg
     out, ea, ed = [], rng.standard_normal(q), rng.standard_normal(q)
-    c = _PRIOR_CORRELATION
+    c = float(corr)
     for _ in range(n):
         out.append((angles + np.radians(size) * ea, rho + size * m_per_deg / d_range * ed))
         ea = c * ea + np.sqrt(1 - c * c) * rng.standard_normal(q)
@@ -236,7 +236,8 @@ def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> 
         return c, pack_rows(meas_a, meas_r)
     rho_t = distance_to_rho(obs.truth.distances, **bounds)
     rho_p = distance_to_rho(prev.distances, **bounds)
-    (pa, pr), (ea, er) = _perturb(rng, np.asarray(prev.angles), rho_p, *m.prior_noise_deg, m.prior_noise_m, d_range)
+    (pa, pr), (ea, er) = _perturb(rng, np.asarray(prev.angles), rho_p, *m.prior_noise_deg, m.prior_noise_m, d_range,
+                                  corr=m.prior_correlation)
     # block l's perturbation correlated with block l-1's: shift it onto block l's truth
     ea, er = ea - prev.angles + obs.truth.angles, er - rho_p + rho_t
     c = recurrent_features(ea, er, pa, pr, meas_a, meas_r, illumination(ea, V, obs.powers, params.tx_power_w),
@@ -244,7 +245,7 @@ def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> 
     return c, pack_rows(ea, er)
 
 
-_FEATURE_KEYS = ("subspace", "recurrent", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m",
+_FEATURE_KEYS = ("subspace", "recurrent", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m", "prior_correlation",
                  "pretrain_scenes", "pretrain_seed", "pretrain_blocks")
 _ROWS_CACHE: dict[str, tuple] = {}
 _MODEL_CACHE: dict[str, dict] = {}
@@ -325,6 +326,8 @@ class PlusTracker(Tracker):
         self._est: tuple[np.ndarray, np.ndarray] | None = None
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._prev_truth: TargetState | None = None
+        self._missed = np.zeros(self.n_targets, dtype=np.int64)   # blocks in a row without association
+        self._n_reacquired = 0
         self._c: np.ndarray | None = None          # (Q, d_c) conditioner rows of the last block
         self._base: np.ndarray | None = None       # (Q, 3) base rows
         self._training = True
@@ -401,13 +404,45 @@ class PlusTracker(Tracker):
             else:
                 if self._est is None:        # no training block: start on the sorted subspace estimate
                     self._est = (meas_a.copy(), meas_r.copy())
-                est, prev = self._est, self._prev if self._prev is not None else self._est
+                if self._prev is None:
+                    self._prev = self._est
+                if m.reacquire_blocks > 0:
+                    self._reacquire(meas_a, V, obs.powers)
+                est, prev = self._est, self._prev
                 c = recurrent_features(est[0], est[1], prev[0], prev[1], meas_a, meas_r,
                                        illumination(est[0], V, obs.powers, self.params.tx_power_w),
                                        np.radians(m.gate_deg))
                 base = pack_rows(*est)
-            self._diag = {"associated": float(c[:, 6].mean())} if m.recurrent else {}
+            self._diag = {"associated": float(c[:, 6].mean()), "reacquired": float(self._n_reacquired)} \
+                if m.recurrent else {}
         self._c, self._base = c, base
+
+    def _reacquire(self, meas_a, V, powers) -> None:
+        """Track management (``reacquire_blocks`` > 0): a track with no associated subspace
+        estimate for that many blocks in a row jumps to the nearest estimate that no track holds
+        and whose direction is lit (illumination >= ``reacquire_illumination``), with zero
+        velocity; its distance is kept (LS distances carry little, notebook 05)."""
+        m = self.m
+        idx, ok = associate(self._est[0], meas_a, np.radians(m.gate_deg))
+        self._missed = np.where(ok, 0, self._missed + 1)
+        lit = illumination(meas_a, V, powers, self.params.tx_power_w) >= m.reacquire_illumination
+        free = np.ones(len(meas_a), bool)
+        free[idx[ok]] = False
+        free &= lit
+        est_a, est_r = self._est[0].copy(), self._est[1].copy()
+        prev_a, prev_r = self._prev[0].copy(), self._prev[1].copy()
+        n = 0
+        for q in np.argsort(-self._missed, kind="stable"):
+            if self._missed[q] < m.reacquire_blocks or not free.any():
+                break
+            cand = np.flatnonzero(free)
+            j = cand[np.argmin(np.abs(meas_a[cand] - est_a[q]))]
+            est_a[q], prev_a[q], prev_r[q] = meas_a[j], meas_a[j], est_r[q]
+            free[j] = False
+            self._missed[q] = 0
+            n += 1
+        self._est, self._prev = (est_a, est_r), (prev_a, prev_r)
+        self._n_reacquired = n
 
     def _norm_rows(self):
         return torch.as_tensor(self.norm_c(self._c), dtype=torch.float32, device=self.device)
@@ -475,6 +510,7 @@ class PlusTracker(Tracker):
             "est": pair(self._est), "prev": pair(self._prev),
             "prev_truth": None if self._prev_truth is None else [t(self._prev_truth.angles), t(self._prev_truth.distances)],
             "c": t(self._c), "base": t(self._base), "training": self._training,
+            "missed": torch.from_numpy(self._missed.copy()),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -493,6 +529,7 @@ class PlusTracker(Tracker):
         self._prev_truth = None if pt is None else TargetState(n(pt[0]), n(pt[1]))
         self._c, self._base = n(state["c"]), n(state["base"])
         self._training = bool(state["training"])
+        self._missed = state["missed"].numpy().astype(np.int64).copy()
 
 
 class DDPMPlusTracker(PlusTracker):

@@ -195,7 +195,8 @@ cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same
 
 run:
   methods: [ddpm, cnn, kf, music, esprit]   # trackers driven by the one closed-loop runner
-  extra_methods: []         # methods beyond the paper that notebooks 05-07 add (ddpm_plus, cnn_plus, ...); notebook 07 always runs ddpm_plus and cnn_plus
+  extra_methods: []         # methods beyond the paper that notebooks 05-07 add everywhere (ddpm_plus, cnn_plus, stonesoup_*); validated against rfstudy.trackers.METHODS
+  beyond_methods: [ddpm_plus, cnn_plus]   # methods notebook 07 and the +100 dB regimes of notebook 06 add (not in 05: the make-figures budget); validated likewise
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
   torch_threads: 0          # 0 = torch default

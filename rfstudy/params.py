@@ -341,7 +341,7 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm_plus.hidden", dp["hidden"] >= 2 ** dp["n_levels"], "too small for n_levels halvings"
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
     from rfstudy.trackers import METHODS  # late import: trackers import params
-    for key in ("methods", "extra_methods"):
+    for key in ("methods", "extra_methods", "beyond_methods"):
         unknown = [m for m in d["run"][key] if m not in METHODS]
         yield f"run.{key}", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"

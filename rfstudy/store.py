@@ -69,7 +69,7 @@ FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` 
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
-    "run.methods", "run.extra_methods", "run.checkpoint_every", "run.keep_checkpoints",
+    "run.methods", "run.extra_methods", "run.beyond_methods", "run.checkpoint_every", "run.keep_checkpoints",
 )
 
 # Sections read by some methods only: a change there re-keys only the runs of those methods.

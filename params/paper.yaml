@@ -161,7 +161,7 @@ ddpm_plus:
   time_embed_dim: 64        # sinusoidal time-embedding size
   n_steps: 50               # T_d of this model
   tau_start: 1.0e-4         # linear variance schedule
-  tau_end: 0.05             # larger than the paper's 1e-2 so that alpha_bar_T = 0.29 leaves less of x_0 (T_d = 50)
+  tau_end: 0.2              # far above the paper's 1e-2 so that alpha_bar_T = 0.007 at T_d = 50 and sampling can start from N(0, I) (tuned on seed 100: 6.9 vs 9.6 deg with 0.05)
   sigma: beta               # reverse-step variance: beta | posterior
   n_samples: 32             # K draws per target
   guidance_weight: 0.0      # w of eq:ddpm_score (swept in notebook 07)

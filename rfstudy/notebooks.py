@@ -1,8 +1,12 @@
 """The one ordered list of notebooks, read by the regeneration command and by the tests."""
 from __future__ import annotations
 
+import json
+import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 
@@ -35,15 +39,25 @@ def existing() -> tuple[Notebook, ...]:
     return tuple(nb for nb in NOTEBOOKS if nb.path.exists())
 
 
-def record_summary(out_dir, name: str, values: dict) -> Path:
-    """Write ``<out_dir>/tables/<name>.summary.json`` (the notebook's summary numbers, floats)
-    atomically; returns its path."""
-    import json
-    import os
+def record_summary(out_dir, name: str, values: Mapping[str, float]) -> Path:
+    """Write a notebook's summary numbers to ``<out_dir>/tables/<name>.summary.json``, atomically.
 
-    path = Path(out_dir) / "tables" / f"{name}.summary.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
+    ``values`` maps a key to a number (converted with ``float``; NaN and infinities are written
+    as ``null``); tests/test_notebook_numbers.py asserts them. Returns the file's path.
+    """
+    tables = Path(out_dir) / "tables"
+    tables.mkdir(parents=True, exist_ok=True)
+    clean = {}
+    for key, value in values.items():
+        v = float(value)
+        clean[str(key)] = v if math.isfinite(v) else None
+    path = tables / f"{name}.summary.json"
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps({str(k): float(v) for k, v in values.items()}, indent=1, sort_keys=True))
+    tmp.write_text(json.dumps(clean, indent=1, sort_keys=True) + "\n")
     os.replace(tmp, path)
     return path
+
+
+def read_summary(out_dir, name: str) -> dict[str, float | None]:
+    """The values :func:`record_summary` wrote for notebook ``name``."""
+    return json.loads((Path(out_dir) / "tables" / f"{name}.summary.json").read_text())

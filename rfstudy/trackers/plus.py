@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -63,12 +63,13 @@ from scipy.optimize import linear_sum_assignment
 from rfstudy import doa
 from rfstudy.array import steering
 from rfstudy.beams import BeamSelector, random_beams
-from rfstudy.echo import equal_powers, probing_symbols, transmit
+from rfstudy.echo import equal_powers
 from rfstudy.features import distance_to_rho, rho_to_distance, state_bounds
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
-from rfstudy.trackers.base import Observation, Prediction, TargetState, Tracker
+from rfstudy.trackers.base import Tracker
+from rfstudy.types import Observation, Prediction, TargetState
 
 SUBSPACES = ("esprit", "music")
 #: feature names of one row, recurrent and not (the conditioner's coordinates, in order)
@@ -164,7 +165,7 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
     Each scene runs ``system.n_blocks`` blocks (``<section>.pretrain_blocks`` when positive); the
     beams of block l follow ``beams.policy`` on the noisy truth of block l (the loop's beams come
     from the tracker's own prediction of block l)."""
-    from rfstudy.scene import Scene, block_generators, initial_beams
+    from rfstudy.scene import Scene, initial_beams, simulate_block
 
     m = params[section]
     sy = params.system
@@ -188,12 +189,10 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
                     beams = selector.select(noisy[0][None], rho_to_distance(noisy[1], **bounds)[None]).beams
                 elif policy == "random":
                     beams = random_beams(selector.n_beams, selector.codebook.shape[0], rng)
-            rng_sym, rng_noise = block_generators(int(seed), l)
-            V = selector.vectors(beams)
             powers = equal_powers(params, len(beams))
-            X = transmit(V, powers, probing_symbols(len(beams), sy.n_slots, rng_sym, kind=sy.symbols))
-            R = scene.echo(X, rng=rng_noise)
-            obs = Observation(block=l, echo=R, transmit=X, beams=beams, powers=powers, training=True, truth=truth)
+            blk = simulate_block(scene, beams, powers, seed=int(seed), block=l)   # streams [seed, 1|2, l]
+            obs = Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
+                              training=True, truth=truth)
             scene.advance()
             nxt = scene.truth()
             c, base = training_rows(params, section, obs, prev, rng)
@@ -301,7 +300,7 @@ class PlusTracker(Tracker):
     # tracks carry the target order of block 0 through the recursion, but the association is on
     # angle only and tracks swap where targets cross: scored by assignment (the table has both)
     keeps_identity = False
-    section: str
+    section: ClassVar[str]
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
@@ -538,6 +537,7 @@ class DDPMPlusTracker(PlusTracker):
 
     name = "ddpm_plus"
     section = "ddpm_plus"
+    sections = frozenset({"ddpm_plus"})
 
     def __init__(self, params, n_targets: int, *, seed: int):
         m = params[self.section]
@@ -568,7 +568,6 @@ def guided_sample(model: Denoiser, schedule: Schedule, conds: torch.Tensor, *, n
     g, d = conds.shape[0], model.state_dim
     k, w = int(n_samples), float(guidance_weight)
     dev = conds.device
-    coef_x, coef_eps, sig = schedule.reverse_coefficients(sigma)
     x = torch.randn((k * g, d), generator=generator, device=dev)
     z = torch.randn((schedule.n_steps, k * g, d), generator=generator, device=dev)
     c = conds.repeat(k, 1)                                   # row i*G + j: sample i of conditioner j
@@ -578,9 +577,7 @@ def guided_sample(model: Denoiser, schedule: Schedule, conds: torch.Tensor, *, n
         eps = model(x, tt, c)
         if w != 0.0:
             eps = (1.0 + w) * eps - w * model(x, tt, None)
-        x = coef_x[i] * (x - coef_eps[i] * eps)
-        if t > 1:
-            x = x + sig[i] * z[i]
+        x = schedule.step(eps, t, x, z[i], sigma=sigma)
     return x.view(k, g, d)
 
 
@@ -589,6 +586,7 @@ class CNNPlusTracker(PlusTracker):
 
     name = "cnn_plus"
     section = "cnn_plus"
+    sections = frozenset({"cnn_plus"})
 
     def _build_model(self):
         return CNNRegressor(3, kernel_size=self.m.kernel_size)

@@ -264,6 +264,9 @@ CHOICES: dict[str, str] = {
     "ddpm_plus.device": "rfstudy.models:DEVICES",
     "cnn_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
     "cnn_plus.device": "rfstudy.models:DEVICES",
+    "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
+    "stonesoup.coordinates": "rfstudy.trackers.stonesoup:COORDINATES",
+    "stonesoup.updater": "rfstudy.trackers.stonesoup:UPDATERS",
 }
 
 
@@ -334,6 +337,19 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm.tau_end", dd["tau_start"] <= dd["tau_end"] < 1, "must be in [tau_start, 1)"
     yield "ddpm.p_drop", 0 <= dd["p_drop"] <= 1, "must be in [0, 1]"
     yield "ddpm.hidden", dd["hidden"] >= 2 ** dd["n_levels"], "too small for n_levels halvings"
+    yield "kf.gate_prob", 0 <= d["kf"]["gate_prob"] < 1, "must be in [0, 1) (0 = no gate)"
+    st = d["stonesoup"]
+    for key in ("meas_std_angle_deg", "meas_std_distance_m", "truth_meas_std_angle_deg",
+                "truth_meas_std_distance_m", "init_rate_std_angle_deg_s", "init_rate_std_distance_mps",
+                "init_speed_std_mps"):
+        yield f"stonesoup.{key}", st[key] > 0, "must be positive"
+    for key in ("accel_std_angle_deg_s2", "accel_std_distance_mps2", "accel_std_xy_mps2"):
+        yield f"stonesoup.{key}", st[key] >= 0, "must not be negative"
+    yield "stonesoup.gate_prob", 0 < st["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
+    yield "stonesoup.prob_detect", 0 < st["prob_detect"] < 1, "must be in (0, 1)"
+    yield "stonesoup.confirm_m", 1 <= st["confirm_m"] <= st["confirm_n"], "M must be in [1, confirm_n]"
+    yield "stonesoup.delete_misses", st["delete_misses"] >= 1, "must be at least 1"
+    yield "stonesoup.jpda_max_q", st["jpda_max_q"] >= 0, "must not be negative (0 = no limit)"
     yield "doa.music_grid", d["doa"]["music_grid"] >= 16, "must be at least 16"
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
     yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
@@ -366,6 +382,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm_plus.p_drop", 0 <= dp["p_drop"] <= 1, "must be in [0, 1]"
     yield "ddpm_plus.hidden", dp["hidden"] >= 2 ** dp["n_levels"], "too small for n_levels halvings"
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
+    both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))
+    yield "run.extra_methods", not both, f"method(s) {both} already in run.methods"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"

@@ -301,3 +301,18 @@ def test_paper_link_budget():
     P = load("paper")
     np.testing.assert_allclose(linkbudget.target_snr_db(P, [10.0, 50.0]), [-20.751, -48.710], atol=1e-3)
     assert linkbudget.clutter_to_noise_db(P) == pytest.approx(35.0, abs=1e-9)
+
+
+@pytest.mark.notebooks
+def test_07_beyond_the_paper_numbers(summaries):
+    s = summaries["07_beyond_the_paper"]
+    assert s["a_n_seeds"] == 2.0                                   # ci: seed 0 plus extra_seeds = 1
+    assert all(v is not None and math.isfinite(v) for v in s.values())
+    assert s["a_claim_all"] in (0.0, 1.0)
+    # without clutter at +100 dB the echo carries the targets: ESPRIT beats the uniform grid that
+    # never looks at the echo (ci's ddpm_plus, 2 pre-training epochs on 48 blocks, is not asked to)
+    assert s["a_esprit_rsse_angle_deg_assign"] < s["a_grid_rsse_angle_deg_assign"]
+    for r in "abc":                                                # angles inside the sector
+        assert 0.0 < s[f"{r}_ddpm_plus_rsse_angle_deg_assign"] < 120.0 * 3 ** 0.5
+        for m in ("ddpm_plus", "cnn_plus", "esprit"):              # GOSPA <= sqrt(Q c^2), Q = 3, c = 10
+            assert 0.0 <= s[f"{r}_{m}_gospa"] <= 10.0 * 3 ** 0.5 * 1.01

@@ -143,3 +143,6 @@ run:
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
   torch_threads: 0          # 0 = torch default
+  executor: dask            # STUDY DECISION (how, not what: never changes a number): dask = every run (method, Q, seed) a task on dask.distributed, one single-threaded worker process per core, tables bit-identical to sequential = one run after the other in this process
+  scheduler: ""             # address of a running Dask scheduler (tcp://host:8786) to use instead of a LocalCluster; "" = the RFSTUDY_SCHEDULER environment variable (set by `regenerate`), else a LocalCluster started by this process
+  workers: 0                # LocalCluster worker processes (1 thread each); 0 = one per core

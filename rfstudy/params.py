@@ -78,6 +78,10 @@ class Params(Mapping):
     def __setattr__(self, key, value):
         raise AttributeError("Params are read-only; use rfstudy.params.load(..., **overrides)")
 
+    def __reduce__(self):
+        # picklable (the study's runs travel to Dask workers): rebuilt from its data, not its attributes
+        return (Params, (self._data, self.source, self._prefix))
+
     def __repr__(self) -> str:
         return f"Params({self._prefix or 'root'} from {self.source}: {json.dumps(self.to_dict())[:200]}...)"
 
@@ -314,6 +318,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
+    yield "run.executor", d["run"]["executor"] in ("dask", "sequential"), "must be dask or sequential"
+    yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
 
 

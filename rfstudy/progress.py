@@ -65,11 +65,14 @@ class RunProgress:
         ``HEARTBEAT_S`` on long runs; the last block always gets its line.
     stream : text stream, keyword-only
         Where to write; default ``sys.stderr``.
+    unit : str, keyword-only
+        What is counted: ``block`` (a run's blocks) or ``run`` (a study's runs, rfstudy.executor).
     """
 
     def __init__(self, total: int, label: str, *, initial: int = 0, mode: str = "auto",
-                 every: int | None = None, stream: TextIO | None = None):
+                 every: int | None = None, stream: TextIO | None = None, unit: str = "block"):
         self.total, self.label, self.initial = int(total), str(label), int(initial)
+        self.unit = str(unit)
         self.stream = stream if stream is not None else sys.stderr
         self.mode = resolve_mode(mode, self.stream)
         self.every = max(1, int(every) if every else max(1, self.total // 10))
@@ -81,10 +84,10 @@ class RunProgress:
         if self.mode == "bar":
             from tqdm.auto import tqdm
 
-            self._bar = tqdm(total=self.total, initial=self.initial, desc=self.label, unit="block",
+            self._bar = tqdm(total=self.total, initial=self.initial, desc=self.label, unit=self.unit,
                              file=self.stream, dynamic_ncols=True, leave=True,
-                             bar_format="{desc} |{bar}| {n_fmt}/{total_fmt} block "
-                                        "[{elapsed}<{remaining}, {rate_fmt}]")
+                             bar_format="{desc} |{bar}| {n_fmt}/{total_fmt} " + self.unit +
+                                        " [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
 
     # ---------------------------------------------------------------------------------------
     @property
@@ -94,25 +97,28 @@ class RunProgress:
         done = self.n - self.initial
         return done / dt if dt > 0 and done > 0 else float("nan")
 
-    def line(self) -> str:
-        """The one-line status used in log mode."""
+    def line(self, note: str = "") -> str:
+        """The one-line status used in log mode (``note`` appended, e.g. the run just finished)."""
         rate = self.rate
         eta = (self.total - self.n) / rate if rate == rate and rate > 0 else float("nan")
         pct = 100.0 * self.n / self.total if self.total else 100.0
-        return (f"[{self.label}] block {self.n}/{self.total} ({pct:.1f}%)  "
-                f"{rate:.3g} blocks/s  elapsed {_hms(time.perf_counter() - self._t0)}  ETA {_hms(eta)}")
+        return (f"[{self.label}] {self.unit} {self.n}/{self.total} ({pct:.1f}%)  "
+                f"{rate:.3g} {self.unit}s/s  elapsed {_hms(time.perf_counter() - self._t0)}  ETA {_hms(eta)}"
+                + (f"  {note}" if note else ""))
 
-    def update(self, n: int = 1) -> None:
-        """``n`` more blocks are done."""
+    def update(self, n: int = 1, note: str = "") -> None:
+        """``n`` more blocks (or runs) are done; ``note`` is shown with the bar or the log line."""
         self.n += int(n)
         if self._bar is not None:
+            if note:
+                self._bar.set_postfix_str(note, refresh=False)
             self._bar.update(n)
         elif self.mode == "log":
             now = time.perf_counter()
             gap = now - self._last_line
             if (self.n >= self.total or (self.n % self.every == 0 and gap >= self._min_gap)
                     or gap >= HEARTBEAT_S):
-                print(self.line(), file=self.stream, flush=True)
+                print(self.line(note), file=self.stream, flush=True)
                 self._last_line = now
 
     def write(self, message: str) -> None:

@@ -288,7 +288,8 @@ def study_q_values(params) -> list[int]:
 
 
 def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bool = False,
-              progress: bool | str = True, table_name: str = TABLE_NAME) -> pd.DataFrame:
+              progress: bool | str = True, table_name: str = TABLE_NAME, executor: str | None = None,
+              scheduler: str | None = None) -> pd.DataFrame:
     """Run every (method, Q, seed) closed loop through :func:`rfstudy.store.execute` and write the
     combined table.
 
@@ -303,39 +304,74 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
     q_values : default :func:`study_q_values`.
     seeds : default ``params.seeds``.
     force : recompute runs even when the store has them.
-    progress : passed to the store (``True``/``"auto"``, ``"bar"``, ``"log"``, ``False``).
+    progress : ``True``/``"auto"``, ``"bar"``, ``"log"``, ``False``: on the Dask path one bar (or
+        one log line per finished run) for the study, on the sequential path the store's per-run progress.
+    executor : ``dask`` | ``sequential``; default ``run.executor`` (or ``RFSTUDY_EXECUTOR``). See
+        :mod:`rfstudy.executor`: the table is bit-identical either way (``time_*`` columns aside).
+    scheduler : address of a running Dask scheduler; default ``run.scheduler``, else
+        ``RFSTUDY_SCHEDULER`` (set by ``regenerate``), else a LocalCluster of this process.
 
     Returns
     -------
     The combined tidy table (one row per seed, Q, method, block).
     """
-    from rfstudy import store
+    return run_studies([dict(params=params, methods=methods, q_values=q_values, seeds=seeds,
+                             table_name=table_name)], out=out, force=force, progress=progress,
+                       executor=executor, scheduler=scheduler)[0]
+
+
+def run_studies(studies, *, out, force: bool = False, progress: bool | str = True,
+                executor: str | None = None, scheduler: str | None = None) -> list[pd.DataFrame]:
+    """Several studies at once: their runs are executed together (on Dask, as one set of tasks,
+    so e.g. notebook 04's beam policies run side by side), then each study's table is written
+    as :func:`run_study` writes it. ``studies``: a list of dicts with ``params`` and optionally
+    ``methods``, ``q_values``, ``seeds``, ``table_name`` (the keywords of :func:`run_study`).
+    Returns the tables in the order of ``studies``."""
+    from rfstudy import executor as ex
     from rfstudy.trackers import METHODS
 
-    methods = list(params.run.methods if methods is None else methods)
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; known: {sorted(METHODS)}")
-    q_values = study_q_values(params) if q_values is None else [int(q) for q in q_values]
-    seeds = [int(s) for s in (params.seeds if seeds is None else seeds)]
+    plans = []
+    for st in studies:
+        params = st["params"]
+        methods = list(params.run.methods if st.get("methods") is None else st["methods"])
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; known: {sorted(METHODS)}")
+        q_values = study_q_values(params) if st.get("q_values") is None else [int(q) for q in st["q_values"]]
+        seeds = [int(s) for s in (params.seeds if st.get("seeds") is None else st["seeds"])]
+        specs = [ex.RunSpec(params, method, q, seed) for method in methods for q in q_values for seed in seeds]
+        plans.append((params, methods, q_values, seeds, str(st.get("table_name") or TABLE_NAME), specs))
+    if not plans:
+        return []
+    p0 = plans[0][0]
     force = bool(force)  # the store also reads RFSTUDY_FORCE (a token per `regenerate --force`)
-    if params.run.torch_threads:
+    name, _ = ex.resolve(p0, executor, scheduler)
+    if name == "sequential" and p0.run.torch_threads:
         import torch
 
-        torch.set_num_threads(int(params.run.torch_threads))
+        torch.set_num_threads(int(p0.run.torch_threads))
     out = Path(out)
-    tables, runs = [], []
     t0 = time.perf_counter()
-    for method in methods:
-        for q in q_values:
-            for seed in seeds:
-                def make_loop(method=method, q=q, seed=seed):
-                    return ClosedLoop(params, method, q, seed)
-                t = store.execute(make_loop, params=params, method=method, n_targets=q, seed=seed,
-                                  root=out, force=force, progress=progress)
-                runs.append({"method": method, "Q": q, "seed": seed, **t.attrs.get("store", {})})
-                t.attrs = {}
-                tables.append(t)
+    all_specs = [s for plan in plans for s in plan[5]]
+    label = ", ".join(plan[4] for plan in plans)
+    results = ex.execute_runs(all_specs, root=out, executor=executor, scheduler=scheduler, force=force,
+                              progress=progress, label=label if len(label) <= 60 else f"{len(plans)} studies")
+    wall = round(time.perf_counter() - t0, 3)
+    tables_out, i = [], 0
+    for params, methods, q_values, seeds, table_name, specs in plans:
+        chunk, i = results[i:i + len(specs)], i + len(specs)
+        tables = [t for t, _ in chunk]
+        runs = [{"method": s.method, "Q": s.n_targets, "seed": s.seed, **attrs}
+                for s, (_, attrs) in zip(specs, chunk)]
+        tables_out.append(_write_study(params, out, tables, runs, methods=methods, q_values=q_values,
+                                       seeds=seeds, table_name=table_name, wall_s=wall, executor=name))
+    return tables_out
+
+
+def _write_study(params, out: Path, tables, runs, *, methods, q_values, seeds, table_name, wall_s,
+                 executor) -> pd.DataFrame:
+    from rfstudy import store
+
     table = pd.concat(tables, ignore_index=True)
     table["phase"] = pd.Categorical(table["phase"].astype(str), categories=["training", "inference"])
     meta = {
@@ -344,7 +380,7 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
         "n_rows": int(len(table)), "columns": {c: COLUMNS.get(c, "tracker diagnostic") for c in table.columns},
         "runs": runs, "code_version": store.code_version(), "git_commit": store.git_commit(),
         "versions": store.versions(), "python": platform.python_version(), "host": platform.node(),
-        "wall_s": round(time.perf_counter() - t0, 3), "parameters": params.to_dict(),
+        "wall_s": wall_s, "executor": executor, "parameters": params.to_dict(),
     }
     tables_dir = out / "tables"
     tables_dir.mkdir(parents=True, exist_ok=True)

@@ -65,11 +65,13 @@ LOG_NAME = "run.log"
 FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` (see execute)
 
 # Keys that never change a run's numbers: which runs exist (seeds, Q values, methods), the
-# profile's name, and how the store works (checkpoint cadence and retention). scene.n_targets is
+# profile's name, how the store works (checkpoint cadence and retention) and where runs execute
+# (rfstudy.executor: a run computes the same numbers in any worker). scene.n_targets is
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
     "run.methods", "run.checkpoint_every", "run.keep_checkpoints",
+    "run.executor", "run.scheduler", "run.workers",
 )
 
 # Sections read by some methods only: a change there re-keys only the runs of those methods.

@@ -1,8 +1,10 @@
 """Command line: ``python -m rfstudy regenerate | check``.
 
-``regenerate --profile NAME [--params FILE] [--out DIR] [--set KEY=VALUE ...]`` executes every
-notebook of :data:`rfstudy.notebooks.NOTEBOOKS` in order with papermill and writes the executed
-notebooks, tables and figures under DIR (default ``results/NAME/``). Bad parameters give a
+``regenerate --profile NAME [--params FILE] [--out DIR] [--set KEY=VALUE ...] [--scheduler ADDRESS]``
+executes every notebook of :data:`rfstudy.notebooks.NOTEBOOKS` in order with papermill and writes
+the executed notebooks, tables and figures under DIR (default ``results/NAME/``). With the Dask
+executor (``run.executor``, the default) it starts one LocalCluster (or uses ``--scheduler``) and
+hands its address to every notebook kernel in ``RFSTUDY_SCHEDULER`` (see rfstudy.executor). Bad parameters give a
 one-line message and exit status 2, with no traceback; a failing notebook exits 1.
 """
 from __future__ import annotations
@@ -13,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from rfstudy import executor as ex
 from rfstudy import notebooks as nbs
 from rfstudy.params import ParamsError, load, parse_overrides
 
@@ -34,6 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     rg.add_argument("--out", default="", help="results folder (default results/<profile>/)")
     rg.add_argument("--only", action="append", default=[], help="run only these notebooks (name or prefix)")
     rg.add_argument("--force", action="store_true", help="recompute closed-loop runs even if cached")
+    rg.add_argument("--executor", choices=("dask", "sequential"), default="",
+                    help="where the closed-loop runs execute (default run.executor: dask)")
+    rg.add_argument("--scheduler", default="", metavar="ADDRESS",
+                    help="a running Dask scheduler (tcp://host:8786) for the runs, instead of a LocalCluster "
+                         "of run.workers single-threaded processes started here for every notebook")
     rg.add_argument("-p", "--notebook-param", action="append", default=[], metavar="NAME=VALUE",
                     help="set a notebook's own parameter (e.g. -p smooth_blocks=5) in every notebook that "
                          "declares it; see papermill --help-notebook notebooks/NN.ipynb")
@@ -62,6 +70,18 @@ def regenerate(args) -> int:
     print(f"regenerate: profile {params.profile} ({params.source}), hash {params.digest()}, "
           f"{len(todo)} notebook(s) -> {out}", flush=True)
     env_force = os.environ.get("RFSTUDY_FORCE")
+    env_saved = {k: os.environ.get(k) for k in (ex.SCHEDULER_ENV, ex.EXECUTOR_ENV)}
+    executor, address = ex.resolve(params, args.executor or None, args.scheduler or None)
+    os.environ[ex.EXECUTOR_ENV] = executor
+    cluster = None
+    if executor == "dask":
+        if not address:   # one LocalCluster for every notebook: the kernels reach it by its address
+            cluster = ex.start_local_cluster(int(params.run.workers))
+            address = cluster.scheduler_address
+        os.environ[ex.SCHEDULER_ENV] = address
+        n = len(cluster.workers) if cluster is not None else "its"
+        print(f"regenerate: runs on Dask at {address} ({n} worker(s), "
+              f"{ex.study_threads(params)} torch thread(s) each)", flush=True)
     if args.force:
         # read by rfstudy.store: each run is recomputed once per token, so the notebooks of one
         # `regenerate --force` share the runs they recompute
@@ -92,6 +112,13 @@ def regenerate(args) -> int:
     finally:
         if env_force is None:
             os.environ.pop("RFSTUDY_FORCE", None)
+        for k, v in env_saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        if cluster is not None:
+            cluster.close()
     unused = set(nb_params) - set().union(*(set(pm.inspect_notebook(str(nb.path))) for nb in todo)) if todo else set()
     if unused:
         print(f"warning: no notebook declares {sorted(unused)}", file=sys.stderr)

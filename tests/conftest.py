@@ -18,8 +18,20 @@ def ci_params():
 
 @pytest.fixture(scope="session")
 def session_results(tmp_path_factory):
-    """One results folder shared by every notebook test, as `regenerate` shares results/<profile>/."""
-    return tmp_path_factory.mktemp("results-ci")
+    """One results folder shared by every notebook test, as `regenerate` shares results/<profile>/,
+    and, as `regenerate` does, one Dask LocalCluster whose address the notebook kernels inherit
+    (RFSTUDY_SCHEDULER), so their closed-loop runs take the default (Dask) path."""
+    from rfstudy import executor as ex
+
+    cluster = ex.start_local_cluster(2)
+    saved = os.environ.get(ex.SCHEDULER_ENV)
+    os.environ[ex.SCHEDULER_ENV] = cluster.scheduler_address
+    yield tmp_path_factory.mktemp("results-ci")
+    if saved is None:
+        os.environ.pop(ex.SCHEDULER_ENV, None)
+    else:
+        os.environ[ex.SCHEDULER_ENV] = saved
+    cluster.close()
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,81 @@
+"""The Dask executor (rfstudy.executor): same tables as the sequential path, runs deduplicated and
+reused through the store's run keys, one progress line per finished run, bad settings rejected."""
+from __future__ import annotations
+
+import io
+
+import pandas as pd
+import pytest
+
+from rfstudy import executor as ex
+from rfstudy import runner
+from rfstudy.params import ParamsError, load
+
+
+def _numbers(table: pd.DataFrame) -> pd.DataFrame:
+    """Every column but the wall-clock ``time_*`` ones."""
+    return table[[c for c in table.columns if not c.startswith("time_")]].reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    cluster = ex.start_local_cluster(2)
+    yield cluster.scheduler_address
+    ex.shutdown()
+    cluster.close()
+
+
+def test_two_worker_cluster_gives_the_sequential_tables(ci_params, two_workers, tmp_path):
+    seq = runner.run_study(ci_params, out=tmp_path / "seq", executor="sequential", progress=False)
+    log = io.StringIO()
+    specs = [ex.RunSpec(ci_params, m, q, s) for m in ci_params.run.methods
+             for q in runner.study_q_values(ci_params) for s in ci_params.seeds]
+    out = ex.execute_runs(specs, root=tmp_path / "dask", executor="dask", scheduler=two_workers,
+                          progress="log", stream=log)
+    dask_table = pd.concat([t for t, _ in out], ignore_index=True)
+    dask_table["phase"] = pd.Categorical(dask_table["phase"].astype(str), categories=["training", "inference"])
+    pd.testing.assert_frame_equal(_numbers(dask_table), _numbers(seq), check_exact=True)
+    assert {a["status"] for _, a in out} == {"computed"}
+    lines = [ln for ln in log.getvalue().splitlines() if " run " in ln]
+    assert len(lines) == len(specs) and lines[-1].split(" run ")[1].startswith(f"{len(specs)}/{len(specs)}")
+    # run_study on the same folder: every run is reused from the store, the table is the same
+    again = runner.run_study(ci_params, out=tmp_path / "dask", executor="dask", scheduler=two_workers,
+                             progress=False)
+    pd.testing.assert_frame_equal(_numbers(again), _numbers(seq), check_exact=True)
+
+
+def test_duplicate_runs_are_one_task(ci_params, two_workers, tmp_path):
+    p = ci_params.with_overrides(**{"system.n_blocks": 6, "system.n_train_blocks": 3})
+    specs = [ex.RunSpec(p, "kf", 3, 0), ex.RunSpec(p, "music", 3, 0), ex.RunSpec(p, "kf", 3, 0)]
+    out = ex.execute_runs(specs, root=tmp_path, executor="dask", scheduler=two_workers, progress=False)
+    assert [a["status"] for _, a in out] == ["computed", "computed", "computed"]   # the duplicate shares
+    assert out[0][1]["run_dir"] == out[2][1]["run_dir"]
+    pd.testing.assert_frame_equal(out[0][0], out[2][0])
+    log = (tmp_path / "runs" / out[0][1]["run_dir"].split("/")[-1] / "run.log").read_text()
+    assert log.count("computed") == 1                                              # computed once
+
+
+def test_executor_settings(ci_params, monkeypatch):
+    monkeypatch.delenv(ex.SCHEDULER_ENV, raising=False)
+    monkeypatch.delenv(ex.EXECUTOR_ENV, raising=False)
+    assert ex.resolve(ci_params) == ("dask", "")
+    monkeypatch.setenv(ex.SCHEDULER_ENV, "tcp://127.0.0.1:1")
+    assert ex.resolve(ci_params) == ("dask", "tcp://127.0.0.1:1")
+    assert ex.resolve(ci_params, scheduler="tcp://h:2") == ("dask", "tcp://h:2")
+    monkeypatch.setenv(ex.EXECUTOR_ENV, "sequential")
+    assert ex.resolve(ci_params)[0] == "sequential"
+    assert ex.resolve(ci_params, "dask")[0] == "dask"
+    with pytest.raises(ValueError):
+        ex.resolve(ci_params, "threads")
+    with pytest.raises(ParamsError, match="run.executor"):
+        load("ci", **{"run.executor": "threads"})
+    with pytest.raises(ParamsError, match="run.workers"):
+        load("ci", **{"run.workers": -1})
+
+
+def test_executor_keys_do_not_change_run_keys(ci_params):
+    from rfstudy import store
+
+    other = ci_params.with_overrides(**{"run.executor": "sequential", "run.workers": 7,
+                                        "run.scheduler": "tcp://h:1"})
+    assert store.run_key(other, "ddpm", 3, 0) == store.run_key(ci_params, "ddpm", 3, 0)

@@ -119,11 +119,17 @@ def start_local_cluster(n_workers: int = 0):
 
     from distributed import LocalCluster
 
+    import dask
+
     n = int(n_workers) or cores()
-    env = {"OPENBLAS_NUM_THREADS": "1", "RFSTUDY_BLAS_THREADS": "1"}
-    # one task per worker at a time; a worker that dies (out of memory) is replaced by its nanny
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                        silence_logs=logging.ERROR, env=env)
+    # Dask's default "pre-spawn" variables (OMP/MKL/OPENBLAS_NUM_THREADS=1) are written into this
+    # process's os.environ, which would change torch's default threads here and in every notebook
+    # kernel started afterwards (and so the sequential path's numbers): set them in the workers only.
+    env = {"OPENBLAS_NUM_THREADS": "1", "RFSTUDY_BLAS_THREADS": "1", "MALLOC_TRIM_THRESHOLD_": "65536"}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):
+        # one task per worker at a time; a worker that dies (out of memory) is replaced by its nanny
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            silence_logs=logging.ERROR, env=env)
 
 
 def client(n_workers: int = 0, address: str = ""):

@@ -19,7 +19,13 @@ def _numbers(table: pd.DataFrame) -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def two_workers():
+    import os
+
+    before = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     cluster = ex.start_local_cluster(2)
+    # the workers' thread settings stay in the workers: torch's default here (and so the
+    # sequential path's numbers) must not change when a cluster starts
+    assert {k: os.environ.get(k) for k in before} == before
     yield cluster.scheduler_address
     ex.shutdown()
     cluster.close()

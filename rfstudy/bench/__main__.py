@@ -3,4 +3,6 @@ import sys
 
 from rfstudy.bench import main
 
-sys.exit(main())
+# guarded: Dask's worker processes are spawned and re-import the main module
+if __name__ == "__main__":
+    sys.exit(main())

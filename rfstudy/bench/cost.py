@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import torch
+
 
 def _fmt_s(seconds: float) -> str:
     if seconds < 120:
@@ -70,12 +72,23 @@ def replay_buffers(obj, depth: int = 2) -> list:
 
 def fill_buffers(tracker, n_blocks: int) -> list[tuple[int, int]]:
     """Make every replay buffer of ``tracker`` as full as after ``n_blocks`` blocks (``min(n, B)``
-    rows; the extra rows are zeros, which cost the same to train on). Timing only: the numbers of
-    a loop treated so are not results. Returns ``(fill, capacity)`` per buffer."""
+    rows). The extra rows are copies of the rows the loop has pushed so far, in turn: real rows,
+    with the magnitudes training sees. (Zero rows would normalise to huge values under the EMA
+    statistics, |x| up to 1e4, and train on subnormal floats: 2.25x slower DDPM training blocks
+    than real rows, measured.) Timing only: the numbers of a loop treated so are not results.
+    Returns ``(fill, capacity)`` per buffer."""
     out = []
     for buf in replay_buffers(tracker):
+        have = len(buf)
         fill = min(int(n_blocks), buf.capacity)
-        buf.count, buf.position = max(buf.count, fill), max(buf.count, fill) % buf.capacity
+        if have == 0:
+            raise ValueError("fill_buffers needs at least one real row in every buffer; run a block first")
+        if fill > have:
+            src = torch.arange(have, fill) % have       # cycle the real rows
+            for field in buf.data:
+                field[have:fill] = field[src]
+            buf.count = fill
+            buf.position = fill % buf.capacity
         out.append((len(buf), buf.capacity))
     return out
 

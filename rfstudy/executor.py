@@ -129,7 +129,7 @@ def start_local_cluster(n_workers: int = 0):
     with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):
         # one task per worker at a time; a worker that dies (out of memory) is replaced by its nanny
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            silence_logs=logging.ERROR, env=env)
+                            silence_logs=logging.CRITICAL, env=env)
 
 
 def client(n_workers: int = 0, address: str = ""):

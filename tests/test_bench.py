@@ -1,0 +1,47 @@
+"""Benchmark helpers: real rows in the cost benchmark's buffers, the scheduling model of the
+projection, the analytic FLOP counts of the floor benchmark."""
+from __future__ import annotations
+
+from torch import nn
+
+from rfstudy.bench.cost import fill_buffers, replay_buffers
+from rfstudy.bench.floor import training_macs_per_row
+from rfstudy.bench.study import lpt_makespan, paper_batches
+from rfstudy.runner import ClosedLoop
+
+
+def test_fill_buffers_copies_real_rows(ci_params):
+    loop = ClosedLoop(ci_params, "ddpm", 3, 0)
+    loop.run(3)
+    before = [b.tensors()[0].clone() for b in replay_buffers(loop.tracker)]
+    fills = fill_buffers(loop.tracker, 10)
+    assert [f for f, _ in fills] == [min(10, b.capacity) for b in replay_buffers(loop.tracker)]
+    for buf, old in zip(replay_buffers(loop.tracker), before):
+        rows = buf.tensors()[0]
+        assert len(rows) == min(10, buf.capacity)
+        assert (rows.abs().sum(1) > 0).all()                       # no zero rows
+        for r in rows:                                             # every row is one of the real ones
+            assert (old == r).all(1).any()
+    loop.step()                                                    # the loop still runs
+
+
+def test_lpt_makespan():
+    assert lpt_makespan([5, 1, 1, 1], 1) == 8
+    assert lpt_makespan([5, 1, 1, 1], 2) == 5                      # bounded by the longest run
+    assert lpt_makespan([3, 3, 2, 2, 2], 2) == 7                   # LPT: 3+2+2 | 3+2
+    assert lpt_makespan([], 4) == 0
+
+
+def test_paper_batches_count_each_run_once(ci_params):
+    batches = paper_batches(ci_params)
+    runs = [r for b in batches for r in b]
+    assert len(runs) == len(set(runs))
+    n = len(ci_params.run.methods) * len(ci_params.seeds)
+    assert len(batches[3]) == n                                    # the second study: every method, Q, seed
+
+
+def test_training_macs_per_row():
+    m = nn.Sequential(nn.Linear(3, 4), nn.SiLU(), nn.Linear(4, 2))
+    # forward 12 + 8, weight gradients 12 + 8, input gradient of the second layer only: 8
+    assert training_macs_per_row(m, [m[0]]) == 48
+    assert training_macs_per_row(m, []) == 60

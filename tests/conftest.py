@@ -6,7 +6,10 @@ import os
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: threading only costs (see rfstudy/__init__.py)
+
+from rfstudy.runtime import limit_threads  # noqa: E402
+
+limit_threads()  # small matrices: BLAS threading only costs (see rfstudy.runtime)
 
 
 @pytest.fixture(scope="session")
@@ -43,3 +46,8 @@ def torch_one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(old)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The notebook-number tests read what the notebook tests wrote: run them last (stable order)."""
+    items.sort(key=lambda item: item.path.name == "test_notebook_numbers.py")

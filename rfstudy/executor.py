@@ -87,14 +87,15 @@ def cores() -> int:
 
 
 def limit_threads(torch_threads: int = 1) -> None:
-    """torch intra-op threads of this process set to ``torch_threads``; NumPy/SciPy's OpenBLAS
-    to one thread, as ``import rfstudy`` does in the sequential process."""
+    """torch intra-op threads of this process set to ``torch_threads``; NumPy/SciPy's BLAS as
+    every other study process sets it (:func:`rfstudy.runtime.limit_threads`)."""
     import torch
-    from threadpoolctl import threadpool_limits
+
+    from rfstudy.runtime import limit_threads as limit_blas
 
     if torch.get_num_threads() != torch_threads:
         torch.set_num_threads(int(torch_threads))
-    threadpool_limits(limits=1, user_api="blas")
+    limit_blas()
 
 
 def resolve(params, executor: str | None = None, scheduler: str | None = None) -> tuple[str, str]:

@@ -114,6 +114,9 @@ cnn:
   kernel_size: 3            # STUDY DECISION: Conv1d kernel ('same' padding; paper: unstated)
   device: auto              # auto | cpu | cuda: where the CNN tracker's network and VAE run (auto = cuda when present)
 
+optim:                      # the optimiser of every learned model (VAE, DDPM, CNN): Adam with each model's lr (Table I)
+  adam: foreach             # STUDY DECISION (implementation): foreach = torch's multi-tensor Adam, bit-identical to loop (measured on the ci and quick tables), faster steps | loop = torch's per-tensor Adam (its CPU default) | fused = one fused kernel per step, fastest, differs from the other two at float rounding (an option beyond the paper's numbers)
+
 kf:
   mode: correct             # STUDY DECISION 8: correct (MUSIC+LS updates in inference) | predict (prediction only)
   accel_std_angle_deg_s2: 30.0    # STUDY DECISION: CV process noise, angular acceleration std (straight motion at 15 m/s, 30 m: |theta''| = 2|d'theta'|/d ~ 30 deg/s^2)

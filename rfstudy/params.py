@@ -337,6 +337,7 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
+    yield "optim.adam", d["optim"]["adam"] in ("foreach", "loop", "fused"), "must be foreach, loop or fused"
     yield "run.executor", d["run"]["executor"] in ("dask", "sequential"), "must be dask or sequential"
     yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"

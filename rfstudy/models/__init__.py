@@ -46,6 +46,20 @@ def init_parameters_(module: torch.nn.Module, generator: torch.Generator) -> tor
     return module
 
 
+ADAM_KINDS = ("foreach", "loop", "fused")
+
+
+def adam(parameters, *, lr: float, kind: str = "foreach") -> torch.optim.Adam:
+    """Adam (torch defaults: betas 0.9, 0.999, eps 1e-8, no weight decay) in the implementation
+    ``optim.adam``: ``foreach`` (multi-tensor; bit-identical to ``loop``, measured), ``loop``
+    (per-tensor, torch's CPU default) or ``fused`` (one kernel per step; float rounding differs)."""
+    if kind not in ADAM_KINDS:
+        raise ValueError(f"unknown Adam implementation {kind!r}; known: {ADAM_KINDS}")
+    if kind == "fused":
+        return torch.optim.Adam(parameters, lr=lr, fused=True)
+    return torch.optim.Adam(parameters, lr=lr, foreach=(kind == "foreach"))
+
+
 def train_epochs(loss_fn: Callable[..., torch.Tensor], optimiser: torch.optim.Optimizer,
                  tensors: Sequence[torch.Tensor], *, epochs: int, batch_size: int,
                  generator: torch.Generator) -> list[float]:

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from rfstudy.features import vae_input_shape
-from rfstudy.models import ReplayBuffer, generator, init_parameters_, train_epochs
+from rfstudy.models import ReplayBuffer, adam, generator, init_parameters_, train_epochs
 
 
 class VAE(nn.Module):
@@ -78,7 +78,7 @@ class OnlineVAE:
         v = params.vae
         self.device = torch.device(device)
         self.model = init_parameters_(build_vae(params, n_rx, n_slots, n_tx), generator(seed)).to(self.device)
-        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=v.lr)
+        self.optimiser = adam(self.model.parameters(), lr=v.lr, kind=params.optim.adam)
         self.buffer = ReplayBuffer(v.buffer_size, [self.model.input_dim], device=self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 1)
         self.epochs, self.batch_size = int(v.epochs_per_block), int(v.batch_size)

@@ -27,7 +27,7 @@ import torch
 
 from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner,
                               rms_normalise_two_channel, state_bounds, unpack_state, vae_input)
-from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
+from rfstudy.models import ReplayBuffer, adam, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import build_cnn, cnn_loss
 from rfstudy.models.ddpm import Schedule, build_denoiser, ddpm_loss, sample
 from rfstudy.models.vae import OnlineVAE
@@ -57,7 +57,7 @@ class LearnedTracker(Tracker):
         self.norm_x = EMANormaliser(self.state_dim, rate=f.ema_rate, eps=f.ema_eps)
         self.buffer = ReplayBuffer(m.buffer_size, [self.cond_dim, self.state_dim], device=self.device)
         self.model = init_parameters_(self._build_model(), generator(s_model)).to(self.device)
-        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=m.lr)
+        self.optimiser = adam(self.model.parameters(), lr=m.lr, kind=params.optim.adam)
         self.train_generator = generator(s_train, self.device)
         self.sample_generator = generator(s_sample, self.device)
         self.epochs, self.batch_size = int(m.epochs_per_block), int(m.batch_size)
@@ -167,7 +167,7 @@ class DDPMTracker(LearnedTracker):
 
     name = "ddpm"
     section = "ddpm"
-    sections = frozenset({"vae", "ddpm"})
+    sections = frozenset({"vae", "ddpm", "optim"})
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
@@ -201,7 +201,7 @@ class CNNTracker(LearnedTracker):
 
     name = "cnn"
     section = "cnn"
-    sections = frozenset({"vae", "cnn"})
+    sections = frozenset({"vae", "cnn", "optim"})
 
     def _build_model(self):
         return build_cnn(self.params, self.n_targets)

@@ -105,6 +105,9 @@ ddpm:
   sigma: beta               # STUDY DECISION: reverse-step variance sigma_t^2 = tau_t (beta) | posterior tilde-tau_t
   time_embed_dim: 128       # STUDY DECISION: sinusoidal time-embedding size
   device: auto              # auto | cpu | cuda: where the DDPM tracker's U-Net and VAE run (auto = cuda when present)
+  sampler: ddpm             # ddpm = the paper's reverse process over all T_d steps (eq:reverese_DDPM) | ddim = DDIM (Song et al. 2021) on the same trained denoiser over ddpm.sample_steps of the T_d steps; STUDY DECISION: ddim is an option beyond the paper (notebook 03 compares them)
+  sample_steps: 0           # DDIM steps S (evenly spaced in 1..T_d, T_d and 1 included); 0 = T_d; read only with sampler ddim
+  ddim_eta: 0.0             # DDIM noise eta in [0, 1]: 0 = deterministic given x_T; 1 = DDPM-like posterior noise; read only with sampler ddim
 
 cnn:
   lr: 1.0e-3                # STUDY DECISION (paper: unstated)

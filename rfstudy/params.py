@@ -261,6 +261,9 @@ CHOICES: dict[str, str] = {
     "kf.mode": "rfstudy.trackers.kalman:MODES",
     "doa.esprit": "rfstudy.doa:ESPRIT_METHODS",
     "run.methods": "rfstudy.trackers:METHODS",
+    "run.executor": "rfstudy.executor:EXECUTORS",
+    "optim.adam": "rfstudy.models:ADAM_KINDS",
+    "ddpm.sampler": "rfstudy.models.ddpm:SAMPLERS",
 }
 
 
@@ -337,8 +340,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
-    yield "optim.adam", d["optim"]["adam"] in ("foreach", "loop", "fused"), "must be foreach, loop or fused"
-    yield "run.executor", d["run"]["executor"] in ("dask", "sequential"), "must be dask or sequential"
+    yield "ddpm.sample_steps", 0 <= dd["sample_steps"] <= dd["n_steps"], "must be in 0..ddpm.n_steps (0 = T_d)"
+    yield "ddpm.ddim_eta", 0 <= dd["ddim_eta"] <= 1, "must be in [0, 1]"
     yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
     for key in CHOICES:                      # option values: the owning module's list (CHOICES)

@@ -118,3 +118,53 @@ def test_ddpm_learns_a_known_conditional_gaussian():
         draws = sample(m, sch, ch, n_samples=4000, guidance_weight=0.0, generator=g)
         np.testing.assert_array_less(np.abs(draws.mean(0).numpy() - (a @ ch).numpy()), 0.5 * s_true)
         np.testing.assert_array_less(np.abs(draws.std(0).numpy() / s_true - 1.0), 0.35)
+
+
+# DDIM (ddpm.sampler = ddim, beyond the paper) ----------------------------------------------------
+def test_ddim_with_eta_one_over_all_steps_is_the_posterior_ddpm_step():
+    """Song et al. (2021): DDIM with eta = 1 on every step is the DDPM reverse step with the
+    posterior variance tilde tau_t; the coefficients agree to float32 rounding."""
+    import numpy as np
+
+    from rfstudy.models.ddpm import Schedule, ddim_steps
+
+    sch = Schedule(50, tau_start=1e-4, tau_end=1e-2)
+    steps = ddim_steps(50, 0)
+    assert steps == list(range(50, 0, -1))
+    a_x, a_eps, sig = sch.ddim_coefficients(steps, eta=1.0)
+    cx, ce, cs = sch.reverse_coefficients("posterior")
+    rev = slice(None, None, -1)   # ddim coefficients run t = T..1, reverse_coefficients index t - 1
+    np.testing.assert_allclose(a_x.numpy(), cx.numpy()[rev], rtol=1e-6)
+    np.testing.assert_allclose(a_eps.numpy(), (-cx * ce).numpy()[rev], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(sig.numpy(), cs.numpy()[rev], rtol=1e-5, atol=1e-7)
+
+
+def test_ddim_steps_and_sampler_options(ci_params):
+    import pytest
+    import torch
+
+    from rfstudy.models.ddpm import Denoiser, Schedule, ddim_steps, sample
+    from rfstudy.params import ParamsError, load
+    from rfstudy.trackers.learned import DDPMTracker
+
+    assert ddim_steps(50, 10) == [50, 45, 39, 34, 28, 23, 17, 12, 6, 1]
+    assert ddim_steps(10, 1) == [1] and ddim_steps(1, 0) == [1]
+    m = Denoiser(9, 5, hidden=16, n_levels=2, time_embed_dim=8)
+    sch = Schedule(20, tau_start=1e-4, tau_end=1e-2)
+    c = torch.zeros(5)
+    g = lambda: torch.Generator().manual_seed(3)  # noqa: E731
+    x_ddim = sample(m, sch, c, n_samples=6, guidance_weight=1.0, generator=g(), sampler="ddim", sample_steps=5)
+    again = sample(m, sch, c, n_samples=6, guidance_weight=1.0, generator=g(), sampler="ddim", sample_steps=5)
+    assert x_ddim.shape == (6, 9) and torch.equal(x_ddim, again)        # eta = 0: deterministic given x_T
+    noisy = sample(m, sch, c, n_samples=6, guidance_weight=1.0, generator=g(), sampler="ddim", sample_steps=5, eta=1.0)
+    assert not torch.equal(noisy, x_ddim)
+    with pytest.raises(ValueError):
+        sample(m, sch, c, n_samples=2, guidance_weight=1.0, generator=g(), sampler="euler")
+    with pytest.raises(ParamsError, match="ddpm.sampler"):
+        load("ci", **{"ddpm.sampler": "euler"})
+    with pytest.raises(ParamsError, match="ddpm.sample_steps"):
+        load("ci", **{"ddpm.sample_steps": 11})                         # ci: T_d = 10
+    p = ci_params.with_overrides(**{"ddpm.sampler": "ddim", "ddpm.sample_steps": 3})
+    tr = DDPMTracker(p, 3, seed=0)
+    pred = tr.sample(torch.zeros(tr.cond_dim))
+    assert pred.angles.shape == (p.ddpm.n_samples, 3)

@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from torch import nn
 
 SIGMAS = ("beta", "posterior")
+SAMPLERS = ("ddpm", "ddim")   # ddpm.sampler: the paper's reverse process | DDIM (beyond the paper)
 
 
 # 1. Schedule ------------------------------------------------------------------------------------
@@ -95,6 +96,38 @@ class Schedule:
         if z is not None and t > 1:
             x = x.add_(z * sig[i])                               # + sigma_t z
         return x
+
+    def ddim_coefficients(self, steps, eta: float = 0.0) -> tuple[torch.Tensor, ...]:
+        r"""Per-step coefficients of :meth:`ddim_step` along ``steps`` (descending, in T_d..1), in
+        float64 then float32: for step j from t = steps[j] to t' = steps[j+1] (t' = 0 after the
+        last, with alpha_bar_0 = 1)
+
+        .. math:: \hat{\mathbf x}_0 = \frac{\mathbf x_t - \sqrt{1-\bar\alpha_t}\,\tilde\varepsilon}{\sqrt{\bar\alpha_t}},\quad
+                  \mathbf x_{t'} = \sqrt{\bar\alpha_{t'}}\,\hat{\mathbf x}_0
+                  + \sqrt{1-\bar\alpha_{t'}-\sigma_j^2}\,\tilde\varepsilon + \sigma_j \mathbf z,\quad
+                  \sigma_j = \eta\sqrt{\tfrac{1-\bar\alpha_{t'}}{1-\bar\alpha_t}}\sqrt{1-\tfrac{\bar\alpha_t}{\bar\alpha_{t'}}}
+
+        (Song et al. 2021, eq. 12). Returns ``(a_x, a_eps, sigma)``, each ``(S,)``, with
+        x_{t'} = a_x x_t + a_eps eps~ + sigma z.
+        """
+        ts = np.asarray(list(steps), dtype=int)
+        ab = self._f64["alpha_bar"]
+        ab_t = ab[ts - 1]
+        ab_n = np.concatenate([ab[ts[1:] - 1], [1.0]])
+        sig = float(eta) * np.sqrt((1.0 - ab_n) / (1.0 - ab_t)) * np.sqrt(np.maximum(1.0 - ab_t / ab_n, 0.0))
+        a_x = np.sqrt(ab_n / ab_t)
+        a_eps = np.sqrt(np.maximum(1.0 - ab_n - sig ** 2, 0.0)) - np.sqrt(ab_n) * np.sqrt(1.0 - ab_t) / np.sqrt(ab_t)
+        as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
+        return as32(a_x), as32(a_eps), as32(sig)
+
+
+def ddim_steps(n_steps: int, sample_steps: int = 0) -> list[int]:
+    """The S = ``sample_steps`` DDIM steps (0: all T_d), evenly spaced in T_d..1, descending, with
+    T_d and 1 always included (so S >= 2 unless T_d = 1)."""
+    n = int(n_steps)
+    s = n if not sample_steps else max(1, min(int(sample_steps), n))
+    ts = np.unique(np.round(np.linspace(1, n, s)).astype(int))
+    return [int(t) for t in ts[::-1]]
 
 
 # 2. Denoiser ------------------------------------------------------------------------------------
@@ -252,7 +285,8 @@ def ddpm_loss(model: Denoiser, schedule: Schedule, x0: torch.Tensor, c: torch.Te
 # 4. Guided sampler ------------------------------------------------------------------------------
 @torch.inference_mode()
 def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int, guidance_weight: float | None,
-           generator: torch.Generator, sigma: str = "beta") -> torch.Tensor:
+           generator: torch.Generator, sigma: str = "beta", sampler: str = "ddpm", sample_steps: int = 0,
+           eta: float = 0.0) -> torch.Tensor:
     r"""Draw K = ``n_samples`` states x_0 ~ p_psi(x_0 | c) by the guided reverse process.
 
     For t = T_d..1 (Algorithm 1 lines 9-13), with the same x_t for both passes:
@@ -272,9 +306,16 @@ def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: i
     ----------
     c : normalised conditioner c_l ``(d_c,)``.
     sigma : ``beta`` (sigma_t^2 = tau_t) or ``posterior`` (tilde tau_t).
+    sampler : ``ddpm`` (the above, the paper's) or ``ddim`` (beyond the paper: :func:`sample_ddim`
+        on the same denoiser with ``sample_steps`` and ``eta``; ``sigma`` is not used).
 
     Returns ``(K, 3Q)`` float32 on the model's device.
     """
+    if sampler not in SAMPLERS:
+        raise ValueError(f"unknown sampler {sampler!r}; known: {SAMPLERS}")
+    if sampler == "ddim":
+        return sample_ddim(model, schedule, c, n_samples=n_samples, guidance_weight=guidance_weight,
+                           generator=generator, sample_steps=sample_steps, eta=eta)
     schedule.reverse_coefficients(sigma)                                             # validates sigma
     k, dim, dev = int(n_samples), model.state_dim, c.device
     guided = guidance_weight is not None
@@ -295,8 +336,43 @@ def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: i
     return x
 
 
-def sampler_flops(model: Denoiser, *, n_steps: int, n_samples: int, guided: bool = True) -> int:
-    """Multiply-add FLOPs (2 per MAC) of the Linear layers that :func:`sample` runs for one call."""
+@torch.inference_mode()
+def sample_ddim(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int,
+                guidance_weight: float | None, generator: torch.Generator, sample_steps: int = 0,
+                eta: float = 0.0) -> torch.Tensor:
+    r"""K samples by DDIM (Song et al. 2021) over S = ``sample_steps`` of the T_d steps
+    (:func:`ddim_steps`) with the same trained denoiser and guided score (eq:ddpm_score) as
+    :func:`sample`: an option beyond the paper, S forward passes instead of T_d.
+
+    Noise: x_T ~ N(0, I) is drawn first from ``generator``, as in :func:`sample` (so both samplers
+    start from the same x_T for the same generator state); with ``eta`` > 0, one z per step after it.
+    Returns ``(K, 3Q)`` float32.
+    """
+    k, dim, dev = int(n_samples), model.state_dim, c.device
+    guided = guidance_weight is not None
+    w = float(guidance_weight) if guided else 0.0
+    steps = ddim_steps(schedule.n_steps, sample_steps)
+    a_x, a_eps, sig = schedule.ddim_coefficients(steps, eta)
+    x = torch.randn((k, dim), generator=generator, device=dev)                     # x_T ~ N(0, I)
+    z = torch.randn((len(steps), k, dim), generator=generator, device=dev) if eta > 0 else None
+    conds = torch.stack([c, model.null_cond]) if guided else c[None]
+    plan = model.sampling_plan(schedule.n_steps, conds)
+    for j, t in enumerate(steps):
+        eps = model.forward_planned(x, t, plan)
+        if guided:                                                                   # eq:ddpm_score
+            eps_c, eps_u = eps[:k], eps[k:]
+            eps = eps_c.mul(1.0 + w).sub_(eps_u, alpha=w)
+        x = x.mul(a_x[j]).add_(eps, alpha=float(a_eps[j]))
+        if z is not None:
+            x = x.add_(z[j] * sig[j])
+    return x
+
+
+def sampler_flops(model: Denoiser, *, n_steps: int, n_samples: int, guided: bool = True,
+                  plan_steps: int | None = None) -> int:
+    """Multiply-add FLOPs (2 per MAC) of the Linear layers that :func:`sample` runs for one call
+    (``n_steps`` denoiser passes; ``plan_steps``: steps of the precomputed tables, default
+    ``n_steps``; DDIM runs S passes over a plan of T_d steps)."""
     g = 2 if guided else 1
     k = n_samples
     macs = k * model.down[0].in_features * model.down[0].out_features            # first layer, once
@@ -304,6 +380,7 @@ def sampler_flops(model: Denoiser, *, n_steps: int, n_samples: int, guided: bool
     macs += g * k * sum(m.in_features * m.out_features for m in layers)
     macs += g * k * model.out.in_features * model.out.out_features
     macs *= n_steps
+    n_steps = n_steps if plan_steps is None else plan_steps
     # once per call: time MLP over T_d steps, conditioner MLP, per-level projections
     emb = model.time_mlp[0].out_features
     tm = sum(m.in_features * m.out_features for m in model.time_mlp if isinstance(m, nn.Linear))

@@ -180,15 +180,18 @@ class DDPMTracker(LearnedTracker):
         return ddpm_loss(self.model, self.schedule, x, c, p_drop=self.params.ddpm.p_drop,
                          generator=self.train_generator)         # eq:ddpm_loss_cf
 
-    def sample(self, c: torch.Tensor, *, n_samples: int | None = None,
-               guidance_weight: float | None = None) -> Prediction:
+    def sample(self, c: torch.Tensor, *, n_samples: int | None = None, guidance_weight: float | None = None,
+               sampler: str | None = None, sample_steps: int | None = None) -> Prediction:
         """K guided samples (eq:ddpm_score, eq:reverese_DDPM) for the normalised conditioner ``c``,
-        de-normalised and unpacked. Defaults: K = ddpm.n_samples, w = ddpm.guidance_weight."""
+        de-normalised and unpacked. Defaults: K = ddpm.n_samples, w = ddpm.guidance_weight, and
+        ddpm.sampler / ddpm.sample_steps (the paper's sampler over all T_d steps unless set to ddim)."""
         d = self.params.ddpm
         self.model.eval()
         x = sample(self.model, self.schedule, c, n_samples=d.n_samples if n_samples is None else n_samples,
                    guidance_weight=d.guidance_weight if guidance_weight is None else guidance_weight,
-                   generator=self.sample_generator, sigma=d.sigma)
+                   generator=self.sample_generator, sigma=d.sigma,
+                   sampler=d.sampler if sampler is None else sampler,
+                   sample_steps=d.sample_steps if sample_steps is None else sample_steps, eta=d.ddim_eta)
         return self._to_prediction(x)
 
     def predict(self, *, n_samples: int | None = None, guidance_weight: float | None = None) -> Prediction:

@@ -26,7 +26,7 @@ NOTEBOOKS: tuple[Notebook, ...] = (
                                  "system_echo", "system_angle_doppler", "system_link_budget")),
     Notebook("01b_classical_estimators", ("classical_block_view",)),
     Notebook("02_vae", ("vae_elbo", "vae_reconstructions", "vae_latents", "vae_energy")),
-    Notebook("03_ddpm", ("ddpm_schedule", "ddpm_loss", "ddpm_samples", "ddpm_guidance")),
+    Notebook("03_ddpm", ("ddpm_schedule", "ddpm_loss", "ddpm_samples", "ddpm_guidance", "ddpm_fewstep")),
     Notebook("04_beam_selection", ("beam_scores", "beams_over_time", "echo_energy", "beam_policies",
                                    "beam_policies_echo")),
     Notebook("05_evaluation", ("rsse_over_blocks", "rsse_vs_q", "gospa", "rsse_over_blocks_second")),

@@ -4,8 +4,8 @@ the modules below (rfstudy.scene, rfstudy.doa, rfstudy.trackers, rfstudy.loop).
 
 * :func:`echo_views` (notebook 01): one block's echo with and without targets and clutter.
 * :func:`block_snapshot` (notebook 01b): MUSIC / ESPRIT on one block under several offsets.
-* :func:`observations`, :func:`drive`, :func:`guidance_sweep`, :func:`prediction_table`,
-  :func:`truth_table` (notebooks 02-03): a tracker over blocks with fixed beams.
+* :func:`observations`, :func:`drive`, :func:`guidance_sweep`, :func:`sampler_sweep`,
+  :func:`prediction_table`, :func:`truth_table` (notebooks 02-03): a tracker over blocks with fixed beams.
 """
 from __future__ import annotations
 
@@ -195,6 +195,51 @@ def guidance_sweep(tracker, conditioners, truths, *, weights, n_samples) -> pd.D
     for i, truth in enumerate(truths):
         rows.append({"w": float("nan"), "K": 1, "block": i, "reference": "training mean state",
                      **_scores(mean, truth)})
+    return pd.DataFrame(rows)
+
+
+def sampler_sweep(tracker, conditioners, truths, *, sample_steps, n_samples=None) -> pd.DataFrame:
+    """The few-step DDIM sampler (``ddpm.sampler: ddim``, beyond the paper) against the full
+    sampler of the paper (T_d steps) on the same trained denoiser, per held-out conditioner c_l:
+
+    for every c_l the full sampler and DDIM with each S in ``sample_steps`` start from the same
+    generator state (so from the same x_T); each is scored against the true x_{l+1}
+    (rsse_*, spread_* as in :func:`guidance_sweep`) and against the full sampler's samples: the
+    error of the sample mean (``mean_err_angle_deg``: root-summed over targets of the difference
+    of the per-target mean angles, ``mean_err_distance_m`` likewise) and the ratio of the spreads.
+    ``seconds`` is the wall time of the sampling call (the cost). The tracker's sample generator
+    ends where the last full-sampler call left it. Returns one row per (sampler, S, block).
+    """
+    import time
+
+    rows = []
+    gen = tracker.sample_generator
+    for i, (c, truth) in enumerate(zip(conditioners, truths)):
+        ct = torch.as_tensor(c, dtype=torch.float32, device=tracker.device)
+        state = gen.get_state()
+        t0 = time.perf_counter()
+        full = tracker.sample(ct, n_samples=n_samples, sampler="ddpm")
+        t_full = time.perf_counter() - t0
+        after = gen.get_state()
+        ref = {"mean_a": np.mean(full.angles, axis=0), "mean_d": np.mean(full.distances, axis=0),
+               **_scores(full, truth)}
+        rows.append({"sampler": "ddpm", "S": int(tracker.schedule.n_steps), "block": i, "seconds": t_full,
+                     "mean_err_angle_deg": 0.0, "mean_err_distance_m": 0.0, "spread_ratio_angle": 1.0,
+                     "spread_ratio_distance": 1.0, **_scores(full, truth)})
+        for s in sample_steps:
+            gen.set_state(state)
+            t0 = time.perf_counter()
+            pred = tracker.sample(ct, n_samples=n_samples, sampler="ddim", sample_steps=int(s))
+            sec = time.perf_counter() - t0
+            sc = _scores(pred, truth)
+            da = np.degrees(np.sqrt(np.sum((np.mean(pred.angles, axis=0) - ref["mean_a"]) ** 2)))
+            dd = np.sqrt(np.sum((np.mean(pred.distances, axis=0) - ref["mean_d"]) ** 2))
+            rows.append({"sampler": "ddim", "S": int(s), "block": i, "seconds": sec,
+                         "mean_err_angle_deg": float(da), "mean_err_distance_m": float(dd),
+                         "spread_ratio_angle": sc["spread_angle_deg"] / max(ref["spread_angle_deg"], 1e-12),
+                         "spread_ratio_distance": sc["spread_distance_m"] / max(ref["spread_distance_m"], 1e-12),
+                         **sc})
+        gen.set_state(after)
     return pd.DataFrame(rows)
 
 

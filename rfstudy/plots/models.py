@@ -149,3 +149,37 @@ def guidance_effect(sweep: pd.DataFrame, *, k_fixed: int, w_fixed: float):
     axes[0, 0].legend(fontsize="x-small")
     fig.tight_layout()
     return fig
+
+
+def sampler_tradeoff(sweep: pd.DataFrame):
+    """Few-step DDIM against the full sampler (``rfstudy.studies.sampler_sweep``): left, the error
+    of the sample mean against the full sampler's (angle, and distance on a twin axis) versus the
+    cost of a sampling call; right, the spread of the samples relative to the full sampler's and
+    the RSSE against the truth, versus the number of steps S. One colour per scenario."""
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4))
+    for j, (scen, grp) in enumerate(sweep.groupby("scenario")):
+        m = grp.groupby(["sampler", "S"])[["seconds", "mean_err_angle_deg", "mean_err_distance_m",
+                                            "spread_ratio_angle", "rsse_angle_deg"]].mean().reset_index()
+        ddim, full = m[m["sampler"] == "ddim"].sort_values("S"), m[m["sampler"] == "ddpm"]
+        ax0.plot(ddim["seconds"] * 1e3, ddim["mean_err_angle_deg"], "-o", color=f"C{j}", label=f"{scen}: DDIM")
+        for _, r in ddim.iterrows():
+            ax0.annotate(f"S={int(r['S'])}", (r["seconds"] * 1e3, r["mean_err_angle_deg"]), fontsize="x-small",
+                         xytext=(3, 3), textcoords="offset points")
+        ax0.axvline(float(full["seconds"].iloc[0]) * 1e3, color=f"C{j}", ls=":",
+                    label=f"{scen}: full sampler (T_d = {int(full['S'].iloc[0])})")
+        ax1.plot(ddim["S"], ddim["spread_ratio_angle"], "-o", color=f"C{j}", label=f"{scen}: spread / full")
+        ax1.plot(ddim["S"], ddim["rsse_angle_deg"] / float(full["rsse_angle_deg"].iloc[0]), "--s", color=f"C{j}",
+                 label=f"{scen}: RSSE / full")
+    ax0.set_xscale("log")
+    ax0.set_xlabel("time per sampling call [ms]")
+    ax0.set_ylabel("sample-mean angle error vs full sampler [deg]")
+    ax0.set_title("accuracy against cost")
+    ax1.axhline(1.0, color="0.5", lw=0.8)
+    ax1.set_xscale("log")
+    ax1.set_xlabel("DDIM steps S")
+    ax1.set_ylabel("ratio to the full sampler (angle)")
+    ax1.set_title("spread and RSSE relative to the full sampler")
+    ax0.legend(fontsize="x-small")
+    ax1.legend(fontsize="x-small")
+    fig.tight_layout()
+    return fig

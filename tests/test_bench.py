@@ -45,3 +45,11 @@ def test_training_macs_per_row():
     # forward 12 + 8, weight gradients 12 + 8, input gradient of the second layer only: 8
     assert training_macs_per_row(m, [m[0]]) == 48
     assert training_macs_per_row(m, []) == 60
+
+
+def test_device_benchmark_runs_on_the_cpu(capsys):
+    from rfstudy.bench.device import main
+
+    assert main(["--profile", "ci", "--device", "cpu"]) == 0
+    out = capsys.readouterr().out
+    assert "denoiser_forward" in out and "cnn_forward" in out and "FAIL" not in out

@@ -36,7 +36,7 @@ def test_paper_batches_count_each_run_once(ci_params):
     batches = paper_batches(ci_params)
     runs = [r for b in batches for r in b]
     assert len(runs) == len(set(runs))
-    n = len(ci_params.run.methods) * len(ci_params.seeds)
+    n = (len(ci_params.run.methods) + len(ci_params.run.extra_methods)) * len(ci_params.seeds)
     assert len(batches[3]) == n                                    # the second study: every method, Q, seed
 
 

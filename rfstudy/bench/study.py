@@ -53,11 +53,12 @@ def lpt_makespan(costs, workers: int) -> float:
 def paper_batches(params) -> list[list[tuple[str, int, int, str]]]:
     """The runs ``regenerate`` executes on ``params``, as batches of (method, Q, seed, variant):
     notebook 04 (its tracked study of ddpm and kf at Q = scene.n_targets, then the fixed, random
-    and oracle policies on the first seed), notebook 05 (every method x Q x seed, then the second
-    study at Q = scene.n_targets). A run already in an earlier batch is not repeated."""
+    and oracle policies on the first seed), notebook 05 (every method of run.methods +
+    run.extra_methods x Q x seed, then the second study at Q = scene.n_targets). A run already in an earlier batch is not repeated."""
     from rfstudy.runner import study_q_values
 
-    q, seeds, methods = int(params.scene.n_targets), [int(s) for s in params.seeds], list(params.run.methods)
+    q, seeds = int(params.scene.n_targets), [int(s) for s in params.seeds]
+    methods = list(params.run.methods) + list(params.run.extra_methods)   # notebook 05 draws both
     shown = [m for m in ("ddpm", "kf") if m in methods]
     batches = [
         [(m, q, s, "main") for m in shown for s in seeds],
@@ -118,7 +119,7 @@ def projection(params, *, q: int | None = None, methods=None) -> dict:
     from rfstudy.bench.cost import measure, project
 
     q = int(q or params.scene.n_targets)
-    methods = list(methods or params.run.methods)
+    methods = list(methods or list(params.run.methods) + list(params.run.extra_methods))
     old = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

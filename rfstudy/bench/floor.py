@@ -62,14 +62,9 @@ def block_flops(tracker, *, vae_rows: int, ddpm_rows: int, training: bool) -> di
 
 
 def main(argv=None) -> int:
-    import statistics
-
     import torch
 
-    from rfstudy.bench.cost import measure
-    from rfstudy.bench.sampler import matmul_flops
     from rfstudy.params import load, parse_overrides
-    from rfstudy.trackers import make_tracker
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench floor", description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="paper")
@@ -78,15 +73,32 @@ def main(argv=None) -> int:
     ap.add_argument("--mm-size", type=int, default=2048)
     ap.add_argument("--late", type=int, default=2, help="late training blocks timed")
     ap.add_argument("--infer", type=int, default=3, help="inference blocks timed")
+    ap.add_argument("--adam", default="", help="comma-separated optim.adam kinds measured one after the other in this "
+                                               "run (e.g. foreach,fused); default: the profile's")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    params = load(args.profile, **parse_overrides("; ".join(args.set)))
+    base = load(args.profile, **parse_overrides("; ".join(args.set)))
+    kinds = [k for k in args.adam.split(",") if k] or [str(base.optim.adam)]
+    for kind in kinds:
+        run_one(base.with_overrides(**{"optim.adam": kind}), args)
+    return 0
+
+
+def run_one(params, args) -> None:
+    import statistics
+
+    import torch
+
+    from rfstudy.bench.cost import measure
+    from rfstudy.bench.sampler import matmul_flops
+    from rfstudy.trackers import make_tracker
+
     q = args.q or int(params.scene.n_targets)
     s = params.system
     print(f"floor: profile {params.profile}, C-DDPM, Q = {q}, K = {params.ddpm.n_samples}, T_d = {params.ddpm.n_steps}, "
-          f"width {params.ddpm.hidden}; torch {torch.get_num_threads()} thread(s); {os.cpu_count()} CPUs, "
+          f"width {params.ddpm.hidden}, optim.adam {params.optim.adam}; torch {torch.get_num_threads()} thread(s); {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f} at start", flush=True)
     mm0 = matmul_flops(args.mm_size)
     m = measure(params, "ddpm", q, n_train=2, n_late=args.late, n_infer=args.infer)
@@ -118,7 +130,6 @@ def main(argv=None) -> int:
     f_run = n_tr * out["training"][1] + n_inf * out["inference"][1]
     print(f"  paper run ({n_tr} training + {n_inf} inference blocks): {100 * f_run / mm / t_run:5.1f} % of the floor "
           f"(target >= 60 %); load average {os.getloadavg()[0]:.2f} at the end", flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -218,7 +218,8 @@ def test_key_changes_only_with_what_matters(params):
     # the map is derived from the trackers' declared sections
     assert store.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"},
                                        "stonesoup": {"stonesoup_gnn", "stonesoup_jpda"},
-                                       "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"}}
+                                       "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"},
+                                       "optim": {"ddpm", "cnn"}}
     # the Stone Soup trackers key on their section, the others do not
     kg = store.run_key(params, "stonesoup_gnn", 3, 0)
     assert store.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "stonesoup_gnn", 3, 0) != kg

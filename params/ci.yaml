@@ -37,3 +37,6 @@ doa:
   music_grid: 512
 run:
   checkpoint_every: 8
+sweep:
+  offsets_db: [0.0, 100.0]
+  coarse_offsets_db: [100.0]

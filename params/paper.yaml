@@ -140,6 +140,15 @@ beams:                      # beam selection (Section III-C, eq:beam-score; Algo
 
 run:
   methods: [ddpm, cnn, kf, music, esprit]   # trackers driven by the one closed-loop runner
+  extra_methods: []         # methods beyond the paper (rfstudy.trackers.METHODS) that notebooks 05-07 run next to run.methods
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
   torch_threads: 0          # 0 = torch default
+
+sweep:                      # notebook 06, the sensing-regime map (beyond the paper): every method at Q = scene.n_targets over (offset x clutter)
+  offsets_db: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]   # STUDY DECISION: system.reflectivity_offset_db of the regimes (absolute values) for the methods of sweep.fine_methods
+  coarse_offsets_db: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]   # STUDY DECISION: the offsets at which every other (costly) method runs; the paper profile runs all methods everywhere
+  fine_methods: [kf, music, esprit]   # STUDY DECISION: the cheap methods that run at every offset of sweep.offsets_db (any other method, a new one included, runs at sweep.coarse_offsets_db)
+  clutter_dbm: [-55.0, -200.0]   # STUDY DECISION: clutter.total_power_dbm of the regimes; the paper's -55 dBm and -200 dBm (110 dB below the noise: "no clutter", as in notebook 05's no-clutter study)
+  crb_every: 1              # STUDY DECISION: the CRBs are computed on every crb_every-th inference block (cost: about 5 ms per block with 100 clutter patches at the paper's array)
+  detection_tol_deg: 2.0    # STUDY DECISION: per-target view, a target counts as detected when some estimate lies within this angle

@@ -20,3 +20,5 @@ cnn:
   buffer_size: 1024
 run:
   checkpoint_every: 50
+sweep:                      # cheap methods on the whole offset grid, the learned ones at 0 and 100 dB only (notebook 06 fits the make-figures budget)
+  coarse_offsets_db: [0.0, 100.0]

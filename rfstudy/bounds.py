@@ -68,18 +68,6 @@ def _steer(theta, n: int):
     return a, (1j * np.pi * np.cos(np.asarray(theta))[..., None] * k) * a
 
 
-def _gram(U1, P1, U2, P2) -> np.ndarray:
-    """Gram matrix of Kronecker-sum columns: column c of side i is ``sum_k U_i[k][:, c] (x) P_i[k][:, c]``.
-
-    ``U_i[k]`` is (B, N, C_i) (slow time), ``P_i[k]`` (B, n, C_i) (antennas); returns (B, C_1, C_2).
-    """
-    out = 0
-    for u1, p1 in zip(U1, P1):
-        for u2, p2 in zip(U2, P2):
-            out = out + (np.conj(np.swapaxes(u1, -1, -2)) @ u2) * (np.conj(np.swapaxes(p1, -1, -2)) @ p2)
-    return out
-
-
 def _invert_diag(F) -> np.ndarray:
     """Diagonal of the inverse of Hermitian positive semi-definite (B, K, K) real matrices, after
     Jacobi scaling; ``inf`` where a parameter carries no information (zero or singular)."""
@@ -129,117 +117,126 @@ def _inputs(X, angles, gains, dopplers, clutter):
 
 
 # --------------------------------------------------------------------------------- the bounds
-def receive_only_crb(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noise_power: float,
-                     clutter=None) -> np.ndarray:
-    r"""Deterministic (unknown-waveform) CRB of the receive array on each target's angle [rad^2].
-
+_ARGS_DOC = """
     Parameters
     ----------
     X : (N_t, N) or (B, N_t, N) complex transmit matrix of the block(s).
     angles, gains, dopplers : (Q,) or (B, Q): true angles [rad], complex coefficients
-        :math:`\beta_q` and Dopplers [Hz] (they fix the true waveforms :math:`x_q[n]`).
-    n_rx : N_r. slot_duration : T_s [s]. noise_power : :math:`\sigma_r^2` (same unit as |gains|^2).
-    clutter : None, or ``(angles (P,), powers (P,), dopplers (P,))``: the patches' angles [rad],
-        coefficient variances :math:`\varsigma_p^2 = E|\gamma_p|^2` and Dopplers [Hz], the
+        :math:`\\beta_q` and Dopplers [Hz] of the targets.
+    n_rx : N_r. slot_duration : T_s [s]. noise_power : :math:`\\sigma_r^2` (same unit as |gains|^2).
+    clutter : None, or ``(angles, powers, dopplers)``, each (P,) or (B, P): the patches' angles
+        [rad], coefficient variances :math:`\\varsigma_p^2 = E|\\gamma_p|^2` and Dopplers [Hz], the
         known-covariance interference of the module docstring.
 
     Returns
     -------
-    (Q,) or (B, Q) bounds on :math:`\mathrm{var}(\hat\theta_q)` [rad^2].
+    (Q,) or (B, Q) bounds on :math:`\\mathrm{var}(\\hat\\theta_q)` [rad^2].
+"""
+
+
+def _crbs(X, angles, gains, dopplers, *, n_rx, slot_duration, noise_power, clutter, want):
+    """Both bounds, sharing the waveforms and the clutter Gram matrices; ``want`` names which."""
+    squeeze = np.ndim(X) == 2
+    X, angles, gains, dopplers, c_ang, c_pow, c_dop = _inputs(X, angles, gains, dopplers, clutter)
+    Q, P, n_slots = angles.shape[-1], c_ang.shape[-1], X.shape[-1]
+    H = lambda M: np.conj(np.swapaxes(M, -1, -2))                            # noqa: E731
+    sigma = np.sqrt(float(noise_power))
+    w, dw = _waveforms(X, angles, dopplers, slot_duration)                   # (B, N, Q)
+    b = gains[:, None, :] / sigma                                            # beta / sigma
+    a_r, da_r = _steer(angles, n_rx)
+    A, dA = np.swapaxes(a_r, -1, -2), np.swapaxes(da_r, -1, -2)              # (B, Nr, Q)
+    if P:
+        v, _ = _waveforms(X, c_ang, c_dop, slot_duration)
+        v = v * np.sqrt(c_pow)[:, None, :] / sigma                           # (B, N, P)
+        Ac = np.swapaxes(steering(c_ang, n_rx), -1, -2)                      # (B, Nr, P)
+        vv, AcAc = H(v) @ v, H(Ac) @ Ac
+    out = {}
+    if "rx" in want:
+        x = w * b                                                            # x_q[n] / sigma
+        U, s, _ = np.linalg.svd(A, full_matrices=False)                      # Pi_perp of the targets' a_r
+        U = U * (s > 1e-10 * s[..., :1])[..., None, :]
+        pdA = dA - U @ (H(U) @ dA)
+        F = (H(x) @ x) * (H(dA) @ pdA)                                       # Stoica-Nehorai, (B, Q, Q)
+        if P:
+            UAc = H(U) @ Ac
+            L = np.eye(P) + vv * (AcAc - H(UAc) @ UAc)                       # I + G^H (I (x) Pi_perp) G
+            M = (H(x) @ v) * (H(pdA) @ Ac)                                   # D^H (I (x) Pi_perp) G
+            F = F - M @ np.linalg.solve(L, H(M))
+        out["rx"] = _invert_diag(2.0 * F.real)
+    if "full" in want:
+        tau = (np.arange(n_slots) / n_slots)[None, :, None]
+        # columns [theta (Q) | nu (Q) | amplitude (Q)] = U1 (x) P1 (+ U2 (x) dA on the theta columns)
+        U1 = np.concatenate([b * dw, b * (2j * np.pi * tau) * w, w], axis=-1)
+        P1 = np.concatenate([A, A, A], axis=-1)
+        U2 = b * w
+        G = (H(U1) @ U1) * (H(P1) @ P1)
+        cross = (H(U1) @ U2) * (H(P1) @ dA)                                  # (B, 3Q, Q)
+        G[:, :, :Q] += cross
+        G[:, :Q, :] += H(cross)
+        G[:, :Q, :Q] += (H(U2) @ U2) * (H(dA) @ dA)
+        if P:                                                                # whiten: C^-1 = I - G K^-1 G^H
+            YG = (H(U1) @ v) * (H(P1) @ Ac)
+            YG[:, :Q] += (H(U2) @ v) * (H(dA) @ Ac)
+            K = np.eye(P) + vv * AcAc
+            G = G - YG @ np.linalg.solve(K, H(YG))
+        psi, z = slice(0, 2 * Q), slice(2 * Q, 3 * Q)
+        Gzz = G[:, z, z]
+        ridge = 1e-12 * np.maximum(np.einsum("bii->b", Gzz.real) / Q, 1e-300)   # an unlit target's amplitude
+        Gzz = Gzz + ridge[:, None, None] * np.eye(Q)
+        F = G[:, psi, psi] - G[:, psi, z] @ np.linalg.solve(Gzz, G[:, z, psi])
+        out["full"] = _invert_diag(2.0 * F.real)[:, :Q]
+    return {k: (o[0] if squeeze else o) for k, o in out.items()}
+
+
+def angle_crbs(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noise_power: float,
+               clutter=None) -> dict[str, np.ndarray]:
+    """Both bounds at once, ``{"rx": receive_only_crb(...), "full": full_crb(...)}`` (the clutter's
+    Gram matrix, the costly part, is computed once)."""
+    return _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
+                 clutter=clutter, want=("rx", "full"))
+
+
+def receive_only_crb(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noise_power: float,
+                     clutter=None) -> np.ndarray:
+    r"""Deterministic (unknown-waveform) CRB of the receive array on each target's angle [rad^2].
 
     With :math:`\mathbf C` the interference-plus-noise covariance and :math:`\mathbf A = \mathbf
     I_N\otimes\mathbf A_r` (the per-slot waveforms' columns), the efficient Fisher information is
     :math:`2\,\mathrm{Re}\{\mathbf D^H\mathbf C^{-1/2}\boldsymbol\Pi^\perp_{\mathbf C^{-1/2}\mathbf A}
-    \mathbf C^{-1/2}\mathbf D\}` with :math:`\mathbf d_q = \mathbf x_q\otimes\dot{\mathbf a}_r(\theta_q)`;
-    eliminating the waveforms first (block diagonal) and the clutter coefficients second gives
-    :math:`\mathbf D^H\tilde\Pi\mathbf D - \mathbf D^H\tilde\Pi\mathbf G(\mathbf I +
-    \mathbf G^H\tilde\Pi\mathbf G)^{-1}\mathbf G^H\tilde\Pi\mathbf D` (over :math:`\sigma_r^2`),
-    :math:`\tilde\Pi = \mathbf I_N\otimes\boldsymbol\Pi^\perp_{\mathbf A_r}`.
+    \mathbf C^{-1/2}\mathbf D\}` with :math:`\mathbf d_q = \mathbf x_q\otimes\dot{\mathbf a}_r(\theta_q)`
+    and the true waveforms :math:`x_q[n] = \beta_q w_q[n]`; eliminating the waveforms first (block
+    diagonal) and the clutter coefficients second gives :math:`\mathbf D^H\tilde\Pi\mathbf D -
+    \mathbf D^H\tilde\Pi\mathbf G(\mathbf I + \mathbf G^H\tilde\Pi\mathbf G)^{-1}\mathbf G^H\tilde\Pi
+    \mathbf D` (over :math:`\sigma_r^2`), :math:`\tilde\Pi = \mathbf I_N\otimes\boldsymbol\Pi^\perp_{\mathbf A_r}`.
     """
-    squeeze = np.ndim(X) == 2
-    X, angles, gains, dopplers, c_ang, c_pow, c_dop = _inputs(X, angles, gains, dopplers, clutter)
-    sigma = np.sqrt(float(noise_power))
-    w, _ = _waveforms(X, angles, dopplers, slot_duration)
-    x = w * gains[:, None, :] / sigma                                         # x_q[n] / sigma: (B, N, Q)
-    a_r, da_r = _steer(angles, n_rx)                                          # (B, Q, Nr)
-    A = np.swapaxes(a_r, -1, -2)                                              # (B, Nr, Q)
-    dA = np.swapaxes(da_r, -1, -2)
-    # projector onto the orthogonal complement of the targets' receive steering vectors
-    U, s, _ = np.linalg.svd(A, full_matrices=False)
-    keep = s > 1e-10 * s[..., :1]
-    U = U * keep[..., None, :]
-    perp = lambda Y: Y - U @ (np.conj(np.swapaxes(U, -1, -2)) @ Y)           # noqa: E731
-    pdA = perp(dA)
-    F = (np.conj(np.swapaxes(x, -1, -2)) @ x) * (np.conj(np.swapaxes(dA, -1, -2)) @ pdA)   # (B, Q, Q)
-    if c_ang.shape[-1]:
-        v, _ = _waveforms(X, c_ang, c_dop, slot_duration)
-        v = v * np.sqrt(c_pow)[:, None, :] / sigma                            # (B, N, P)
-        Ac = np.swapaxes(steering(c_ang, n_rx), -1, -2)                       # (B, Nr, P)
-        pAc = perp(Ac)
-        L = np.eye(v.shape[-1]) + (np.conj(np.swapaxes(v, -1, -2)) @ v) * (np.conj(np.swapaxes(Ac, -1, -2)) @ pAc)
-        M = (np.conj(np.swapaxes(x, -1, -2)) @ v) * (np.conj(np.swapaxes(dA, -1, -2)) @ pAc)   # (B, Q, P)
-        F = F - M @ np.linalg.solve(L, np.conj(np.swapaxes(M, -1, -2)))
-    out = _invert_diag(2.0 * F.real)
-    return out[0] if squeeze else out
+    return _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
+                 clutter=clutter, want=("rx",))["rx"]
 
 
 def full_crb(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noise_power: float,
              clutter=None) -> np.ndarray:
     r"""CRB on each target's angle [rad^2] for the full echo model with the known transmit matrix.
 
-    Same arguments and return as :func:`receive_only_crb`. Unknown per target: angle, Doppler
-    and complex amplitude; the amplitudes enter linearly and are projected out together with
-    the clutter coefficients (prior :math:`\mathcal{CN}(0, \varsigma_p^2)`, i.e. the known
-    covariance); the angle-Doppler block of the efficient information is then inverted:
+    Unknown per target: angle, Doppler and complex amplitude. The clutter coefficients are
+    removed by whitening (:math:`\mathbf C^{-1} = (\mathbf I - \mathbf G\mathbf K^{-1}\mathbf G^H)
+    /\sigma_r^2`, :math:`\mathbf K = \mathbf I + \mathbf G^H\mathbf G`), the amplitudes (linear)
+    by projection, and the angle-Doppler block of the efficient information is inverted:
 
-    .. math:: \mathbf F_\psi = 2\,\mathrm{Re}\{\boldsymbol\Gamma_{\psi\psi} - \boldsymbol\Gamma_{\psi z}
-              (\boldsymbol\Gamma_{zz} + \boldsymbol\Lambda)^{-1}\boldsymbol\Gamma_{z\psi}\}/\sigma_r^2,
+    .. math:: \mathbf F_\psi = 2\,\mathrm{Re}\{\boldsymbol\Gamma_{\psi\psi} - \boldsymbol\Gamma_{\psi\beta}
+              \boldsymbol\Gamma_{\beta\beta}^{-1}\boldsymbol\Gamma_{\beta\psi}\},
 
-    with :math:`\boldsymbol\Gamma` the Gram matrix of the columns :math:`\partial\boldsymbol\mu/
+    :math:`\boldsymbol\Gamma` the whitened Gram matrix of the columns :math:`\partial\boldsymbol\mu/
     \partial\theta_q = \beta_q(\dot{\mathbf w}_q\otimes\mathbf a_r + \mathbf w_q\otimes\dot{\mathbf a}_r)`,
     :math:`\partial\boldsymbol\mu/\partial\nu_q = \beta_q(j2\pi\boldsymbol\tau\odot\mathbf w_q)\otimes
-    \mathbf a_r` (Doppler normalised by the block duration, :math:`\tau_n = n/N`), the amplitude
-    columns :math:`\mathbf w_q\otimes\mathbf a_r` and the clutter columns, and
-    :math:`\boldsymbol\Lambda = \mathrm{diag}(\mathbf 0_Q, \mathbf I_P)`.
+    \mathbf a_r` (Doppler normalised by the block duration, :math:`\tau_n = n/N`) and the
+    amplitude columns :math:`\mathbf w_q\otimes\mathbf a_r`.
     """
-    squeeze = np.ndim(X) == 2
-    X, angles, gains, dopplers, c_ang, c_pow, c_dop = _inputs(X, angles, gains, dopplers, clutter)
-    B, Q = angles.shape
-    P = c_ang.shape[-1]
-    n_slots = X.shape[-1]
-    sigma = np.sqrt(float(noise_power))
-    w, dw = _waveforms(X, angles, dopplers, slot_duration)                   # (B, N, Q)
-    b = gains[:, None, :] / sigma
-    a_r, da_r = _steer(angles, n_rx)
-    A, dA = np.swapaxes(a_r, -1, -2), np.swapaxes(da_r, -1, -2)              # (B, Nr, Q)
-    tau = (np.arange(n_slots) / n_slots)[None, :, None]
-    zQ_n, zQ_r = np.zeros_like(w), np.zeros_like(A)
-    # columns [theta (Q) | nu (Q) | amplitude (Q) | clutter (P)] as sums of two Kronecker terms
-    U1 = [b * dw, b * (2j * np.pi * tau) * w, w]
-    P1 = [A, A, A]
-    U2 = [b * w, zQ_n, zQ_n]
-    P2 = [dA, zQ_r, zQ_r]
-    if P:
-        v, _ = _waveforms(X, c_ang, c_dop, slot_duration)
-        v = v * np.sqrt(c_pow)[:, None, :] / sigma
-        Ac = np.swapaxes(steering(c_ang, n_rx), -1, -2)
-        U1.append(v)
-        P1.append(Ac)
-        U2.append(np.zeros_like(v))
-        P2.append(np.zeros_like(Ac))
-    U1, P1 = [np.concatenate(U1, axis=-1)], [np.concatenate(P1, axis=-1)]
-    U2, P2 = [np.concatenate(U2, axis=-1)], [np.concatenate(P2, axis=-1)]
-    terms_u, terms_p = U1 + U2, P1 + P2
-    G = _gram(terms_u, terms_p, terms_u, terms_p)                            # (B, 3Q+P, 3Q+P)
-    psi, z = slice(0, 2 * Q), slice(2 * Q, 3 * Q + P)
-    lam = np.concatenate([np.zeros(Q), np.ones(P)])
-    Gzz = G[:, z, z] + np.diag(lam)
-    # the amplitude block can be singular (a target with no illumination): regularise by a tiny ridge
-    ridge = 1e-12 * np.maximum(np.einsum("bii->b", Gzz.real) / max(Q + P, 1), 1e-300)
-    Gzz = Gzz + ridge[:, None, None] * np.eye(Q + P)
-    F = G[:, psi, psi] - G[:, psi, z] @ np.linalg.solve(Gzz, G[:, z, psi])
-    out = _invert_diag(2.0 * F.real)[:, :Q]
-    return out[0] if squeeze else out
+    return _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
+                 clutter=clutter, want=("full",))["full"]
+
+
+receive_only_crb.__doc__ += _ARGS_DOC
+full_crb.__doc__ += _ARGS_DOC
 
 
 def single_source_crb(n_rx: int, theta: float, snapshot_power: float, noise_power: float) -> float:

@@ -312,6 +312,17 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     from rfstudy.trackers import METHODS  # late import: trackers import params
     unknown = [m for m in d["run"]["methods"] if m not in METHODS]
     yield "run.methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    unknown = [m for m in d["run"]["extra_methods"] if m not in METHODS]
+    yield "run.extra_methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    sw = d["sweep"]
+    yield "sweep.offsets_db", len(sw["offsets_db"]) >= 1, "needs at least one offset"
+    yield "sweep.clutter_dbm", len(sw["clutter_dbm"]) >= 1, "needs at least one clutter power"
+    for key in ("offsets_db", "coarse_offsets_db", "clutter_dbm"):
+        yield f"sweep.{key}", len(set(sw[key])) == len(sw[key]), "values must be distinct"
+    unknown = [m for m in sw["fine_methods"] if m not in METHODS]
+    yield "sweep.fine_methods", not unknown, f"unknown method(s) {unknown}; known: {sorted(METHODS)}"
+    yield "sweep.detection_tol_deg", sw["detection_tol_deg"] > 0, "must be positive"
+    yield "sweep.crb_every", sw["crb_every"] >= 1, "must be at least 1"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"

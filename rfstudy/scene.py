@@ -246,6 +246,12 @@ class Scene:
         gamma = self.clutter_scale(X) * self._c_k * self._c_alpha
         return self._c_angle.copy(), gamma, self._c_doppler.copy()
 
+    def clutter_powers(self, X=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r"""Angles [rad], coefficient variances :math:`E|\gamma_p|^2 = (c k_p)^2` (E|alpha_p|^2 = 1) and
+        Dopplers [Hz] of the patches under X: the clutter as known-covariance interference
+        (:mod:`rfstudy.bounds`)."""
+        return self._c_angle.copy(), (self.clutter_scale(X) * self._c_k) ** 2, self._c_doppler.copy()
+
     def echo(self, X, *, rng: np.random.Generator | None, targets: bool = True, clutter: bool = True,
              noise: bool = True) -> np.ndarray:
         """The echo R_l (N_r, N) of eq:vector-echo-mono-dopp under the transmit matrix X (N_t, N).

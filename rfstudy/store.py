@@ -69,7 +69,8 @@ FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` 
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
-    "run.methods", "run.checkpoint_every", "run.keep_checkpoints",
+    "run.methods", "run.extra_methods", "run.checkpoint_every", "run.keep_checkpoints",
+    "sweep",      # the sensing-regime grid of notebook 06: which runs exist, not what they compute
 )
 
 # Sections read by some methods only: a change there re-keys only the runs of those methods.
@@ -87,7 +88,8 @@ _KNOWN_METHODS = frozenset({"ddpm", "cnn", "kf", "music", "esprit"})
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")
-_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py")
+_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py",
+                       "bounds.py", "sweep.py")   # analyses of finished runs (notebook 06)
 
 
 class CheckpointError(RuntimeError):

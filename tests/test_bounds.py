@@ -127,6 +127,16 @@ def test_full_never_above_receive_only_and_clutter_never_helps():
         assert np.all(rxc >= rx * (1 - 1e-8)) and np.all(fullc >= full * (1 - 1e-8))
 
 
+def test_white_noise_bounds_scale_with_snr():
+    """Without clutter both bounds are inversely proportional to |beta|^2 / sigma^2."""
+    rng = np.random.default_rng(9)
+    X = _random_x(rng, 6, 12)
+    th, g, f = np.array([0.1, -0.6]), np.array([1.0 + 1j, 0.4]), np.array([5.0, -7.0])
+    kw = dict(n_rx=7, slot_duration=TS, noise_power=2.0)
+    for fn in (bounds.receive_only_crb, bounds.full_crb):
+        np.testing.assert_allclose(fn(X, th, 1e5 * g, f, **kw), 1e-10 * fn(X, th, g, f, **kw), rtol=1e-8)
+
+
 def test_unlit_target_has_infinite_bound_and_root_sum():
     rng = np.random.default_rng(5)
     X = _random_x(rng, 6, 10)

@@ -1,0 +1,303 @@
+r"""The sensing-regime map of notebook 06: every method over (reflectivity offset x clutter), with
+the echo-free references and the angle CRBs of :mod:`rfstudy.bounds` on the same blocks.
+
+A *regime* is one pair (``system.reflectivity_offset_db``, ``clutter.total_power_dbm``) from the
+profile's ``sweep`` section; every regime runs at Q = ``scene.n_targets`` over the profile's
+seeds. The methods are ``run.methods + run.extra_methods``: those named in ``sweep.fine_methods``
+(the cheap ones) run at every offset of ``sweep.offsets_db``, every other method at the offsets
+of ``sweep.coarse_offsets_db`` (on the paper profile both grids are the same). Each regime is
+one :func:`rfstudy.runner.run_study` call with exactly these two overrides, so its runs are
+computed, resumed or reused by :mod:`rfstudy.store` like all others; where a regime coincides
+with one of notebook 05 (offset 0 or +100 dB with the paper's clutter) its runs are reused.
+
+On top of the runs, per regime, from the blocks' own data (no method is rerun):
+
+* the echo-free references of :func:`rfstudy.diagnostics.reference_predictors` (``train-mean``
+  by index, ``grid`` by assignment) on the same true states;
+* per inference block of every method (every ``sweep.crb_every``-th one), the CRBs of the angles for the block's actual transmit
+  matrix: the scene of the seed is re-simulated (its evolution never depends on the beams) and
+  X_l rebuilt from the ``beams`` column with the runner's symbols ``[seed, 1, l]`` and equal
+  powers; then :func:`rfstudy.bounds.receive_only_crb` and :func:`rfstudy.bounds.full_crb`, with
+  the regime's clutter as known-covariance interference (``crb_rx_deg``, ``crb_full_deg``) and
+  with noise only (``crb_rx_noise_deg``, ``crb_full_noise_deg``), each as the root-sum over the
+  block's *lit* targets (those whose nearest codebook beam was probed), in degrees: the angle
+  RSSE a perfect snapshot estimator would reach on them.
+
+:func:`run_sweep` writes one tidy table ``tables/<name>.parquet`` (one row per regime, method,
+seed and block: the columns of ``closed_loop.parquet`` plus ``offset_db``, ``clutter_dbm``, the
+CRB columns and ``n_lit``) with ``<name>.meta.json``, and the per-target table
+``tables/<name>_targets.parquet`` (inference blocks; one row per regime, method, seed, block and
+target: post-integration SNR, lit, detected within ``sweep.detection_tol_deg``, per-target CRBs).
+Both are written atomically.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from rfstudy import bounds, diagnostics, runner
+from rfstudy.array import dft_codebook, steering
+from rfstudy.echo import equal_powers, probing_symbols, transmit
+from rfstudy.runner import parse_list
+from rfstudy.scene import Scene, block_generators
+
+TABLE_NAME = "sensing_regimes"
+REGIME_COLUMNS = ("offset_db", "clutter_dbm")
+CRB_COLUMNS = {
+    "crb_rx_deg": "receive-only (deterministic) CRB, root-sum over the lit targets of block l, clutter as interference [deg]",
+    "crb_full_deg": "full CRB with the known X, same targets, clutter as interference [deg]",
+    "crb_rx_noise_deg": "receive-only CRB, lit targets, noise only [deg]",
+    "crb_full_noise_deg": "full CRB, lit targets, noise only [deg]",
+    "n_lit": "number of targets of block l whose nearest codebook beam was probed in block l",
+}
+NO_CLUTTER_BELOW_DB = 100.0   # a clutter power this far below the noise is labelled "none"
+
+
+def methods(params) -> list[str]:
+    """``run.methods + run.extra_methods`` (order kept, duplicates dropped)."""
+    return list(dict.fromkeys([*params.run.methods, *params.run.get("extra_methods", [])]))
+
+
+def clutter_label(params, clutter_dbm: float) -> str:
+    """``"none"`` for a clutter power at least 100 dB below the noise, else ``"<x> dBm"``."""
+    if clutter_dbm <= params.system.noise_power_dbm - NO_CLUTTER_BELOW_DB:
+        return "none"
+    return f"{clutter_dbm:g} dBm"
+
+
+def regime_params(params, offset_db: float, clutter_dbm: float):
+    """The profile with the regime's two overrides (validated)."""
+    return params.with_overrides(**{"system.reflectivity_offset_db": float(offset_db),
+                                    "clutter.total_power_dbm": float(clutter_dbm)})
+
+
+def regimes(params, method_list=None) -> list[dict]:
+    """The regimes of the profile's ``sweep`` section, each ``{offset_db, clutter_dbm, methods}``:
+    every offset of ``sweep.offsets_db`` and ``sweep.coarse_offsets_db`` (ascending) times every
+    clutter power; the methods of a regime are those that run at its offset."""
+    sw = params.sweep
+    ms = methods(params) if method_list is None else list(method_list)
+    fine = set(sw.fine_methods)
+    out = []
+    for c in sw.clutter_dbm:
+        for o in sorted(set(sw.offsets_db) | set(sw.coarse_offsets_db)):
+            here = [m for m in ms if (o in sw.offsets_db if m in fine else o in sw.coarse_offsets_db)]
+            if here:
+                out.append({"offset_db": float(o), "clutter_dbm": float(c), "methods": here})
+    return out
+
+
+# ------------------------------------------------------------------------ per-block quantities
+def _block_data(params, n_targets: int, seed: int, n_blocks: int) -> dict:
+    """Re-simulate the scene of ``seed`` (beam-independent): per block l its targets' angles,
+    coefficients and Dopplers, and the clutter description (fixed angles, Dopplers, and the
+    patches' attenuation, scaled per X by :meth:`Scene.clutter_powers`)."""
+    scene = Scene(params, n_targets, seed=seed)
+    ang = np.empty((n_blocks, n_targets))
+    gain = np.empty((n_blocks, n_targets), complex)
+    dop = np.empty((n_blocks, n_targets))
+    dist = np.empty((n_blocks, n_targets))
+    for l in range(n_blocks):
+        ang[l], gain[l], dop[l] = scene.target_scatterers()
+        dist[l] = scene.distances
+        scene.advance()
+    return {"angles": ang, "gains": gain, "dopplers": dop, "distances": dist, "scene": scene}
+
+
+def _transmit(params, seed: int, block: int, beams: np.ndarray, codebook: np.ndarray) -> np.ndarray:
+    """X_l of the runner (rfstudy.runner.ClosedLoop.step, step 1): symbols ``[seed, 1, l]``,
+    equal powers, the probed codebook beams."""
+    rng_sym, _ = block_generators(seed, block)
+    sym = probing_symbols(len(beams), params.system.n_slots, rng_sym, kind=params.system.symbols)
+    return transmit(codebook[beams], equal_powers(params, len(beams)), sym)
+
+
+def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk: int = 32
+                 ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """CRBs, lit targets and detections of one run (one method, Q, seed) on its inference blocks.
+
+    Returns ``(per_block, per_target)``: per block the columns of :data:`CRB_COLUMNS` (keyed by
+    ``block``); per target ``block``, ``target``, ``snr_db`` (post-integration SNR of target q in
+    block l under X_l: :math:`|\\beta_q|^2\\sum_n|\\mathbf a_t^H\\mathbf s[n]|^2/\\sigma_r^2`),
+    ``distance_m``, ``lit``, ``detected`` (some estimate of row l within ``tol_deg`` of the
+    target's scored state, block l+1) and the per-target ``crb_rx_deg``, ``crb_full_deg``
+    (clutter as interference; sqrt of the bound, inf without information).
+    """
+    sy = params.system
+    g = run_table.sort_values("block")
+    seed, q = int(g["seed"].iloc[0]), int(g["Q"].iloc[0])
+    inf = g[g["phase"].astype(str) == "inference"]
+    blocks = inf["block"].to_numpy(int)
+    data = _block_data(params, q, seed, int(blocks.max()) + 1 if len(blocks) else 0)
+    codebook = dft_codebook(sy.codebook_size)
+    beams = [np.array([int(b) for b in s.split(",")]) for s in inf["beams"]]
+    X = np.stack([_transmit(params, seed, l, b, codebook) for l, b in zip(blocks, beams)])
+    ang, gain, dop = data["angles"][blocks], data["gains"][blocks], data["dopplers"][blocks]
+    scene = data["scene"]
+    clutter = [scene.clutter_powers(x) for x in X]
+    c_ang = np.stack([c[0] for c in clutter])
+    c_pow = np.stack([c[1] for c in clutter])
+    c_dop = np.stack([c[2] for c in clutter])
+    kw = dict(n_rx=sy.n_rx, slot_duration=sy.slot_duration_s, noise_power=params.noise_power_w)
+    res = {k: np.full(ang.shape, np.nan) for k in ("rx", "full", "rx_noise", "full_noise")}
+    every = int(params.sweep.crb_every)
+    with_clutter = c_ang.shape[1] > 0 and clutter_label(params, params.clutter.total_power_dbm) != "none"
+    todo = np.flatnonzero((blocks - blocks.min() if len(blocks) else blocks) % every == 0)
+    for s in range(0, len(todo), chunk):
+        sl = todo[s:s + chunk]
+        args = (X[sl], ang[sl], gain[sl], dop[sl])
+        white = bounds.angle_crbs(*args, **kw)
+        res["rx_noise"][sl], res["full_noise"][sl] = white["rx"], white["full"]
+        if with_clutter:
+            col = bounds.angle_crbs(*args, clutter=(c_ang[sl], c_pow[sl], c_dop[sl]), **kw)
+            res["rx"][sl], res["full"][sl] = col["rx"], col["full"]
+        else:
+            res["rx"][sl], res["full"][sl] = white["rx"], white["full"]
+    a_t = steering(ang, sy.n_tx)                                                  # (B, Q, Nt)
+    best = (np.abs(a_t.conj() @ codebook.T) ** 2).argmax(-1)                      # nearest beam, (B, Q)
+    lit = np.stack([np.isin(b_, bm) for b_, bm in zip(best, beams)])
+    snr = np.abs(gain) ** 2 * np.sum(np.abs(a_t.conj() @ X) ** 2, axis=-1) / params.noise_power_w
+    per_block = pd.DataFrame({"block": blocks, "n_lit": lit.sum(1)})
+    for key, col in (("rx", "crb_rx_deg"), ("full", "crb_full_deg"), ("rx_noise", "crb_rx_noise_deg"),
+                     ("full_noise", "crb_full_noise_deg")):
+        rs = bounds.root_sum_deg(np.nan_to_num(res[key], nan=0.0), lit)
+        per_block[col] = np.where(np.isnan(res[key]).any(1), np.nan, rs)
+    est = np.radians(parse_list(inf["est_angles_deg"]))                            # (B, K)
+    scored = np.radians(parse_list(inf["true_angles_deg"]))                         # block l+1, (B, Q)
+    detected = (np.abs(scored[:, :, None] - est[:, None, :]) < np.radians(tol_deg)).any(-1)
+    per_target = pd.DataFrame({
+        "block": np.repeat(blocks, q), "target": np.tile(np.arange(q), len(blocks)),
+        "snr_db": 10 * np.log10(np.maximum(snr, 1e-300)).ravel(),
+        "distance_m": data["distances"][blocks].ravel(),
+        "lit": lit.ravel(), "detected": detected.ravel(),
+        "crb_rx_deg": np.degrees(np.sqrt(res["rx"])).ravel(),
+        "crb_full_deg": np.degrees(np.sqrt(res["full"])).ravel(),
+    })
+    return per_block, per_target
+
+
+# ------------------------------------------------------------------------ the sweep
+def _write(table: pd.DataFrame, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    table.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False, progress: bool | str = True,
+              table_name: str = TABLE_NAME) -> pd.DataFrame:
+    """Run every regime of :func:`regimes` (one :func:`rfstudy.runner.run_study` per regime, at
+    Q = ``scene.n_targets``), add the references and the CRBs, and write the tables (module
+    docstring). Returns the per-block table; :func:`load_sweep` reads both tables back.
+
+    The per-regime combined tables of ``run_study`` go to ``tables/<table_name>_runs/``.
+    """
+    from rfstudy import store
+
+    out = Path(out)
+    q = int(params.scene.n_targets)
+    tol = float(params.sweep.detection_tol_deg)
+    runs_dir = out / "tables" / f"{table_name}_runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    blocks_out, targets_out, regime_meta = [], [], []
+    for reg in regimes(params, method_list):
+        o, c = reg["offset_db"], reg["clutter_dbm"]
+        P = regime_params(params, o, c)
+        name = f"offset{o:g}_clutter{c:g}"
+        t_reg = time.perf_counter()
+        table = runner.run_study(P, out=out, methods=reg["methods"], q_values=[q], seeds=seeds, force=force,
+                                 progress=progress, table_name=f"{table_name}_runs/{name}")
+        _, meta = runner.load_study(out, table_name=f"{table_name}_runs/{name}")
+        t_runs = time.perf_counter() - t_reg
+        parts = []
+        for (method, seed), g in table.groupby(["method", "seed"], observed=True):
+            per_block, per_target = block_bounds(g, P, tol_deg=tol)
+            parts.append(g.merge(per_block, on="block", how="left"))
+            per_target.insert(0, "seed", int(seed))
+            per_target.insert(0, "method", str(method))
+            targets_out.append(per_target.assign(offset_db=o, clutter_dbm=c))
+        refs = diagnostics.reference_predictors(table, P)
+        blocks_out.append(pd.concat(parts + [refs], ignore_index=True).assign(offset_db=o, clutter_dbm=c))
+        regime_meta.append({"offset_db": o, "clutter_dbm": c, "clutter": clutter_label(params, c),
+                            "methods": reg["methods"], "runs": meta["runs"], "runs_s": round(t_runs, 3),
+                            "bounds_s": round(time.perf_counter() - t_reg - t_runs, 3)})
+    table = pd.concat(blocks_out, ignore_index=True)
+    table["phase"] = pd.Categorical(table["phase"].astype(str), categories=["training", "inference"])
+    targets = pd.concat(targets_out, ignore_index=True)
+    tables_dir = out / "tables"
+    _write(table, tables_dir / f"{table_name}.parquet")
+    _write(targets, tables_dir / f"{table_name}_targets.parquet")
+    columns = {c: runner.COLUMNS.get(c, CRB_COLUMNS.get(c, "tracker diagnostic")) for c in table.columns}
+    columns.update(offset_db="system.reflectivity_offset_db of the regime [dB]",
+                   clutter_dbm="clutter.total_power_dbm of the regime [dBm]")
+    meta = {
+        "profile": params.profile, "params_source": params.source, "params_digest": params.digest(),
+        "n_targets": q, "seeds": [int(s) for s in (params.seeds if seeds is None else seeds)],
+        "methods": methods(params) if method_list is None else list(method_list),
+        "references": list(diagnostics.REFERENCES), "regimes": regime_meta,
+        "n_rows": int(len(table)), "n_target_rows": int(len(targets)), "columns": columns,
+        "code_version": store.code_version(), "git_commit": store.git_commit(), "versions": store.versions(),
+        "python": platform.python_version(), "host": platform.node(),
+        "wall_s": round(time.perf_counter() - t0, 3), "parameters": params.to_dict(),
+    }
+    mpath = tables_dir / f"{table_name}.meta.json"
+    mtmp = mpath.with_name(f".{mpath.name}.tmp")
+    mtmp.write_text(json.dumps(meta, indent=1, default=str))
+    os.replace(mtmp, mpath)
+    return table
+
+
+def load_sweep(out, *, table_name: str = TABLE_NAME) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    """Read back ``(per_block, per_target, meta)`` written by :func:`run_sweep`."""
+    d = Path(out) / "tables"
+    return (pd.read_parquet(d / f"{table_name}.parquet"), pd.read_parquet(d / f"{table_name}_targets.parquet"),
+            json.loads((d / f"{table_name}.meta.json").read_text()))
+
+
+# ------------------------------------------------------------------------ summaries
+def summarise(table: pd.DataFrame, metrics=("rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa",
+                                            "crb_rx_deg", "crb_full_deg", "crb_rx_noise_deg",
+                                            "crb_full_noise_deg")) -> pd.DataFrame:
+    """Inference averages per (regime, method, seed), then mean and 95 % half-width (1.96 standard
+    errors; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method)."""
+    t = table[table["phase"].astype(str) == "inference"]
+    metrics = [m for m in metrics if m in t.columns]
+    keys = ["offset_db", "clutter_dbm", "method"]
+    per_seed = t.groupby(keys + ["seed"], observed=True)[metrics].mean()
+    g = per_seed.groupby(keys, observed=True)
+    n = g.size()
+    band = 1.96 * g.std(ddof=1).fillna(0.0).div(np.sqrt(n), axis=0)
+    return g.mean().join(band.add_suffix("_band")).join(n.rename("n_seeds")).reset_index()
+
+
+def first_below_reference(summary: pd.DataFrame, metric: str = "rsse_angle_deg_assign",
+                          references=diagnostics.REFERENCES) -> pd.DataFrame:
+    """Per (clutter, method): the smallest offset at which the method's inference average of
+    ``metric`` is below every echo-free reference's in the same regime (NaN if never), and the
+    offsets the method ran at."""
+    rows = []
+    for (c, m), g in summary[~summary["method"].isin(references)].groupby(["clutter_dbm", "method"]):
+        ref = summary[(summary["clutter_dbm"] == c) & summary["method"].isin(references)]
+        best_ref = ref.groupby("offset_db")[metric].min()
+        g = g.sort_values("offset_db")
+        below = [o for o, v in zip(g["offset_db"], g[metric]) if o in best_ref.index and v < best_ref[o]]
+        rows.append({"clutter_dbm": c, "method": m, "first_offset_below_db": below[0] if below else np.nan,
+                     "offsets_db": ",".join(f"{o:g}" for o in g["offset_db"])})
+    return pd.DataFrame(rows)
+
+
+def gap_to_bound(summary: pd.DataFrame, offset_db: float, metric: str = "rsse_angle_deg_assign",
+                 bound: str = "crb_full_deg") -> pd.DataFrame:
+    """Per (clutter, method) at ``offset_db``: the method's inference average of ``metric``, the
+    bound's, their ratio and their difference in dB (20 log10 of the ratio)."""
+    s = summary[(summary["offset_db"] == offset_db) & summary[bound].notna()]
+    out = s[["clutter_dbm", "method", metric, bound]].copy()
+    out["ratio"] = out[metric] / out[bound]
+    out["above_db"] = 20 * np.log10(out["ratio"])
+    return out.reset_index(drop=True)

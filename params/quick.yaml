@@ -20,5 +20,6 @@ cnn:
   buffer_size: 1024
 run:
   checkpoint_every: 50
-sweep:                      # cheap methods on the whole offset grid, the learned ones at 0 and 100 dB only (notebook 06 fits the make-figures budget)
-  coarse_offsets_db: [0.0, 100.0]
+sweep:                      # cheap methods on the whole offset grid, every other method at +100 dB only (notebook 06 fits the make-figures budget)
+  coarse_offsets_db: [100.0]
+  crb_every: 2

@@ -265,9 +265,13 @@ def summarise(table: pd.DataFrame, metrics=("rsse_angle_deg_assign", "rsse_dista
                                             "crb_rx_deg", "crb_full_deg", "crb_rx_noise_deg",
                                             "crb_full_noise_deg")) -> pd.DataFrame:
     """Inference averages per (regime, method, seed), then mean and 95 % half-width (1.96 standard
-    errors; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method)."""
+    errors; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method). The CRB
+    columns average the blocks where they are finite (a block whose lit targets include one with
+    no angle information, e.g. two lit targets on one angle, is left out of the bound's mean)."""
     t = table[table["phase"].astype(str) == "inference"]
     metrics = [m for m in metrics if m in t.columns]
+    crb = [m for m in metrics if m.startswith("crb_")]
+    t = t.assign(**{m: t[m].replace([np.inf, -np.inf], np.nan) for m in crb})   # a bound without information
     keys = ["offset_db", "clutter_dbm", "method"]
     per_seed = t.groupby(keys + ["seed"], observed=True)[metrics].mean()
     g = per_seed.groupby(keys, observed=True)
@@ -301,3 +305,28 @@ def gap_to_bound(summary: pd.DataFrame, offset_db: float, metric: str = "rsse_an
     out["ratio"] = out[metric] / out[bound]
     out["above_db"] = 20 * np.log10(out["ratio"])
     return out.reset_index(drop=True)
+
+
+def detection_curve(targets: pd.DataFrame, *, edges_db=None, n_targets: int | None = None,
+                    tol_deg: float = 2.0, sector_half_width: float = np.pi / 3) -> pd.DataFrame:
+    """Detection probability against the per-target post-integration SNR, pooled over offsets and
+    seeds: one row per (clutter_dbm, method, lit, SNR bin) with ``snr_db`` (bin centre), ``p``
+    (share of target-blocks with an estimate within the tolerance), its 95 % half-width
+    (binomial, normal approximation) and ``n``; bins with fewer than 5 target-blocks are dropped.
+    ``chance`` (a column) is the rate of Q angles drawn uniformly over the sector,
+    :math:`1-(1-2\\,\\mathrm{tol}/\\mathrm{width})^Q`."""
+    snr = targets["snr_db"].to_numpy()
+    if edges_db is None:
+        lo, hi = np.floor(np.nanpercentile(snr, 1) / 10) * 10, np.ceil(np.nanpercentile(snr, 99) / 10) * 10
+        edges_db = np.arange(lo, hi + 10, 10.0)
+    edges = np.asarray(edges_db, float)
+    t = targets.assign(snr_bin=pd.cut(targets["snr_db"], edges, labels=0.5 * (edges[:-1] + edges[1:])))
+    g = t.groupby(["clutter_dbm", "method", "lit", "snr_bin"], observed=True)["detected"]
+    res = pd.DataFrame({"p": g.mean(), "n": g.size()}).reset_index()
+    res = res[res["n"] >= 5].rename(columns={"snr_bin": "snr_db"})
+    res["snr_db"] = res["snr_db"].astype(float)
+    res["band"] = 1.96 * np.sqrt(res["p"] * (1 - res["p"]) / res["n"])
+    q = int(targets["target"].max()) + 1 if n_targets is None else int(n_targets)
+    width = 2.0 * np.degrees(sector_half_width)
+    res["chance"] = 1.0 - (1.0 - min(1.0, 2.0 * tol_deg / width)) ** q
+    return res.reset_index(drop=True)

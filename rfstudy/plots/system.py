@@ -124,8 +124,9 @@ def echo_map(R, X, params):
 
 def link_budget(table: pd.DataFrame, params, *, offsets_db=(40.0,)):
     """Per-target SNR after coherent integration against distance (a ``link_budget_table``), next
-    to the clutter-to-noise ratio; dashed: the same under extra reflectivity offsets."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    to the clutter-to-noise ratio; dashed: the same under extra reflectivity offsets. The legend
+    sits below the axes, clear of the curves."""
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
     d = table.distance_m
     ax.plot(d, table.snr_beam_db, color="C0", label=f"target, one beam (P_Tx/M_s), N N_r integration")
     ax.plot(d, table.snr_full_db, color="C0", ls=":", label="target, all of P_Tx on it")
@@ -137,6 +138,6 @@ def link_budget(table: pd.DataFrame, params, *, offsets_db=(40.0,)):
     ax.axhline(0, color="k", lw=0.8)
     ax.set(xlabel="distance d [m]", ylabel="ratio to noise σ_r² [dB]",
            title=f"link budget (offset {params.system.reflectivity_offset_db:+g} dB)")
-    ax.legend(fontsize="small", loc="center right")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
     fig.tight_layout()
     return fig

@@ -16,8 +16,8 @@ On top of the runs, per regime, from the blocks' own data (no method is rerun):
   by index, ``grid`` by assignment) on the same true states;
 * per inference block of every method (every ``sweep.crb_every``-th one), the CRBs of the angles for the block's actual transmit
   matrix: the scene of the seed is re-simulated (its evolution never depends on the beams) and
-  X_l rebuilt from the ``beams`` column with the runner's symbols ``[seed, 1, l]`` and equal
-  powers; then :func:`rfstudy.bounds.receive_only_crb` and :func:`rfstudy.bounds.full_crb`, with
+  X_l rebuilt from the ``beams`` column by the runner's block simulator
+  (:func:`rfstudy.scene.simulate_block`: equal powers, symbols ``[seed, 1, l]``); then :func:`rfstudy.bounds.receive_only_crb` and :func:`rfstudy.bounds.full_crb`, with
   the regime's clutter as known-covariance interference (``crb_rx_deg``, ``crb_full_deg``) and
   with noise only (``crb_rx_noise_deg``, ``crb_full_noise_deg``), each as the root-sum over the
   block's *lit* targets (those whose nearest codebook beam was probed), in degrees: the angle
@@ -43,9 +43,9 @@ import pandas as pd
 
 from rfstudy import bounds, diagnostics, runner
 from rfstudy.array import dft_codebook, steering
-from rfstudy.echo import equal_powers, probing_symbols, transmit
+from rfstudy.echo import equal_powers
 from rfstudy.runner import parse_list
-from rfstudy.scene import Scene, block_generators
+from rfstudy.scene import Scene, simulate_block
 
 TABLE_NAME = "sensing_regimes"
 REGIME_COLUMNS = ("offset_db", "clutter_dbm")
@@ -94,28 +94,27 @@ def regimes(params, method_list=None) -> list[dict]:
 
 
 # ------------------------------------------------------------------------ per-block quantities
-def _block_data(params, n_targets: int, seed: int, n_blocks: int) -> dict:
-    """Re-simulate the scene of ``seed`` (beam-independent): per block l its targets' angles,
-    coefficients and Dopplers, and the clutter description (fixed angles, Dopplers, and the
-    patches' attenuation, scaled per X by :meth:`Scene.clutter_powers`)."""
+def _walk(params, n_targets: int, seed: int, beams_of: dict[int, np.ndarray]) -> dict:
+    """Re-simulate the scene of ``seed`` (its evolution never depends on the beams) with the
+    runner's block simulator: in every block l of ``beams_of`` (block -> the codebook beams the run
+    probed there) :func:`rfstudy.scene.simulate_block` rebuilds X_l with equal powers and the
+    symbols ``[seed, 1, l]``; returns per such block X_l, the targets' angles, coefficients,
+    Dopplers and distances, and the clutter as interference (:meth:`Scene.clutter_powers`)."""
     scene = Scene(params, n_targets, seed=seed)
-    ang = np.empty((n_blocks, n_targets))
-    gain = np.empty((n_blocks, n_targets), complex)
-    dop = np.empty((n_blocks, n_targets))
-    dist = np.empty((n_blocks, n_targets))
-    for l in range(n_blocks):
-        ang[l], gain[l], dop[l] = scene.target_scatterers()
-        dist[l] = scene.distances
+    blocks = sorted(beams_of)
+    out = {k: [] for k in ("X", "angles", "gains", "dopplers", "distances", "c_ang", "c_pow", "c_dop")}
+    last = blocks[-1] if blocks else -1
+    for l in range(last + 1):
+        if l in beams_of:
+            b = np.asarray(beams_of[l], dtype=int)
+            blk = simulate_block(scene, b, equal_powers(params, b.size))
+            ang, gain, dop = scene.target_scatterers()
+            c_ang, c_pow, c_dop = scene.clutter_powers(blk.transmit)
+            for k, v in (("X", blk.transmit), ("angles", ang), ("gains", gain), ("dopplers", dop),
+                         ("distances", scene.distances), ("c_ang", c_ang), ("c_pow", c_pow), ("c_dop", c_dop)):
+                out[k].append(v)
         scene.advance()
-    return {"angles": ang, "gains": gain, "dopplers": dop, "distances": dist, "scene": scene}
-
-
-def _transmit(params, seed: int, block: int, beams: np.ndarray, codebook: np.ndarray) -> np.ndarray:
-    """X_l of the runner (rfstudy.runner.ClosedLoop.step, step 1): symbols ``[seed, 1, l]``,
-    equal powers, the probed codebook beams."""
-    rng_sym, _ = block_generators(seed, block)
-    sym = probing_symbols(len(beams), params.system.n_slots, rng_sym, kind=params.system.symbols)
-    return transmit(codebook[beams], equal_powers(params, len(beams)), sym)
+    return {k: np.stack(v) if v else np.zeros(0) for k, v in out.items()}
 
 
 def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk: int = 32
@@ -134,16 +133,11 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
     seed, q = int(g["seed"].iloc[0]), int(g["Q"].iloc[0])
     inf = g[g["phase"].astype(str) == "inference"]
     blocks = inf["block"].to_numpy(int)
-    data = _block_data(params, q, seed, int(blocks.max()) + 1 if len(blocks) else 0)
+    beams = [np.array([int(b) for b in s_.split(",")]) for s_ in inf["beams"]]
+    data = _walk(params, q, seed, dict(zip(blocks.tolist(), beams)))
     codebook = dft_codebook(sy.codebook_size)
-    beams = [np.array([int(b) for b in s.split(",")]) for s in inf["beams"]]
-    X = np.stack([_transmit(params, seed, l, b, codebook) for l, b in zip(blocks, beams)])
-    ang, gain, dop = data["angles"][blocks], data["gains"][blocks], data["dopplers"][blocks]
-    scene = data["scene"]
-    clutter = [scene.clutter_powers(x) for x in X]
-    c_ang = np.stack([c[0] for c in clutter])
-    c_pow = np.stack([c[1] for c in clutter])
-    c_dop = np.stack([c[2] for c in clutter])
+    X, ang, gain, dop = data["X"], data["angles"], data["gains"], data["dopplers"]
+    c_ang, c_pow, c_dop = data["c_ang"], data["c_pow"], data["c_dop"]
     kw = dict(n_rx=sy.n_rx, slot_duration=sy.slot_duration_s, noise_power=params.noise_power_w)
     res = {k: np.full(ang.shape, np.nan) for k in ("rx", "full", "rx_noise", "full_noise")}
     every = int(params.sweep.crb_every)
@@ -174,7 +168,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
     per_target = pd.DataFrame({
         "block": np.repeat(blocks, q), "target": np.tile(np.arange(q), len(blocks)),
         "snr_db": 10 * np.log10(np.maximum(snr, 1e-300)).ravel(),
-        "distance_m": data["distances"][blocks].ravel(),
+        "distance_m": data["distances"].ravel(),
         "lit": lit.ravel(), "detected": detected.ravel(),
         "crb_rx_deg": np.degrees(np.sqrt(res["rx"])).ravel(),
         "crb_full_deg": np.degrees(np.sqrt(res["full"])).ravel(),

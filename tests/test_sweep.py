@@ -87,11 +87,10 @@ def test_rebuilt_blocks_are_the_runners(small):
     for _ in range(P.system.n_blocks):
         scatter.append(loop.scene.target_scatterers())
         loop.step()
-    data = sweep._block_data(Pr, P.scene.n_targets, 0, P.system.n_blocks)
+    data = sweep._walk(Pr, P.scene.n_targets, 0, {l: obs.beams for l, obs in enumerate(seen)})
     codebook = loop.selector.codebook
     for l, obs in enumerate(seen):
-        X = sweep._transmit(Pr, 0, l, obs.beams, codebook)
-        np.testing.assert_array_equal(X, obs.transmit)
+        np.testing.assert_array_equal(data["X"][l], obs.transmit)
         np.testing.assert_array_equal(data["gains"][l], scatter[l][1])
     # and the table's per-block bound is the root-sum over lit targets of rfstudy.bounds on that block
     kf = table[(table["method"] == "kf") & (table["offset_db"] == 100.0) & (table["clutter_dbm"] == -55.0)]

@@ -16,9 +16,10 @@ LAYERS: dict[str, int] = {
     "rfstudy": 0, "rfstudy.types": 0, "rfstudy.seeds": 0, "rfstudy.params": 0, "rfstudy.runtime": 0,
     "rfstudy.array": 1, "rfstudy.echo": 1, "rfstudy.scene": 1, "rfstudy.linkbudget": 1,
     "rfstudy.doa": 2, "rfstudy.beams": 2, "rfstudy.features": 2, "rfstudy.metrics": 2, "rfstudy.models": 2,
+    "rfstudy.bounds": 2,
     "rfstudy.trackers": 3,
     "rfstudy.loop": 4, "rfstudy.runner": 4, "rfstudy.store": 4, "rfstudy.progress": 4,
-    "rfstudy.studies": 5, "rfstudy.diagnostics": 5, "rfstudy.plots": 5, "rfstudy.notebooks": 5,
+    "rfstudy.studies": 5, "rfstudy.diagnostics": 5, "rfstudy.sweep": 5, "rfstudy.plots": 5, "rfstudy.notebooks": 5,
     "rfstudy.cli": 5, "rfstudy.__main__": 5, "rfstudy.bench": 5,
 }
 

@@ -8,7 +8,7 @@ import rfstudy.params
 from rfstudy import bounds, runner, sweep
 from rfstudy.params import ParamsError
 
-SMALL = {"system.n_blocks": 10, "system.n_train_blocks": 5, "run.methods": ["music", "kf"],
+SMALL = {"system.n_blocks": 10, "system.n_train_blocks": 5, "run.methods": ["music", "kf"], "run.extra_methods": [],
          "sweep.offsets_db": [0.0, 100.0], "sweep.coarse_offsets_db": [100.0], "sweep.fine_methods": ["music"],
          "sweep.clutter_dbm": [-55.0, -200.0], "run.checkpoint_every": 5}
 

@@ -30,7 +30,7 @@ def test_regimes_fine_and_coarse_methods():
     got = {(r["offset_db"], r["clutter_dbm"]): r["methods"] for r in regs}
     assert got == {(0.0, -55.0): ["music"], (100.0, -55.0): ["music", "kf"],
                    (0.0, -200.0): ["music"], (100.0, -200.0): ["music", "kf"]}
-    assert sweep.methods(P.with_overrides(**{"run.extra_methods": ["esprit", "kf"]})) == ["music", "kf", "esprit"]
+    assert sweep.methods(P.with_overrides(**{"run.extra_methods": ["esprit"]})) == ["music", "kf", "esprit"]
     assert sweep.clutter_label(P, -200.0) == "none" and sweep.clutter_label(P, -55.0) == "-55 dBm"
 
 

@@ -30,11 +30,8 @@ NOTEBOOKS: tuple[Notebook, ...] = (
     Notebook("04_beam_selection", ("beam_scores", "beams_over_time", "echo_energy", "beam_policies",
                                    "beam_policies_echo")),
     Notebook("05_evaluation", ("rsse_over_blocks", "rsse_vs_q", "gospa", "rsse_over_blocks_second")),
-<<<<<<< HEAD
     Notebook("06_sensing_regimes", ("regimes_map", "regimes_detection")),
-=======
     Notebook("07_beyond_the_paper", ("beyond_ablation", "beyond_regimes")),
->>>>>>> main
 )
 
 

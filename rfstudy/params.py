@@ -258,16 +258,13 @@ CHOICES: dict[str, str] = {
     "doa.esprit": "rfstudy.doa:ESPRIT_METHODS",
     "run.methods": "rfstudy.trackers:METHODS",
     "run.extra_methods": "rfstudy.trackers:METHODS",
-<<<<<<< HEAD
     "sweep.fine_methods": "rfstudy.trackers:METHODS",
-=======
     "run.beyond_methods": "rfstudy.trackers:METHODS",
     "ddpm_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
     "cnn_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
     "cnn_plus.device": "rfstudy.models:DEVICES",
->>>>>>> main
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
     "stonesoup.coordinates": "rfstudy.trackers.stonesoup:COORDINATES",
     "stonesoup.updater": "rfstudy.trackers.stonesoup:UPDATERS",
@@ -358,7 +355,6 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
     yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
-<<<<<<< HEAD
     sw = d["sweep"]
     yield "sweep.offsets_db", len(sw["offsets_db"]) >= 1, "needs at least one offset"
     yield "sweep.clutter_dbm", len(sw["clutter_dbm"]) >= 1, "needs at least one clutter power"
@@ -366,7 +362,6 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         yield f"sweep.{key}", len(set(sw[key])) == len(sw[key]), "values must be distinct"
     yield "sweep.detection_tol_deg", sw["detection_tol_deg"] > 0, "must be positive"
     yield "sweep.crb_every", sw["crb_every"] >= 1, "must be at least 1"
-=======
     for sec in ("ddpm_plus", "cnn_plus"):
         m = d[sec]
         yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
@@ -395,7 +390,6 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm_plus.p_drop", 0 <= dp["p_drop"] <= 1, "must be in [0, 1]"
     yield "ddpm_plus.hidden", dp["hidden"] >= 2 ** dp["n_levels"], "too small for n_levels halvings"
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
->>>>>>> main
     both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))
     yield "run.extra_methods", not both, f"method(s) {both} already in run.methods"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"

@@ -69,12 +69,8 @@ FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` 
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
-<<<<<<< HEAD
-    "run.methods", "run.extra_methods", "run.checkpoint_every", "run.keep_checkpoints",
-    "sweep",      # the sensing-regime grid of notebook 06: which runs exist, not what they compute
-=======
     "run.methods", "run.extra_methods", "run.beyond_methods", "run.checkpoint_every", "run.keep_checkpoints",
->>>>>>> main
+    "sweep",      # the sensing-regime grid of notebook 06: which runs exist, not what they compute
 )
 
 

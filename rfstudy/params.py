@@ -265,6 +265,7 @@ CHOICES: dict[str, str] = {
     "optim.adam": "rfstudy.models:ADAM_KINDS",
     "ddpm.sampler": "rfstudy.models.ddpm:SAMPLERS",
     "run.extra_methods": "rfstudy.trackers:METHODS",
+    "sweep.fine_methods": "rfstudy.trackers:METHODS",
     "run.beyond_methods": "rfstudy.trackers:METHODS",
     "ddpm_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
@@ -361,6 +362,13 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
     yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
+    sw = d["sweep"]
+    yield "sweep.offsets_db", len(sw["offsets_db"]) >= 1, "needs at least one offset"
+    yield "sweep.clutter_dbm", len(sw["clutter_dbm"]) >= 1, "needs at least one clutter power"
+    for key in ("offsets_db", "coarse_offsets_db", "clutter_dbm"):
+        yield f"sweep.{key}", len(set(sw[key])) == len(sw[key]), "values must be distinct"
+    yield "sweep.detection_tol_deg", sw["detection_tol_deg"] > 0, "must be positive"
+    yield "sweep.crb_every", sw["crb_every"] >= 1, "must be at least 1"
     for sec in ("ddpm_plus", "cnn_plus"):
         m = d[sec]
         yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"

@@ -72,12 +72,14 @@ PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
     "run.methods", "run.extra_methods", "run.beyond_methods", "run.checkpoint_every", "run.keep_checkpoints",
     "run.executor", "run.scheduler", "run.workers",
+    "sweep",      # the sensing-regime grid of notebook 06: which runs exist, not what they compute
 )
 
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")
-_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py")
+_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py",
+                       "bounds.py", "sweep.py")   # analyses of finished runs (notebook 06)
 
 
 @lru_cache(maxsize=1)

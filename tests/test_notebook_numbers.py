@@ -304,6 +304,31 @@ def test_paper_link_budget():
 
 
 @pytest.mark.notebooks
+def test_06_sensing_regimes_numbers(summaries):
+    """The sensing-regime map on ci: the bounds' ordering on every block, the references' and the
+    first-offset keys, and the subspace methods reading a strong, clutter-free echo."""
+    from rfstudy import sweep
+
+    P = load("ci")
+    s = summaries["06_sensing_regimes"]
+    assert s["n_regimes"] == len(sweep.regimes(P))
+    assert s["full_le_rx_share"] == 1.0 and s["clutter_ge_noise_share"] == 1.0
+    grid = set(P.sweep.offsets_db) | set(P.sweep.coarse_offsets_db)
+    firsts = {k: v for k, v in s.items() if k.startswith("first_below_ref_db.")}
+    assert len(firsts) == len(sweep.methods(P)) * len(P.sweep.clutter_dbm)
+    assert all(v is None or v in grid for v in firsts.values())
+    hi, lo = max(P.sweep.offsets_db), min(P.sweep.offsets_db)
+    ref = min(s["ref_train_mean_deg"], s["ref_grid_deg"])
+    for m in ("music", "esprit"):
+        assert s[f"rsse_angle_assign.{m}.none.{hi:g}"] < ref
+        assert s[f"rsse_angle_assign.{m}.none.{hi:g}"] < s[f"rsse_angle_assign.{m}.none.{lo:g}"]
+        assert s[f"first_below_ref_db.{m}.none"] is not None and s[f"first_below_ref_db.{m}.none"] <= hi
+        if hi == 100.0:
+            gap = s.get(f"crb_gap_db.{m}.none")
+            assert gap is not None and math.isfinite(gap) and gap > 0
+
+
+@pytest.mark.notebooks
 def test_07_beyond_the_paper_numbers(summaries):
     s = summaries["07_beyond_the_paper"]
     assert s["a_n_seeds"] == 2.0                                   # ci: seed 0 plus extra_seeds = 1

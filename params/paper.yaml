@@ -105,6 +105,9 @@ ddpm:
   sigma: beta               # STUDY DECISION: reverse-step variance sigma_t^2 = tau_t (beta) | posterior tilde-tau_t
   time_embed_dim: 128       # STUDY DECISION: sinusoidal time-embedding size
   device: auto              # auto | cpu | cuda: where the DDPM tracker's U-Net and VAE run (auto = cuda when present)
+  sampler: ddpm             # ddpm = the paper's reverse process over all T_d steps (eq:reverese_DDPM) | ddim = DDIM (Song et al. 2021) on the same trained denoiser over ddpm.sample_steps of the T_d steps; STUDY DECISION: ddim is an option beyond the paper (notebook 03 compares them)
+  sample_steps: 0           # DDIM steps S (evenly spaced in 1..T_d, T_d and 1 included); 0 = T_d; read only with sampler ddim
+  ddim_eta: 0.0             # DDIM noise eta in [0, 1]: 0 = deterministic given x_T; 1 = DDPM-like posterior noise; read only with sampler ddim
 
 cnn:
   lr: 1.0e-3                # STUDY DECISION (paper: unstated)
@@ -113,6 +116,9 @@ cnn:
   buffer_size: 4096         # STUDY DECISION: same replay buffer as the DDPM
   kernel_size: 3            # STUDY DECISION: Conv1d kernel ('same' padding; paper: unstated)
   device: auto              # auto | cpu | cuda: where the CNN tracker's network and VAE run (auto = cuda when present)
+
+optim:                      # the optimiser of every learned model (VAE, DDPM, CNN): Adam with each model's lr (Table I)
+  adam: foreach             # STUDY DECISION (implementation): foreach = torch's multi-tensor Adam, bit-identical to loop (measured on the ci and quick tables), faster steps | loop = torch's per-tensor Adam (its CPU default) | fused = one fused kernel per step, fastest, differs from the other two at float rounding (an option beyond the paper's numbers)
 
 kf:
   mode: correct             # STUDY DECISION 8: correct (MUSIC+LS updates in inference) | predict (prediction only)
@@ -223,3 +229,14 @@ run:
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
   torch_threads: 0          # 0 = torch default
+  executor: dask            # STUDY DECISION (how, not what: never changes a number): dask = every run (method, Q, seed) a task on dask.distributed, one single-threaded worker process per core, tables bit-identical to sequential = one run after the other in this process
+  scheduler: ""             # address of a running Dask scheduler (tcp://host:8786) to use instead of a LocalCluster; "" = the RFSTUDY_SCHEDULER environment variable (set by `regenerate`), else a LocalCluster started by this process
+  workers: 0                # LocalCluster worker processes (1 thread each); 0 = one per core
+
+sweep:                      # notebook 06, the sensing-regime map (beyond the paper): every method at Q = scene.n_targets over (offset x clutter)
+  offsets_db: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]   # STUDY DECISION: system.reflectivity_offset_db of the regimes (absolute values) for the methods of sweep.fine_methods
+  coarse_offsets_db: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]   # STUDY DECISION: the offsets at which every other (costly) method runs; the paper profile runs all methods everywhere
+  fine_methods: [kf, music, esprit]   # STUDY DECISION: the cheap methods that run at every offset of sweep.offsets_db (any other method, a new one included, runs at sweep.coarse_offsets_db)
+  clutter_dbm: [-55.0, -200.0]   # STUDY DECISION: clutter.total_power_dbm of the regimes; the paper's -55 dBm and -200 dBm (110 dB below the noise: "no clutter", as in notebook 05's no-clutter study)
+  crb_every: 1              # STUDY DECISION: the CRBs are computed on every crb_every-th inference block (cost: about 5 ms per block with 100 clutter patches at the paper's array)
+  detection_tol_deg: 2.0    # STUDY DECISION: per-target view, a target counts as detected when some estimate lies within this angle

@@ -131,6 +131,10 @@ class Params(Mapping):
     def __setattr__(self, key, value):
         raise AttributeError("Params are read-only; use rfstudy.params.load(..., **overrides)")
 
+    def __reduce__(self):
+        # picklable (the study's runs travel to Dask workers): rebuilt from its data, not its attributes
+        return (Params, (self._data, self.source, self._prefix))
+
     def __repr__(self) -> str:
         return f"Params({self._prefix or 'root'} from {self.source}: {json.dumps(self.to_dict())[:200]}...)"
 
@@ -345,7 +349,11 @@ CHOICES: dict[str, str] = {
     "kf.mode": "rfstudy.trackers.kalman:MODES",
     "doa.esprit": "rfstudy.doa:ESPRIT_METHODS",
     "run.methods": "rfstudy.trackers:METHODS",
+    "run.executor": "rfstudy.executor:EXECUTORS",
+    "optim.adam": "rfstudy.models:ADAM_KINDS",
+    "ddpm.sampler": "rfstudy.models.ddpm:SAMPLERS",
     "run.extra_methods": "rfstudy.trackers:METHODS",
+    "sweep.fine_methods": "rfstudy.trackers:METHODS",
     "run.beyond_methods": "rfstudy.trackers:METHODS",
     "ddpm_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
@@ -442,6 +450,13 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
     yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
     yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
+    sw = d["sweep"]
+    yield "sweep.offsets_db", len(sw["offsets_db"]) >= 1, "needs at least one offset"
+    yield "sweep.clutter_dbm", len(sw["clutter_dbm"]) >= 1, "needs at least one clutter power"
+    for key in ("offsets_db", "coarse_offsets_db", "clutter_dbm"):
+        yield f"sweep.{key}", len(set(sw[key])) == len(sw[key]), "values must be distinct"
+    yield "sweep.detection_tol_deg", sw["detection_tol_deg"] > 0, "must be positive"
+    yield "sweep.crb_every", sw["crb_every"] >= 1, "must be at least 1"
     for sec in ("ddpm_plus", "cnn_plus"):
         m = d[sec]
         yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
@@ -474,6 +489,9 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "run.extra_methods", not both, f"method(s) {both} already in run.methods"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
+    yield "ddpm.sample_steps", 0 <= dd["sample_steps"] <= dd["n_steps"], "must be in 0..ddpm.n_steps (0 = T_d)"
+    yield "ddpm.ddim_eta", 0 <= dd["ddim_eta"] <= 1, "must be in [0, 1]"
+    yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
     for key in CHOICES:                      # option values: the owning module's list (CHOICES)
         value, known = _get(d, key), allowed(key)

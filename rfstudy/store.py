@@ -76,18 +76,21 @@ LOCK_NAME = "lock"               # flock'ed while a process works on the run (rf
 FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` (see execute)
 
 # Keys that never change a run's numbers: which runs exist (seeds, Q values, methods), the
-# profile's name, and how the store works (checkpoint cadence and retention). scene.n_targets is
+# profile's name, how the store works (checkpoint cadence and retention) and where runs execute
+# (rfstudy.executor: a run computes the same numbers in any worker). scene.n_targets is
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
     "run.methods", "run.extra_methods", "run.beyond_methods", "run.checkpoint_every", "run.keep_checkpoints",
+    "run.executor", "run.scheduler", "run.workers",
+    "sweep",      # the sensing-regime grid of notebook 06: which runs exist, not what they compute
 )
 
 
 # Library files whose edits cannot change a run's numbers (they are not part of the code hash).
 _CODE_EXCLUDE_DIRS = ("plots", "bench")
 _CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py", "safeio.py",
-                       "budget.py")
+                       "budget.py", "bounds.py", "sweep.py")   # analyses of finished runs (notebook 06)
 
 
 @lru_cache(maxsize=1)

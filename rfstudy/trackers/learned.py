@@ -27,7 +27,7 @@ import torch
 
 from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner,
                               rms_normalise_two_channel, state_bounds, unpack_state, vae_input)
-from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
+from rfstudy.models import ReplayBuffer, adam, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import build_cnn, cnn_loss
 from rfstudy.models.ddpm import Schedule, build_denoiser, ddpm_loss, sample
 from rfstudy.models.vae import OnlineVAE
@@ -57,7 +57,7 @@ class LearnedTracker(Tracker):
         self.norm_x = EMANormaliser(self.state_dim, rate=f.ema_rate, eps=f.ema_eps)
         self.buffer = ReplayBuffer(m.buffer_size, [self.cond_dim, self.state_dim], device=self.device)
         self.model = init_parameters_(self._build_model(), generator(s_model)).to(self.device)
-        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=m.lr)
+        self.optimiser = adam(self.model.parameters(), lr=m.lr, kind=params.optim.adam)
         self.train_generator = generator(s_train, self.device)
         self.sample_generator = generator(s_sample, self.device)
         self.epochs, self.batch_size = int(m.epochs_per_block), int(m.batch_size)
@@ -167,7 +167,7 @@ class DDPMTracker(LearnedTracker):
 
     name = "ddpm"
     section = "ddpm"
-    sections = frozenset({"vae", "ddpm"})
+    sections = frozenset({"vae", "ddpm", "optim"})
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
@@ -180,15 +180,18 @@ class DDPMTracker(LearnedTracker):
         return ddpm_loss(self.model, self.schedule, x, c, p_drop=self.params.ddpm.p_drop,
                          generator=self.train_generator)         # eq:ddpm_loss_cf
 
-    def sample(self, c: torch.Tensor, *, n_samples: int | None = None,
-               guidance_weight: float | None = None) -> Prediction:
+    def sample(self, c: torch.Tensor, *, n_samples: int | None = None, guidance_weight: float | None = None,
+               sampler: str | None = None, sample_steps: int | None = None) -> Prediction:
         """K guided samples (eq:ddpm_score, eq:reverese_DDPM) for the normalised conditioner ``c``,
-        de-normalised and unpacked. Defaults: K = ddpm.n_samples, w = ddpm.guidance_weight."""
+        de-normalised and unpacked. Defaults: K = ddpm.n_samples, w = ddpm.guidance_weight, and
+        ddpm.sampler / ddpm.sample_steps (the paper's sampler over all T_d steps unless set to ddim)."""
         d = self.params.ddpm
         self.model.eval()
         x = sample(self.model, self.schedule, c, n_samples=d.n_samples if n_samples is None else n_samples,
                    guidance_weight=d.guidance_weight if guidance_weight is None else guidance_weight,
-                   generator=self.sample_generator, sigma=d.sigma)
+                   generator=self.sample_generator, sigma=d.sigma,
+                   sampler=d.sampler if sampler is None else sampler,
+                   sample_steps=d.sample_steps if sample_steps is None else sample_steps, eta=d.ddim_eta)
         return self._to_prediction(x)
 
     def predict(self, *, n_samples: int | None = None, guidance_weight: float | None = None) -> Prediction:
@@ -201,7 +204,7 @@ class CNNTracker(LearnedTracker):
 
     name = "cnn"
     section = "cnn"
-    sections = frozenset({"vae", "cnn"})
+    sections = frozenset({"vae", "cnn", "optim"})
 
     def _build_model(self):
         return build_cnn(self.params, self.n_targets)

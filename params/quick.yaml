@@ -1,4 +1,4 @@
-# Quick profile: every figure of notebooks 01-05 on a 2-core CPU in minutes. Inherits params/paper.yaml.
+# Quick profile: every figure of notebooks 01-07 on a 2-core CPU in minutes. Inherits params/paper.yaml.
 inherit: paper
 profile: quick
 seeds: [0, 1]
@@ -20,6 +20,13 @@ cnn:
   buffer_size: 1024
 run:
   checkpoint_every: 50
+  torch_threads: 1          # one torch thread per Dask worker, so two workers share the 2 cores without oversubscription (measured: 2 workers x 2 threads made notebook 04 1.8x slower than one 2-thread process); ddpm/cnn numbers differ from the 2-thread tables at float rounding only
+ddpm_plus:                  # notebook 07 within the make-figures budget: pre-training on 2 scenes x 300 blocks, 5 epochs (paper profile: 10 scenes, 10 epochs)
+  pretrain_scenes: 2
+  pretrain_epochs: 5
+cnn_plus:
+  pretrain_scenes: 2
+  pretrain_epochs: 5
 sweep:                      # cheap methods on the whole offset grid, every other method at +100 dB only (notebook 06 fits the make-figures budget)
   coarse_offsets_db: [100.0]
   crb_every: 2

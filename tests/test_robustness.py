@@ -42,6 +42,13 @@ def temps(root: Path) -> list[Path]:
     return [p for p in Path(root).rglob("*") if p.name.startswith(".tmp-") or p.name.endswith(".tmp")]
 
 
+@pytest.fixture(autouse=True)
+def sequential_runs(monkeypatch):
+    """These tests read the store's messages in this process: run the closed loops here, not on
+    Dask workers (the executor path has its own tests in tests/test_executor.py)."""
+    monkeypatch.setenv("RFSTUDY_EXECUTOR", "sequential")
+
+
 @pytest.fixture(scope="module")
 def ci():
     return load("ci")

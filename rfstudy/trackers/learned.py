@@ -34,6 +34,27 @@ from rfstudy.models.vae import OnlineVAE
 from rfstudy.trackers.base import Observation, Prediction, TargetState, Tracker
 
 
+
+# The learned parts every learned tracker (ddpm, cnn, ddpm_plus, cnn_plus) checkpoints the same way.
+_LEARNED_PARTS = ("model", "optimiser", "buffer", "norm_c", "norm_x")
+_GENERATORS = ("train_generator", "sample_generator")
+
+
+def learned_state(tracker) -> dict[str, Any]:
+    """state_dict of the model, optimiser, replay buffer, normalisers and torch generators."""
+    state = {k: getattr(tracker, k).state_dict() for k in _LEARNED_PARTS}
+    state.update({k: getattr(tracker, k).get_state() for k in _GENERATORS})
+    return state
+
+
+def load_learned_state(tracker, state: dict[str, Any]) -> None:
+    """Inverse of :func:`learned_state`."""
+    for k in _LEARNED_PARTS:
+        getattr(tracker, k).load_state_dict(state[k])
+    for k in _GENERATORS:
+        getattr(tracker, k).set_state(state[k])
+
+
 class LearnedTracker(Tracker):
     """Shared base of :class:`DDPMTracker` and :class:`CNNTracker` (see the module docstring).
 
@@ -138,26 +159,14 @@ class LearnedTracker(Tracker):
     def state_dict(self) -> dict[str, Any]:
         return {
             "vae": self.vae.state_dict(),
-            "model": self.model.state_dict(),
-            "optimiser": self.optimiser.state_dict(),
-            "buffer": self.buffer.state_dict(),
-            "norm_c": self.norm_c.state_dict(),
-            "norm_x": self.norm_x.state_dict(),
-            "train_generator": self.train_generator.get_state(),
-            "sample_generator": self.sample_generator.get_state(),
+            **learned_state(self),
             "c_raw": None if self._c_raw is None else torch.from_numpy(self._c_raw.copy()),
             "training": self._training,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.vae.load_state_dict(state["vae"])
-        self.model.load_state_dict(state["model"])
-        self.optimiser.load_state_dict(state["optimiser"])
-        self.buffer.load_state_dict(state["buffer"])
-        self.norm_c.load_state_dict(state["norm_c"])
-        self.norm_x.load_state_dict(state["norm_x"])
-        self.train_generator.set_state(state["train_generator"])
-        self.sample_generator.set_state(state["sample_generator"])
+        load_learned_state(self, state)
         self._c_raw = None if state["c_raw"] is None else state["c_raw"].numpy().copy()
         self._training = bool(state["training"])
 

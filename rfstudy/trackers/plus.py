@@ -69,6 +69,7 @@ from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_de
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.trackers.base import Tracker
+from rfstudy.trackers.learned import learned_state, load_learned_state
 from rfstudy.types import Observation, Prediction, TargetState
 
 SUBSPACES = ("esprit", "music")
@@ -501,10 +502,7 @@ class PlusTracker(Tracker):
         t = lambda a: None if a is None else torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64).copy())  # noqa: E731
         pair = lambda p: None if p is None else [t(p[0]), t(p[1])]  # noqa: E731
         return {
-            "model": self.model.state_dict(), "optimiser": self.optimiser.state_dict(),
-            "buffer": self.buffer.state_dict(), "norm_c": self.norm_c.state_dict(),
-            "norm_x": self.norm_x.state_dict(), "train_generator": self.train_generator.get_state(),
-            "sample_generator": self.sample_generator.get_state(),
+            **learned_state(self),
             "rng": json.dumps(self.rng.bit_generator.state),
             "est": pair(self._est), "prev": pair(self._prev),
             "prev_truth": None if self._prev_truth is None else [t(self._prev_truth.angles), t(self._prev_truth.distances)],
@@ -514,13 +512,7 @@ class PlusTracker(Tracker):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = lambda a: None if a is None else a.numpy().copy()  # noqa: E731
-        self.model.load_state_dict(state["model"])
-        self.optimiser.load_state_dict(state["optimiser"])
-        self.buffer.load_state_dict(state["buffer"])
-        self.norm_c.load_state_dict(state["norm_c"])
-        self.norm_x.load_state_dict(state["norm_x"])
-        self.train_generator.set_state(state["train_generator"])
-        self.sample_generator.set_state(state["sample_generator"])
+        load_learned_state(self, state)
         self.rng.bit_generator.state = json.loads(state["rng"])
         self._est = None if state["est"] is None else (n(state["est"][0]), n(state["est"][1]))
         self._prev = None if state["prev"] is None else (n(state["prev"][0]), n(state["prev"][1]))

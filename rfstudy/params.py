@@ -382,6 +382,17 @@ def _get(d: dict, dotted: str):
 
 
 # Validation of ranges and relations -------------------------------------------------------------
+
+def _diffusion_checks(sec: str, m: dict):
+    """Checks shared by the two diffusion sections (``ddpm``, ``ddpm_plus``)."""
+    yield f"{sec}.n_steps", m["n_steps"] >= 1, "T_d must be at least 1"
+    yield f"{sec}.n_samples", m["n_samples"] >= 1, "K must be at least 1"
+    yield f"{sec}.guidance_weight", m["guidance_weight"] >= 0, "w must not be negative"
+    yield f"{sec}.tau_start", 0 < m["tau_start"] < 1, "must be in (0, 1)"
+    yield f"{sec}.tau_end", m["tau_start"] <= m["tau_end"] < 1, "must be in [tau_start, 1)"
+    yield f"{sec}.p_drop", 0 <= m["p_drop"] <= 1, "must be in [0, 1]"
+    yield f"{sec}.hidden", m["hidden"] >= 2 ** m["n_levels"], "too small for n_levels halvings"
+
 def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     s, sc, cl = d["system"], d["scene"], d["clutter"]
     yield "system.n_tx", s["n_tx"] >= 2, "must be at least 2"
@@ -418,21 +429,14 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "clutter.ar_coef", 0 <= cl["ar_coef"] < 1, "must be in [0, 1)"
     yield "clutter.doppler_std_hz", cl["doppler_std_hz"] >= 0, "must not be negative"
     yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
-    for model in ("vae", "ddpm", "cnn"):
+    for model in ("vae", "ddpm", "cnn", "ddpm_plus", "cnn_plus"):
         m = d[model]
         yield f"{model}.lr", m["lr"] > 0, "must be positive"
         yield f"{model}.epochs_per_block", m["epochs_per_block"] >= 0, "must not be negative"
         yield f"{model}.buffer_size", m["buffer_size"] >= 1, "must be at least 1"
         yield f"{model}.batch_size", m["batch_size"] >= 1, "must be at least 1"
-    dd = d["ddpm"]
     yield "vae.latent_dim", d["vae"]["latent_dim"] >= 1, "must be at least 1"
-    yield "ddpm.n_steps", dd["n_steps"] >= 1, "T_d must be at least 1"
-    yield "ddpm.n_samples", dd["n_samples"] >= 1, "K must be at least 1"
-    yield "ddpm.guidance_weight", dd["guidance_weight"] >= 0, "w must not be negative"
-    yield "ddpm.tau_start", 0 < dd["tau_start"] < 1, "must be in (0, 1)"
-    yield "ddpm.tau_end", dd["tau_start"] <= dd["tau_end"] < 1, "must be in [tau_start, 1)"
-    yield "ddpm.p_drop", 0 <= dd["p_drop"] <= 1, "must be in [0, 1]"
-    yield "ddpm.hidden", dd["hidden"] >= 2 ** dd["n_levels"], "too small for n_levels halvings"
+    yield from _diffusion_checks("ddpm", d["ddpm"])
     yield "kf.gate_prob", 0 <= d["kf"]["gate_prob"] < 1, "must be in [0, 1) (0 = no gate)"
     st = d["stonesoup"]
     for key in ("meas_std_angle_deg", "meas_std_distance_m", "truth_meas_std_angle_deg",
@@ -472,23 +476,13 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
             "pre-training scenes must have seeds above every evaluation seed"
         yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
         yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
-        yield f"{sec}.lr", m["lr"] > 0, "must be positive"
-        yield f"{sec}.epochs_per_block", m["epochs_per_block"] >= 0, "must not be negative"
-        yield f"{sec}.buffer_size", m["buffer_size"] >= 1, "must be at least 1"
-        yield f"{sec}.batch_size", m["batch_size"] >= 1, "must be at least 1"
-    dp = d["ddpm_plus"]
-    yield "ddpm_plus.n_steps", dp["n_steps"] >= 1, "T_d must be at least 1"
-    yield "ddpm_plus.n_samples", dp["n_samples"] >= 1, "K must be at least 1"
-    yield "ddpm_plus.guidance_weight", dp["guidance_weight"] >= 0, "w must not be negative"
-    yield "ddpm_plus.tau_start", 0 < dp["tau_start"] < 1, "must be in (0, 1)"
-    yield "ddpm_plus.tau_end", dp["tau_start"] <= dp["tau_end"] < 1, "must be in [tau_start, 1)"
-    yield "ddpm_plus.p_drop", 0 <= dp["p_drop"] <= 1, "must be in [0, 1]"
-    yield "ddpm_plus.hidden", dp["hidden"] >= 2 ** dp["n_levels"], "too small for n_levels halvings"
+    yield from _diffusion_checks("ddpm_plus", d["ddpm_plus"])
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
     both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))
     yield "run.extra_methods", not both, f"method(s) {both} already in run.methods"
     yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
     yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
+    dd = d["ddpm"]
     yield "ddpm.sample_steps", 0 <= dd["sample_steps"] <= dd["n_steps"], "must be in 0..ddpm.n_steps (0 = T_d)"
     yield "ddpm.ddim_eta", 0 <= dd["ddim_eta"] <= 1, "must be in [0, 1]"
     yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"

@@ -155,6 +155,24 @@ def test_temp_names_are_unique_and_only_dead_writers_temps_are_removed(tmp_path)
     assert mine.exists()
 
 
+def test_tables_and_figures_are_written_atomically_and_killed_writers_temps_go(tmp_path):
+    import pandas as pd
+    import rfstudy.params
+    import rfstudy.plots
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    for sub in ("tables", "figures"):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / f".tmp-{dead}-0000abcd-x.csv").write_text("killed mid-write")
+    live = tmp_path / "tables" / safeio.temp_path("y.csv").name
+    live.write_text("this process is still writing it")
+    out = rfstudy.plots.output_dir(tmp_path, rfstudy.params.load("ci"))   # a notebook's first step
+    assert sorted(p.name for p in (out / "tables").iterdir()) == [live.name]
+    assert not list((out / "figures").iterdir())
+    path = rfstudy.plots.save_table(pd.DataFrame({"a": [1, 2]}), out, "t.csv")
+    assert path.read_text() == "a\n1\n2\n" and sorted(p.name for p in (out / "tables").iterdir()) == [live.name, "t.csv"]
+
+
 def test_a_failed_write_leaves_the_old_file_and_no_temp(tmp_path):
     target = tmp_path / "result.parquet"
     target.write_bytes(b"old")

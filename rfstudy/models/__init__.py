@@ -76,15 +76,17 @@ def train_epochs(loss_fn: Callable[..., torch.Tensor], optimiser: torch.optim.Op
     device = tensors[0].device
     for _ in range(int(epochs)):
         order = torch.randperm(n, generator=generator, device=generator.device).to(device)
-        total = 0.0
+        # the epoch's loss sum stays on the device (float64: the same arithmetic as Python floats,
+        # so bit-identical to summing float(loss)), read back once per epoch: no host sync per step
+        total = torch.zeros((), dtype=torch.float64, device=device)
         for start in range(0, n, batch_size):
             idx = order[start:start + batch_size]
             loss = loss_fn(*(x[idx] for x in tensors))
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
-            total += float(loss.detach()) * idx.numel()
-        history.append(total / n)
+            total += loss.detach().double() * idx.numel()
+        history.append(float(total) / n)
     return history
 
 

@@ -119,12 +119,14 @@ class OnlineVAE:
         """
         self.buffer.push(self._flat(echo_tilde)[0])
         self.model.train()
-        terms: dict[str, float] = {}
+        terms: dict[str, torch.Tensor] = {}
 
         def loss(r):
             ll, kl = self.model.elbo_terms(r, generator=self.generator)
-            terms["ll"] = terms.get("ll", 0.0) + float(ll.detach().sum())
-            terms["kl"] = terms.get("kl", 0.0) + float(kl.detach().sum())
+            # float64 sums kept on the device (bit-identical to summing Python floats), read once
+            for key, v in (("ll", ll), ("kl", kl)):
+                s = v.detach().sum().double()
+                terms[key] = terms[key] + s if key in terms else s
             return (kl - ll).mean()                                  # -ELBO of eq:elbo
 
         hist = [float("nan")]
@@ -133,8 +135,8 @@ class OnlineVAE:
             hist = train_epochs(loss, self.optimiser, self.buffer.tensors(), epochs=1,
                                 batch_size=self.batch_size, generator=self.generator)
         n = len(self.buffer)
-        out = {"elbo": -hist[-1], "log_likelihood": terms.get("ll", math.nan) / n,
-               "kl": terms.get("kl", math.nan) / n}
+        out = {"elbo": -hist[-1], "log_likelihood": float(terms["ll"]) / n if "ll" in terms else math.nan,
+               "kl": float(terms["kl"]) / n if "kl" in terms else math.nan}
         self.history.append(out)
         return out
 

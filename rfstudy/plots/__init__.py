@@ -1,5 +1,6 @@
 """Figures as functions of tidy tables. Sub-modules hold each notebook's figures; this module
-holds what they share: the output folder, the style and saving a figure as PNG and PDF."""
+holds what they share: the output folder, the style, and saving a figure (PNG and PDF) or a table
+(CSV), both atomically."""
 from __future__ import annotations
 
 import os
@@ -25,7 +26,17 @@ def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
     root = Path(out_dir) if out_dir else Path(__file__).resolve().parents[2] / "results" / params.profile
     for sub in ("figures", "tables"):
         (root / sub).mkdir(parents=True, exist_ok=True)
+        safeio.remove_stale_temps(root / sub)   # left by a writer that was killed (never a live one's)
     return root
+
+
+def save_table(table, out: Path, name: str, *, index: bool = False) -> Path:
+    """Write the DataFrame ``table`` as ``<out>/tables/<name>`` (CSV) atomically: a reader, or a
+    second notebook run sharing ``out``, sees the old file or the new one, never a half-written one."""
+    path = Path(out) / "tables" / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    safeio.atomic_write(path, lambda f: table.to_csv(f, index=index), mode="w")
+    return path
 
 
 def savefig(fig, out: Path, name: str) -> list[Path]:

@@ -185,6 +185,7 @@ ddpm_plus:
   pretrain_seed: 10000      # first pre-training scene seed (must exceed every evaluation seed)
   pretrain_blocks: 300      # blocks per pre-training scene (0 = system.n_blocks)
   pretrain_epochs: 10       # epochs over the pre-training rows
+  pretrain_rollouts: 0      # DAgger-style rounds after that: the pre-trained tracker runs its own closed loop on pretrain_scenes new scenes (seeds after the pre-training ones), their rows (its own priors, labels the assigned truth) join the set, pretrain_epochs more epochs (0 = none)
   hidden: 128               # Denoiser base width (rfstudy.models.ddpm.Denoiser on one target: state 3, conditioner 8 or 3)
   n_levels: 2               # Denoiser depth
   time_embed_dim: 64        # sinusoidal time-embedding size
@@ -215,6 +216,7 @@ cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same
   pretrain_seed: 10000
   pretrain_blocks: 300
   pretrain_epochs: 10
+  pretrain_rollouts: 0
   kernel_size: 3
   lr: 1.0e-3
   epochs_per_block: 1

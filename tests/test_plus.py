@@ -12,7 +12,8 @@ from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.params import ParamsError, load
 from rfstudy.runner import ClosedLoop
-from rfstudy.trackers.plus import (associate, guided_sample, pack_rows, recurrent_features, simulate_rows,
+from rfstudy.trackers.plus import (FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
+                                   recurrent_features, rollout_rows, simulate_rows, snapshot_features,
                                    unpack_rows)
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -118,3 +119,36 @@ def test_closed_loop_resumes_bit_identically_and_freezes(params, method):
     cols = [c for c in a.columns if not c.startswith("time_")]
     assert a[cols].equals(b[cols])
     assert np.isfinite(a["rsse_angle_deg_assign"]).all()
+
+
+def test_snapshot_rows_carry_their_rank_in_the_angle_order():
+    a = np.radians([-40.0, -3.0, 10.0, 55.0])
+    f = snapshot_features(a, np.full(4, 0.5), np.ones(4))
+    assert f.shape == (4, len(FEATURES_SNAPSHOT)) and FEATURES_SNAPSHOT[-1] == "rank"
+    np.testing.assert_allclose(f[:, -1], [0.125, 0.375, 0.625, 0.875])
+
+
+@pytest.mark.parametrize("recurrent", [True, False])
+def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
+    """The DAgger rows: the tracker's own conditioners, labels the assigned truth of block l+1,
+    reproducible from the seeds, and pretrain_rollouts changes the pre-trained model."""
+    p = params.with_overrides(**{"ddpm_plus.recurrent": recurrent})
+    tr = DDPMPlusTracker(p, 3, seed=10002, pretrain=False)
+    tr.norm_c.fit(simulate_rows(p, "ddpm_plus", 3, [10000])[0])
+    tr.norm_x.fit(np.zeros((2, 3)) + [[0, 0, 0], [1, 1, 1]])
+    c, x, base = rollout_rows(tr, [10002])
+    n = (p.ddpm_plus.pretrain_blocks - 1) * 3
+    assert c.shape == (n, tr.cond_dim) and x.shape == base.shape == (n, 3)
+    assert np.isfinite(c).all() and np.isfinite(x).all()
+    angles, _ = unpack_rows(base + x if p.ddpm_plus.residual else x)   # the labels are true states
+    assert np.all(np.abs(angles) <= np.pi / 2)
+    tr2 = DDPMPlusTracker(p, 3, seed=10002, pretrain=False)
+    tr2.norm_c, tr2.norm_x = tr.norm_c, tr.norm_x
+    c2, x2, _ = rollout_rows(tr2, [10002])
+    np.testing.assert_array_equal(c, c2)
+    np.testing.assert_array_equal(x, x2)
+    plain = DDPMPlusTracker(p, 3, seed=0)
+    rolled = DDPMPlusTracker(p.with_overrides(**{"ddpm_plus.pretrain_rollouts": 1}), 3, seed=0)
+    assert rolled.pretrain_info["rows"] == plain.pretrain_info["rows"] + n * p.ddpm_plus.pretrain_scenes
+    assert rolled.pretrain_info["rollout_s"] > 0 == plain.pretrain_info["rollout_s"]
+    assert not all(torch.equal(a, b) for a, b in zip(plain.model.parameters(), rolled.model.parameters()))

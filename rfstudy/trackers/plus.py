@@ -76,7 +76,7 @@ SUBSPACES = ("esprit", "music")
 #: feature names of one row, recurrent and not (the conditioner's coordinates, in order)
 FEATURES_RECURRENT = ("u", "rho", "du_velocity", "drho_velocity", "du_measured", "drho_measured",
                       "associated", "illumination")
-FEATURES_SNAPSHOT = ("u", "rho", "illumination")
+FEATURES_SNAPSHOT = ("u", "rho", "illumination", "rank")
 
 
 # Features -----------------------------------------------------------------------------------------
@@ -124,8 +124,17 @@ def recurrent_features(est_angles, est_rho, prev_angles, prev_rho, meas_angles, 
 
 
 def snapshot_features(meas_angles, meas_rho, illum) -> np.ndarray:
-    """Rows of :data:`FEATURES_SNAPSHOT` for the Q sorted subspace estimates ``(Q, 3)``."""
-    return np.stack([np.sin(meas_angles), meas_rho, illum], axis=-1)
+    """Rows of :data:`FEATURES_SNAPSHOT` for the Q sorted subspace estimates ``(Q, 4)``.
+
+    ``rank`` = (q + 1/2) / Q, the row's place in the angle order. The label of sorted estimate q
+    is the true target assigned to it, which on one angle axis is the q-th target in angle order
+    (the sorted matching is optimal for |delta theta|). Where the estimate carries nothing (the
+    paper's link budget) the best a row can do is the mean q-th order statistic of the targets'
+    angles, which the rank lets the model learn, the echo-free ``grid`` reference of
+    :mod:`rfstudy.diagnostics`; where the estimate is good the model follows it."""
+    q = np.shape(meas_angles)[-1]
+    rank = (np.arange(q) + 0.5) / q
+    return np.stack([np.sin(meas_angles), meas_rho, illum, rank], axis=-1)
 
 
 def _perturb(rng: np.random.Generator, angles, rho, lo_deg: float, hi_deg: float, m_per_deg: float,
@@ -246,7 +255,7 @@ def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> 
 
 
 _FEATURE_KEYS = ("subspace", "recurrent", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m", "prior_correlation",
-                 "pretrain_scenes", "pretrain_seed", "pretrain_blocks")
+                 "pretrain_scenes", "pretrain_seed", "pretrain_blocks")   # the rows of simulate_rows depend on these only
 _ROWS_CACHE: dict[str, tuple] = {}
 _MODEL_CACHE: dict[str, dict] = {}
 
@@ -267,6 +276,53 @@ def pretrain_rows(params, section: str, n_targets: int):
         _ROWS_CACHE.clear()                      # keep one set: the rows of a few scenes are large
         _ROWS_CACHE[key] = (rows, time.perf_counter() - t0)
     return _ROWS_CACHE[key]
+
+
+def rollout_rows(tracker: "PlusTracker", seeds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of the tracker's own closed loop (DAgger-style, ``pretrain_rollouts``): ``tracker``
+    (holding the weights of the pre-training so far) tracks each scene of ``seeds`` in inference
+    mode from the truth of block 0, its beams following ``beams.policy`` on its own prediction;
+    row q of block l is its conditioner of that block with the label of the true target of block
+    l+1 assigned (on angle) to its base row q. So the model learns from the priors it produces
+    itself (errors that grow, tracks that are lost), not only from truth plus random error."""
+    from rfstudy.beams import top_beams
+    from rfstudy.scene import Scene, initial_beams, simulate_block
+
+    params, m = tracker.params, tracker.m
+    bounds = state_bounds(params)
+    selector = BeamSelector(params)
+    n_blocks = int(m.pretrain_blocks) if m.pretrain_blocks > 0 else int(params.system.n_blocks)
+    conds, targets, bases = [], [], []
+    for seed in seeds:
+        scene = Scene(params, tracker.n_targets, seed=int(seed))
+        rng = np.random.default_rng([int(seed), 8])
+        beams = np.asarray(initial_beams(params), dtype=int)
+        tracker.reset_tracks()
+        for l in range(n_blocks):
+            truth = scene.truth()
+            powers = equal_powers(params, len(beams))
+            blk = simulate_block(scene, beams, powers, seed=int(seed), block=l)
+            first = l == 0                                   # tracks start from the truth of block 0
+            tracker.observe(Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
+                                        training=first, truth=truth if first else None))
+            scene.advance()
+            nxt = scene.truth()
+            if not first:
+                base = tracker._base
+                x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))[_assign_truth(base, nxt)]
+                conds.append(tracker._c.copy())
+                targets.append(x - base if m.residual else x)
+                bases.append(base.copy())
+            pred = tracker.predict()
+            policy = params.beams.policy
+            if policy == "predicted":
+                beams = top_beams(selector.scores(pred.angles, pred.distances), selector.n_beams)
+            elif policy == "oracle":
+                beams = selector.select(nxt.angles, nxt.distances).beams
+            elif policy == "random":
+                beams = random_beams(selector.n_beams, selector.codebook.shape[0], rng)
+    tracker.reset_tracks()
+    return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 
 
 # The trackers -----------------------------------------------------------------------------------
@@ -303,7 +359,7 @@ class PlusTracker(Tracker):
     keeps_identity = False
     section: ClassVar[str]
 
-    def __init__(self, params, n_targets: int, *, seed: int):
+    def __init__(self, params, n_targets: int, *, seed: int, pretrain: bool = True):
         super().__init__(params, n_targets, seed=seed)
         m = params[self.section]
         self.m = m
@@ -320,8 +376,17 @@ class PlusTracker(Tracker):
         self.sample_generator = generator(s_sample, self.device)
         self.rng = np.random.default_rng(s_prior)
         self.pretrain_s = 0.0
-        self._load_or_pretrain()
+        if pretrain:
+            self._load_or_pretrain()
+        else:                                  # a bare model (the rollouts of the pre-training)
+            self.model = self._fresh_model(0)
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=m.lr)
+        self.reset_tracks()
+        self._training = True
+        self._diag: dict[str, float] = {}
+
+    def reset_tracks(self) -> None:
+        """Forget every track (a new scene)."""
         # tracks: own estimate of the current block and of the previous one (angles, rho), (Q,) each
         self._est: tuple[np.ndarray, np.ndarray] | None = None
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
@@ -330,8 +395,6 @@ class PlusTracker(Tracker):
         self._n_reacquired = 0
         self._c: np.ndarray | None = None          # (Q, d_c) conditioner rows of the last block
         self._base: np.ndarray | None = None       # (Q, 3) base rows
-        self._training = True
-        self._diag: dict[str, float] = {}
 
     # hooks
     def _build_model(self) -> torch.nn.Module:
@@ -372,17 +435,33 @@ class PlusTracker(Tracker):
             model.train()
             losses = train_epochs(self._loss, opt, [xt, ct], epochs=int(m.pretrain_epochs),
                                   batch_size=int(m.batch_size), generator=gen)
+            rollout_s = 0.0
+            for r in range(int(m.pretrain_rollouts)):   # DAgger-style rounds on the model's own priors
+                t_r = time.perf_counter()
+                seeds = [int(m.pretrain_seed) + (r + 1) * int(m.pretrain_scenes) + i
+                         for i in range(int(m.pretrain_scenes))]          # new scenes each round
+                roller = type(self)(self.params, self.n_targets, seed=seeds[0], pretrain=False)
+                roller.model, roller.norm_c, roller.norm_x = model, self.norm_c, self.norm_x
+                c_r, x_r, _ = rollout_rows(roller, seeds)
+                c, x = np.concatenate([c, c_r]), np.concatenate([x, x_r])
+                ct = torch.as_tensor(self.norm_c(c), dtype=torch.float32, device=self.device)
+                xt = torch.as_tensor(self.norm_x(x), dtype=torch.float32, device=self.device)
+                model.train()
+                losses = train_epochs(self._loss, opt, [xt, ct], epochs=int(m.pretrain_epochs),
+                                      batch_size=int(m.batch_size), generator=gen)
+                rollout_s += time.perf_counter() - t_r
             self.train_generator = saved
             _MODEL_CACHE[key] = {"model": {k: v.detach().clone() for k, v in model.state_dict().items()},
                                  "norm_c": self.norm_c.state_dict(), "norm_x": self.norm_x.state_dict(),
-                                 "simulate_s": sim_s, "train_s": time.perf_counter() - t0 - 0.0,
-                                 "rows": int(len(c)), "loss": float(losses[-1]) if losses else float("nan")}
+                                 "simulate_s": sim_s, "train_s": time.perf_counter() - t0 - rollout_s,
+                                 "rollout_s": rollout_s, "rows": int(len(c)),
+                                 "loss": float(losses[-1]) if losses else float("nan")}
         cached = _MODEL_CACHE[key]
         self.model = self._fresh_model(0)
         self.model.load_state_dict(cached["model"])
         self.norm_c.load_state_dict(cached["norm_c"])
         self.norm_x.load_state_dict(cached["norm_x"])
-        self.pretrain_info = {k: cached[k] for k in ("simulate_s", "train_s", "rows", "loss")}
+        self.pretrain_info = {k: cached[k] for k in ("simulate_s", "train_s", "rollout_s", "rows", "loss")}
 
     # the loop
     def observe(self, obs: Observation) -> None:
@@ -531,11 +610,11 @@ class DDPMPlusTracker(PlusTracker):
     section = "ddpm_plus"
     sections = frozenset({"ddpm_plus"})
 
-    def __init__(self, params, n_targets: int, *, seed: int):
+    def __init__(self, params, n_targets: int, *, seed: int, pretrain: bool = True):
         m = params[self.section]
         self.schedule = Schedule(m.n_steps, tau_start=m.tau_start, tau_end=m.tau_end,
                                  device=resolve_device(m.device))
-        super().__init__(params, n_targets, seed=seed)
+        super().__init__(params, n_targets, seed=seed, pretrain=pretrain)
 
     def _build_model(self):
         m = self.m

@@ -173,7 +173,7 @@ beams:                      # beam selection (Section III-C, eq:beam-score; Algo
 # pretrain_scenes (>= 10000, disjoint from both). Every key is a STUDY DECISION (the paper has no such method).
 ddpm_plus:
   subspace: esprit          # the block's subspace estimate in the conditioner: esprit | music (angles + LS distances, rfstudy.doa)
-  recurrent: true           # condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it; identity kept by the recursion (scored by index); false = rows are the sorted subspace estimates (a set estimator, scored by assignment)
+  recurrent: false          # false = rows are the block's subspace estimates sorted by angle, with their rank (a set estimator, scored by assignment); true = condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it (tracks, scored by assignment). Tuned on seeds 100-102 (quick, Q = 9): +100 dB no clutter, angle RSSE 8.5 deg (false) vs 10.6 (true), ESPRIT 10.0; the paper's link budget 41.3 deg (false) vs 115.8 (true; 127.9 with pretrain_rollouts 1), the echo-free grid 37.2, train-mean 74.3
   residual: true            # predict x_{l+1,q} minus the packed base state (own estimate, or subspace estimate when not recurrent); false = the state itself
   gate_deg: 3.0             # association gate: a subspace estimate farther than this from the track is not associated
   reacquire_blocks: 3       # track management: a track unassociated this many blocks in a row jumps to the nearest free, lit subspace estimate (0 = never)
@@ -204,7 +204,7 @@ ddpm_plus:
 
 cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same per-target rows as ddpm_plus
   subspace: esprit
-  recurrent: true
+  recurrent: false
   residual: true
   gate_deg: 3.0
   reacquire_blocks: 3

@@ -3,7 +3,7 @@ the echo-free references and the angle CRBs of :mod:`rfstudy.bounds` on the same
 
 A *regime* is one pair (``system.reflectivity_offset_db``, ``clutter.total_power_dbm``) from the
 profile's ``sweep`` section; every regime runs at Q = ``scene.n_targets`` over the profile's
-seeds. The methods are ``run.methods + run.extra_methods``: those named in ``sweep.fine_methods``
+seeds. The methods are ``run.methods + run.extra_methods + run.beyond_methods``: those named in ``sweep.fine_methods``
 (the cheap ones) run at every offset of ``sweep.offsets_db``, every other method at the offsets
 of ``sweep.coarse_offsets_db`` (on the paper profile both grids are the same). Each regime is
 one :func:`rfstudy.runner.run_study` call with exactly these two overrides, so its runs are
@@ -60,8 +60,9 @@ NO_CLUTTER_BELOW_DB = 100.0   # a clutter power this far below the noise is labe
 
 
 def methods(params) -> list[str]:
-    """``run.methods + run.extra_methods`` (order kept, duplicates dropped)."""
-    return list(dict.fromkeys([*params.run.methods, *params.run.get("extra_methods", [])]))
+    """``run.methods + run.extra_methods + run.beyond_methods`` (order kept, duplicates dropped)."""
+    return list(dict.fromkeys([*params.run.methods, *params.run.get("extra_methods", []),
+                               *params.run.get("beyond_methods", [])]))
 
 
 def clutter_label(params, clutter_dbm: float) -> str:

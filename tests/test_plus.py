@@ -12,7 +12,7 @@ from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.params import ParamsError, load
 from rfstudy.runner import ClosedLoop
-from rfstudy.trackers.plus import (FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
+from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
                                    recurrent_features, rollout_rows, simulate_rows, snapshot_features,
                                    unpack_rows)
 
@@ -90,12 +90,15 @@ def params():
                          "ddpm_plus.device": "cpu", "cnn_plus.device": "cpu"})
 
 
-def test_pretraining_rows_use_their_own_seeds(params):
-    c, x, base = simulate_rows(params, "ddpm_plus", 3, [10000])
-    n = params.ddpm_plus.pretrain_blocks * 3
-    assert c.shape == (n, 8) and x.shape == (n, 3) and base.shape == (n, 3)
-    assert np.isfinite(c).all() and np.all(c[:, 6] >= 0)
-    c2, _, _ = simulate_rows(params, "ddpm_plus", 3, [10001])
+@pytest.mark.parametrize("recurrent", [True, False])
+def test_pretraining_rows_use_their_own_seeds(params, recurrent):
+    p = params.with_overrides(**{"ddpm_plus.recurrent": recurrent})
+    c, x, base = simulate_rows(p, "ddpm_plus", 3, [10000])
+    n = p.ddpm_plus.pretrain_blocks * 3
+    assert c.shape == (n, len(FEATURES_RECURRENT if recurrent else FEATURES_SNAPSHOT))
+    assert x.shape == (n, 3) and base.shape == (n, 3)
+    assert np.isfinite(c).all() and np.all(c[:, 6 if recurrent else 2] >= 0)   # association flag / illumination
+    c2, _, _ = simulate_rows(p, "ddpm_plus", 3, [10001])
     assert not np.allclose(c, c2)
     with pytest.raises(ParamsError, match="pretrain_seed"):
         load("ci", **{"ddpm_plus.pretrain_seed": 0})

@@ -9,6 +9,7 @@ from rfstudy import bounds, runner, sweep
 from rfstudy.params import ParamsError
 
 SMALL = {"system.n_blocks": 10, "system.n_train_blocks": 5, "run.methods": ["music", "kf"], "run.extra_methods": [],
+         "run.beyond_methods": [],
          "sweep.offsets_db": [0.0, 100.0], "sweep.coarse_offsets_db": [100.0], "sweep.fine_methods": ["music"],
          "sweep.clutter_dbm": [-55.0, -200.0], "run.checkpoint_every": 5}
 
@@ -31,6 +32,8 @@ def test_regimes_fine_and_coarse_methods():
     assert got == {(0.0, -55.0): ["music"], (100.0, -55.0): ["music", "kf"],
                    (0.0, -200.0): ["music"], (100.0, -200.0): ["music", "kf"]}
     assert sweep.methods(P.with_overrides(**{"run.extra_methods": ["esprit"]})) == ["music", "kf", "esprit"]
+    assert sweep.methods(P.with_overrides(**{"run.extra_methods": ["esprit"], "run.beyond_methods": ["cnn_plus"]})) \
+        == ["music", "kf", "esprit", "cnn_plus"]
     assert sweep.clutter_label(P, -200.0) == "none" and sweep.clutter_label(P, -55.0) == "-55 dBm"
 
 

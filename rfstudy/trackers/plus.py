@@ -15,18 +15,23 @@ reads that conditioner. The trackers here change four things, each a named param
 2. **Per-target rows** (a state the echo can identify). One shared model acts on one target at a
    time: state :math:`\mathbf x_{l+1,q} = [\sin\theta, \cos\theta, \rho(d)]` (eq:state_pack_sincos
    for one target), conditioner the features of that target only, so every block gives Q
-   training rows and no row depends on an arbitrary target order.
-3. **Identity by recurrence** (``recurrent: true``): the tracker keeps its own estimate of every
-   track, the features are the track's estimate of block l (sin theta, rho), its last change
-   (a velocity), the associated subspace estimate relative to it (Hungarian assignment on angle
-   inside ``gate_deg``, else a zero offset and a 0 flag) and the illumination of the track's
-   direction; so a target the beams miss in a block is carried by the learned motion prior.
-   Tracks start from the truth of block 0 (a training block) in target-index order and carry that
-   identity; the association uses angles only, so tracks swap where targets cross, and the
-   method is scored by assignment (``keeps_identity = False``); the table also holds the by-index
-   RSSE (how much identity survives) and GOSPA. With ``recurrent: false`` the rows are the Q subspace estimates of
-   the block sorted by angle, the label of row q the true target assigned to estimate q (optimal
-   assignment on angle): a set estimator, scored by assignment.
+   training rows and no row depends on an arbitrary target order. By default
+   (``recurrent: false``) the rows are the Q subspace estimates of the block sorted by angle, with
+   their rank (q + 1/2)/Q; the label of row q is the true target assigned to estimate q (optimal
+   assignment on angle, on one axis the q-th target in angle order): a set estimator, scored by
+   assignment. The rank lets the model fall back on the order statistics of the targets (the
+   echo-free ``grid`` guess) where the estimates carry nothing.
+3. **Recurrent tracks** (``recurrent: true``, the alternative): the tracker keeps its own estimate
+   of every track, the features are the track's estimate of block l (sin theta, rho), its last
+   change (a velocity), the associated subspace estimate relative to it (Hungarian assignment on
+   angle inside ``gate_deg``, else a zero offset and a 0 flag) and the illumination of the
+   track's direction; so a target the beams miss in a block is carried by the learned motion
+   prior. Tracks start from the truth of block 0 (a training block) in target-index order and
+   carry that identity; the association uses angles only, so tracks swap where targets cross, and
+   the method is scored by assignment (``keeps_identity = False``); the table also holds the
+   by-index RSSE (how much identity survives) and GOSPA. ``pretrain_rollouts`` adds DAgger-style
+   rounds (:func:`rollout_rows`): the pre-trained tracker runs its own closed loop on new scenes
+   and learns from the priors it produces itself.
 4. **Residual prediction** (``residual: true``): the model predicts x_{l+1,q} minus the packed
    state of its base (the track's estimate, or the subspace estimate without recurrence).
 
@@ -604,7 +609,7 @@ class PlusTracker(Tracker):
 
 class DDPMPlusTracker(PlusTracker):
     """``ddpm_plus``: a per-target conditional DDPM (the library's Denoiser, state size 3) with
-    classifier-free guidance on the stable, recurrent conditioner of this module."""
+    classifier-free guidance on the stable conditioner of this module."""
 
     name = "ddpm_plus"
     section = "ddpm_plus"

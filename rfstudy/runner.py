@@ -356,6 +356,7 @@ def _write_study(params, out: Path, tables, runs, *, methods, q_values, seeds, t
     }
     tables_dir = out / "tables"
     tables_dir.mkdir(parents=True, exist_ok=True)
+    safeio.remove_stale_temps(tables_dir)       # of a writer that was killed (never a live one's)
     path = tables_dir / f"{table_name}.parquet"
     safeio.atomic_write(path, lambda f: table.to_parquet(f, index=False))   # unique temp name
     safeio.write_text(tables_dir / f"{table_name}.meta.json", json.dumps(meta, indent=1, default=str))

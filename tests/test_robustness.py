@@ -173,6 +173,18 @@ def test_tables_and_figures_are_written_atomically_and_killed_writers_temps_go(t
     assert path.read_text() == "a\n1\n2\n" and sorted(p.name for p in (out / "tables").iterdir()) == [live.name, "t.csv"]
 
 
+def test_run_study_removes_killed_writers_temps_from_tables(tmp_path):
+    from rfstudy import runner
+    import rfstudy.params
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    (tmp_path / "tables").mkdir()
+    (tmp_path / "tables" / f".tmp-{dead}-0000abcd-closed_loop.parquet").write_bytes(b"half")
+    runner.run_study(rfstudy.params.load("ci"), out=tmp_path, methods=["kf"], q_values=[3], seeds=[0],
+                     progress=False, executor="sequential")
+    assert sorted(p.name for p in (tmp_path / "tables").iterdir()) == ["closed_loop.meta.json", "closed_loop.parquet"]
+
+
 def test_a_failed_write_leaves_the_old_file_and_no_temp(tmp_path):
     target = tmp_path / "result.parquet"
     target.write_bytes(b"old")

@@ -185,6 +185,7 @@ ddpm_plus:
   pretrain_seed: 10000      # first pre-training scene seed (must exceed every evaluation seed)
   pretrain_blocks: 300      # blocks per pre-training scene (0 = system.n_blocks)
   pretrain_epochs: 10       # epochs over the pre-training rows
+  rehearsal_rows: 0         # this many pre-training rows fill the replay buffer before the online phase (rehearsal: the online epochs adapt without forgetting the pre-training prior; 0 = none)
   pretrain_rollouts: 0      # DAgger-style rounds after that: the pre-trained tracker runs its own closed loop on pretrain_scenes new scenes (seeds after the pre-training ones), their rows (its own priors, labels the assigned truth) join the set, pretrain_epochs more epochs (0 = none)
   hidden: 128               # Denoiser base width (rfstudy.models.ddpm.Denoiser on one target: state 3, conditioner 8 or 3)
   n_levels: 2               # Denoiser depth
@@ -216,6 +217,7 @@ cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same
   pretrain_seed: 10000
   pretrain_blocks: 300
   pretrain_epochs: 10
+  rehearsal_rows: 0
   pretrain_rollouts: 0
   kernel_size: 3
   lr: 1.0e-3

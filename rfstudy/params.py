@@ -477,6 +477,8 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
         yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
         yield f"{sec}.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
+        yield f"{sec}.rehearsal_rows", 0 <= m["rehearsal_rows"] <= m["buffer_size"], \
+            f"must be in 0..{sec}.buffer_size"
     yield from _diffusion_checks("ddpm_plus", d["ddpm_plus"])
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
     both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))

@@ -12,6 +12,7 @@ from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.params import ParamsError, load
 from rfstudy.runner import ClosedLoop
+from rfstudy.trackers import plus as plus_module
 from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
                                    recurrent_features, rollout_rows, simulate_rows, snapshot_features,
                                    unpack_rows)
@@ -155,3 +156,16 @@ def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
     assert rolled.pretrain_info["rows"] == plain.pretrain_info["rows"] + n * p.ddpm_plus.pretrain_scenes
     assert rolled.pretrain_info["rollout_s"] > 0 == plain.pretrain_info["rollout_s"]
     assert not all(torch.equal(a, b) for a, b in zip(plain.model.parameters(), rolled.model.parameters()))
+
+
+def test_rehearsal_fills_the_buffer_with_the_same_pretraining_rows_for_every_seed(params):
+    p = params.with_overrides(**{"ddpm_plus.rehearsal_rows": 40})
+    a, b = DDPMPlusTracker(p, 3, seed=0), DDPMPlusTracker(p, 3, seed=1)
+    assert len(a.buffer) == 40 and len(DDPMPlusTracker(params, 3, seed=0).buffer) == 0
+    for x, y in zip(a.buffer.tensors(), b.buffer.tensors()):
+        assert torch.equal(x, y)
+    (c, x, _), _ = plus_module.pretrain_rows(p, "ddpm_plus", 3)
+    rows = {tuple(np.round(r, 5)) for r in c.astype(np.float32)}
+    assert all(tuple(np.round(r, 5)) in rows for r in a.buffer.tensors()[0].numpy())
+    with pytest.raises(ParamsError, match="rehearsal_rows"):
+        load("ci", **{"ddpm_plus.rehearsal_rows": 10 ** 5})

@@ -386,9 +386,22 @@ class PlusTracker(Tracker):
         else:                                  # a bare model (the rollouts of the pre-training)
             self.model = self._fresh_model(0)
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=m.lr)
+        if pretrain and m.pretrain_scenes > 0 and m.rehearsal_rows > 0:
+            self._rehearse()
         self.reset_tracks()
         self._training = True
         self._diag: dict[str, float] = {}
+
+    def _rehearse(self) -> None:
+        """Rehearsal (``rehearsal_rows``): that many pre-training rows, drawn once from the
+        pre-training seed (the same for every evaluation seed), fill the replay buffer before the
+        online phase, so the online epochs adapt the model to the scene without forgetting the
+        prior of the pre-training scenes; the scene's own rows push them out as they arrive."""
+        (c, x, _), _ = pretrain_rows(self.params, self.section, self.n_targets)
+        n = min(int(self.m.rehearsal_rows), len(c), self.buffer.capacity)
+        pick = np.random.default_rng([int(self.m.pretrain_seed), 17]).choice(len(c), size=n, replace=False)
+        for i in np.sort(pick):
+            self.buffer.push(c[i], x[i])
 
     def reset_tracks(self) -> None:
         """Forget every track (a new scene)."""

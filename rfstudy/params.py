@@ -630,5 +630,15 @@ def parse_overrides(spec: str | Mapping[str, Any] | None, source: str = "<overri
 
 
 def from_notebook(profile: str, params_file: str = "", overrides: Any = None) -> Params:
-    """What every notebook's validation cell calls after papermill injects its parameters."""
-    return load(params_file or profile, **parse_overrides(overrides))
+    """What every notebook's validation cell calls after papermill injects its parameters.
+
+    A positive ``run.torch_threads`` also sets the kernel's own torch threads (the notebooks'
+    in-kernel training, notebooks 02-04), as the runner does for every closed-loop run: a 2-thread
+    torch process stalls as soon as anything else runs on a 2-core machine (measured: 30 online
+    VAE updates at the quick sizes 2.4 s with 1 thread, 20 s with 2, under one other process)."""
+    params = load(params_file or profile, **parse_overrides(overrides))
+    if int(params.run.torch_threads) > 0:
+        import torch
+
+        torch.set_num_threads(int(params.run.torch_threads))
+    return params

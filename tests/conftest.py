@@ -34,7 +34,8 @@ def session_results(tmp_path_factory):
         os.environ.pop(ex.SCHEDULER_ENV, None)
     else:
         os.environ[ex.SCHEDULER_ENV] = saved
-    cluster.close()
+    ex.shutdown()       # this process's clients of the cluster first: a client left connected to a
+    cluster.close()     # closed scheduler keeps reconnecting and prints tracebacks at exit
 
 
 @pytest.fixture(scope="module")

@@ -111,6 +111,22 @@ class BeamSelector:
         s = self.scores(angles, distances)
         return BeamChoice(top_beams(s, self.n_beams), equal_powers(self.params, self.n_beams), s)
 
+    def next_beams(self, policy: str, predicted, next_truth, *, fixed, rng) -> tuple[np.ndarray, np.ndarray]:
+        """The beams of block l+1 under ``beams.policy`` (:data:`POLICIES`) and the eq:beam-score
+        of the ``predicted`` samples (``.angles``, ``.distances``): ``predicted`` top-M_s on those
+        scores (Algorithm 1 lines 15-16), ``oracle`` the same rule on ``next_truth``, ``fixed`` the
+        beams ``fixed``, ``random`` M_s distinct codebook beams from ``rng``."""
+        scores = self.scores(predicted.angles, predicted.distances)
+        if policy == "predicted":
+            return top_beams(scores, self.n_beams), scores
+        if policy == "oracle":
+            return self.select(next_truth.angles, next_truth.distances).beams, scores
+        if policy == "fixed":
+            return np.array(fixed, dtype=int), scores
+        if policy == "random":
+            return random_beams(self.n_beams, self.codebook.shape[0], rng), scores
+        raise ValueError(f"unknown beam policy {policy!r}; known: {POLICIES}")
+
     def vectors(self, beams) -> np.ndarray:
         """The beam vectors v_m of codebook indices ``beams``: (M_s, N_t)."""
         return self.codebook[np.asarray(beams, dtype=int)]

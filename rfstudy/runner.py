@@ -36,7 +36,7 @@ import pandas as pd
 
 from rfstudy import loop, seeds
 from rfstudy.array import steering
-from rfstudy.beams import POLICIES, BeamSelector, random_beams, top_beams
+from rfstudy.beams import POLICIES, BeamSelector
 from rfstudy.echo import equal_powers
 from rfstudy.metrics import SCORE_COLUMNS
 from rfstudy.scene import Scene, initial_beams, simulate_block
@@ -195,16 +195,10 @@ class ClosedLoop:
 
     # -- pieces ------------------------------------------------------------------------------------
     def _next_beams(self, pred, nxt: TargetState, l: int) -> np.ndarray:
-        self.last_scores = self.selector.scores(pred.angles, pred.distances)
-        if self.policy == "predicted":   # eq:beam-score averaged over the tracker's K samples
-            return top_beams(self.last_scores, self.selector.n_beams)
-        if self.policy == "oracle":      # the same rule on the true next state
-            return self.selector.select(nxt.angles, nxt.distances).beams
-        if self.policy == "fixed":
-            return self.initial.copy()
-        # random: stateless per-block generator, so nothing to checkpoint
-        return random_beams(self.selector.n_beams, self.selector.codebook.shape[0],
-                            seeds.random_beams_generator(self.seed, l))
+        # random: a stateless per-block generator, so nothing to checkpoint
+        rng = seeds.random_beams_generator(self.seed, l) if self.policy == "random" else None
+        beams, self.last_scores = self.selector.next_beams(self.policy, pred, nxt, fixed=self.initial, rng=rng)
+        return beams
 
     def _illumination(self, truth: TargetState, V: np.ndarray) -> dict[str, float]:
         """Beam hit rate (the target's best codebook beam was probed) and the mean normalised

@@ -87,3 +87,20 @@ def test_codebook_of_other_size_steers_with_the_array():
     sel = BeamSelector(p)
     assert sel.codebook.shape == (24, p.system.n_tx)
     np.testing.assert_allclose(np.linalg.norm(sel.codebook, axis=1), 1.0)
+
+
+def test_next_beams_follows_each_policy(ci_params):
+    from rfstudy.types import Prediction, TargetState
+    sel = BeamSelector(ci_params)
+    pred = Prediction(np.array([[-0.3, 0.2, 0.5]]), np.array([[10.0, 20.0, 30.0]]))
+    truth = TargetState(np.array([0.6, -0.5, 0.0]), np.array([15.0, 25.0, 35.0]))
+    beams, scores = sel.next_beams("predicted", pred, truth, fixed=[0, 1], rng=None)
+    np.testing.assert_array_equal(beams, sel.select(pred.angles, pred.distances).beams)
+    np.testing.assert_array_equal(scores, sel.scores(pred.angles, pred.distances))
+    np.testing.assert_array_equal(sel.next_beams("oracle", pred, truth, fixed=[0, 1], rng=None)[0],
+                                  sel.select(truth.angles, truth.distances).beams)
+    np.testing.assert_array_equal(sel.next_beams("fixed", pred, truth, fixed=[3, 1], rng=None)[0], [3, 1])
+    r = sel.next_beams("random", pred, truth, fixed=[0], rng=np.random.default_rng(0))[0]
+    assert len(set(r.tolist())) == sel.n_beams
+    with pytest.raises(ValueError, match="unknown beam policy"):
+        sel.next_beams("nope", pred, truth, fixed=[0], rng=None)

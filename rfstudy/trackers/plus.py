@@ -67,7 +67,7 @@ from scipy.optimize import linear_sum_assignment
 
 from rfstudy import doa
 from rfstudy.array import steering
-from rfstudy.beams import BeamSelector, random_beams
+from rfstudy.beams import BeamSelector
 from rfstudy.echo import equal_powers
 from rfstudy.features import distance_to_rho, rho_to_distance, state_bounds
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
@@ -199,11 +199,8 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
             rho_t, rho_p = (distance_to_rho(t.distances, **bounds) for t in (truth, prev))
             if l > 0:
                 noisy = _perturb(rng, truth.angles, rho_t, *m.prior_noise_deg, m.prior_noise_m, d_range, n=1)[0]
-                policy = params.beams.policy
-                if policy in ("predicted", "oracle"):
-                    beams = selector.select(noisy[0][None], rho_to_distance(noisy[1], **bounds)[None]).beams
-                elif policy == "random":
-                    beams = random_beams(selector.n_beams, selector.codebook.shape[0], rng)
+                guess = Prediction(noisy[0], rho_to_distance(noisy[1], **bounds))   # one sample (K = 1)
+                beams, _ = selector.next_beams(params.beams.policy, guess, guess, fixed=beams, rng=rng)
             powers = equal_powers(params, len(beams))
             blk = simulate_block(scene, beams, powers, seed=int(seed), block=l)   # streams [seed, 1|2, l]
             obs = Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
@@ -290,7 +287,6 @@ def rollout_rows(tracker: "PlusTracker", seeds) -> tuple[np.ndarray, np.ndarray,
     row q of block l is its conditioner of that block with the label of the true target of block
     l+1 assigned (on angle) to its base row q. So the model learns from the priors it produces
     itself (errors that grow, tracks that are lost), not only from truth plus random error."""
-    from rfstudy.beams import top_beams
     from rfstudy.scene import Scene, initial_beams, simulate_block
 
     params, m = tracker.params, tracker.m
@@ -318,14 +314,7 @@ def rollout_rows(tracker: "PlusTracker", seeds) -> tuple[np.ndarray, np.ndarray,
                 conds.append(tracker._c.copy())
                 targets.append(x - base if m.residual else x)
                 bases.append(base.copy())
-            pred = tracker.predict()
-            policy = params.beams.policy
-            if policy == "predicted":
-                beams = top_beams(selector.scores(pred.angles, pred.distances), selector.n_beams)
-            elif policy == "oracle":
-                beams = selector.select(nxt.angles, nxt.distances).beams
-            elif policy == "random":
-                beams = random_beams(selector.n_beams, selector.codebook.shape[0], rng)
+            beams, _ = selector.next_beams(params.beams.policy, tracker.predict(), nxt, fixed=beams, rng=rng)
     tracker.reset_tracks()
     return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 

@@ -537,17 +537,18 @@ FLOAT_RANGES: dict[str, tuple[float, float]] = {
 PROFILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}")
 
 
-def _leaves(tree: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:
+def leaves(tree: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """``(dotted key, value)`` of every leaf of a nested parameter mapping."""
     for key, value in tree.items():
         if isinstance(value, dict):
-            yield from _leaves(value, f"{prefix}{key}.")
+            yield from leaves(value, f"{prefix}{key}.")
         else:
             yield f"{prefix}{key}", value
 
 
 def _range_checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     """Ranges of every size (integer), list and physical value; the profile's name."""
-    for dotted, value in _leaves(d):
+    for dotted, value in leaves(d):
         if isinstance(value, int) and not isinstance(value, bool):
             lo, hi = SIZE_RANGES.get(dotted, DEFAULT_SIZE_RANGE)
             yield dotted, lo <= value <= hi, f"must be in [{lo}, {hi}], got {short(value)}"

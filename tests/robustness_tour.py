@@ -221,26 +221,24 @@ class Faults:
         shutil.copy(other / store.RESULT_NAME, d / store.RESULT_NAME)
         return self.ok(root) and self.ok(root, "music")
 
-    def killed_then_truncated_checkpoint(self):
+    def killed(self, name: str, at_block: int) -> tuple[Path, Path]:
+        """A kf run killed at ``at_block``: its results folder and run folder."""
         from loop_helpers import Killed, dying_loops
-        root = self.tmp / "killed"
+        root = self.tmp / name
         try:
-            self.run(root, make=dying_loops(ClosedLoop, 19))
+            self.run(root, make=dying_loops(ClosedLoop, at_block))
         except Killed:
             pass
-        d = store.run_dir(root, self.p, "kf", 3, 0)
+        return root, store.run_dir(root, self.p, "kf", 3, 0)
+
+    def killed_then_truncated_checkpoint(self):
+        root, d = self.killed("killed", 19)
         newest = store.list_checkpoints(d)[0][1]
         newest.write_bytes(newest.read_bytes()[:100])
         return self.ok(root)
 
     def foreign_checkpoint(self):
-        from loop_helpers import Killed, dying_loops
-        root = self.tmp / "foreign"
-        try:
-            self.run(root, make=dying_loops(ClosedLoop, 10))
-        except Killed:
-            pass
-        d = store.run_dir(root, self.p, "kf", 3, 0)
+        root, d = self.killed("foreign", 10)
         loop = ClosedLoop(self.p, "kf", 3, 0)
         for _ in range(16):
             loop.step()

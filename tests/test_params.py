@@ -45,15 +45,9 @@ def test_override_files_do_not_copy_paper():
     """quick.yaml and ci.yaml are overrides, not copies: each key they set differs from paper's."""
     import yaml
 
+    from rfstudy.params import leaves
+
     paper = yaml.safe_load((PARAMS_DIR / "paper.yaml").read_text())
-
-    def leaves(d, prefix=""):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                yield from leaves(v, f"{prefix}{k}.")
-            else:
-                yield f"{prefix}{k}", v
-
     flat = dict(leaves(paper))
     for name in ("quick", "ci"):
         data = yaml.safe_load((PARAMS_DIR / f"{name}.yaml").read_text())

@@ -25,7 +25,7 @@ import pandas.testing as pdt
 import pytest
 
 from rfstudy import budget, cli, runner, safeio, store
-from rfstudy.params import PARAMS_DIR, ParamsError, _schema, load, parse_overrides
+from rfstudy.params import PARAMS_DIR, ParamsError, _schema, leaves, load, parse_overrides
 from rfstudy.runner import ClosedLoop
 
 REPO = Path(__file__).resolve().parent.parent
@@ -361,14 +361,6 @@ def test_alias_bomb_cli_exits_with_one_line_under_a_memory_limit(tmp_path):
 
 
 # 4. Finite numbers, ranges, memory, duration ----------------------------------------------------
-def leaves(tree, prefix=""):
-    for k, v in tree.items():
-        if isinstance(v, dict):
-            yield from leaves(v, f"{prefix}{k}.")
-        else:
-            yield f"{prefix}{k}", v
-
-
 FLOAT_KEYS = [k for k, v in leaves(_schema()) if isinstance(v, float)]
 INT_KEYS = [k for k, v in leaves(_schema()) if isinstance(v, int) and not isinstance(v, bool)]
 

@@ -637,9 +637,8 @@ def from_notebook(profile: str, params_file: str = "", overrides: Any = None) ->
     in-kernel training, notebooks 02-04), as the runner does for every closed-loop run: a 2-thread
     torch process stalls as soon as anything else runs on a 2-core machine (measured: 30 online
     VAE updates at the quick sizes 2.4 s with 1 thread, 20 s with 2, under one other process)."""
-    params = load(params_file or profile, **parse_overrides(overrides))
-    if int(params.run.torch_threads) > 0:
-        import torch
+    from rfstudy.runtime import apply_torch_threads
 
-        torch.set_num_threads(int(params.run.torch_threads))
+    params = load(params_file or profile, **parse_overrides(overrides))
+    apply_torch_threads(params)
     return params

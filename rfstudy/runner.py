@@ -34,7 +34,7 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
-from rfstudy import loop, seeds
+from rfstudy import loop, runtime, seeds
 from rfstudy.array import steering
 from rfstudy.beams import POLICIES, BeamSelector
 from rfstudy.echo import equal_powers
@@ -312,10 +312,8 @@ def run_studies(studies, *, out, force: bool = False, progress: bool | str = Tru
     p0 = plans[0][0]
     force = bool(force)  # the store also reads RFSTUDY_FORCE (a token per `regenerate --force`)
     name, _ = ex.resolve(p0, executor, scheduler)
-    if name == "sequential" and p0.run.torch_threads:
-        import torch
-
-        torch.set_num_threads(int(p0.run.torch_threads))
+    if name == "sequential":
+        runtime.apply_torch_threads(p0)
     out = Path(out)
     t0 = time.perf_counter()
     all_specs = [s for plan in plans for s in plan[5]]

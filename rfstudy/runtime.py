@@ -23,3 +23,15 @@ def limit_threads(blas_threads: int | None = None) -> int:
 
         threadpool_limits(limits=n, user_api="blas")
     return n
+
+
+def apply_torch_threads(params) -> int:
+    """Set this process's torch intra-op threads to a positive ``run.torch_threads`` (0 leaves
+    torch's default); returns the value. The sequential study path, the notebook kernels and the
+    cost benchmark call it, so in-process work computes with the threads a Dask worker would use."""
+    n = int(params.run.torch_threads)
+    if n > 0:
+        import torch
+
+        torch.set_num_threads(n)
+    return n

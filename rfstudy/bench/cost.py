@@ -168,6 +168,7 @@ def m_blocks(m: dict) -> int:
 
 
 def main(argv=None) -> int:
+    from rfstudy import runtime
     from rfstudy.params import load, parse_overrides
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench cost", description=__doc__.splitlines()[0])
@@ -183,10 +184,7 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
     args = ap.parse_args(argv)
     params = load(args.profile, **parse_overrides("; ".join(args.set)))
-    import torch
-
-    if params.run.torch_threads:
-        torch.set_num_threads(int(params.run.torch_threads))
+    runtime.apply_torch_threads(params)
     methods = [m for m in args.methods.split(",") if m] or list(params.run.methods) + list(params.run.extra_methods)
     q = args.q or int(params.scene.n_targets)
     s = params.system

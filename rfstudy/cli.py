@@ -1,12 +1,19 @@
 """Command line: ``python -m rfstudy regenerate | check``.
 
-``regenerate --profile NAME [--params FILE] [--out DIR] [--set KEY=VALUE ...] [--scheduler ADDRESS]``
+``regenerate --profile NAME [--params FILE] [--out DIR] [--set KEY=VALUE ...] [--scheduler ADDRESS] [--notebook-jobs N]``
 executes every notebook of :data:`rfstudy.notebooks.NOTEBOOKS` in order with papermill and writes
 the executed notebooks, tables and figures under DIR (default ``results/NAME/``). With the Dask
 executor (``run.executor``, the default) it starts one LocalCluster (or uses ``--scheduler``) and
 hands its address to every notebook kernel in ``RFSTUDY_SCHEDULER`` (see rfstudy.executor). Bad parameters give a
 one-line message and exit status 2, with no traceback; a failing notebook exits 1, and so does a
 file system error (a full disk, a folder that cannot be written: one line naming the path).
+
+``--notebook-jobs N`` executes up to N notebooks at once, each in a child ``regenerate --only``
+process on the same cluster (the notebooks do not read each other's outputs). Each notebook
+submits all of its closed-loop runs before it waits for the first
+(:func:`rfstudy.runner.submit_studies`), so with N >= 4 every run of a profile can be in flight at
+once and on a large cluster the wall time tends to the longest run's, not the sum of one longest
+run per notebook batch (``python -m rfstudy.bench study`` projects both).
 
 SIGINT and SIGTERM stop the notebook kernel first (it runs in its own session, so it would not
 see a Ctrl-C), remove the temporary executed notebook and exit 130 / 143; the kernel is also
@@ -54,6 +61,10 @@ def _parser() -> argparse.ArgumentParser:
     rg.add_argument("-p", "--notebook-param", action="append", default=[], metavar="NAME=VALUE",
                     help="set a notebook's own parameter (e.g. -p smooth_blocks=5) in every notebook that "
                          "declares it; see papermill --help-notebook notebooks/NN.ipynb")
+    rg.add_argument("--notebook-jobs", type=int, default=1, metavar="N",
+                    help="execute up to N notebooks at once, each in its own process on the one cluster "
+                         "(the notebooks are independent; their closed-loop runs then share the workers, so "
+                         "none waits behind another notebook's). Default 1: one after another, in order")
     ck = sub.add_parser("check", help="validate a profile and print its parameter hash")
     common(ck)
     sub.add_parser("notebooks", help="list the ordered notebooks")
@@ -151,6 +162,8 @@ def _results_folder(out: Path) -> None:
 def regenerate(args) -> int:
     import papermill as pm
 
+    if args.notebook_jobs < 1:
+        raise CommandError(f"--notebook-jobs {args.notebook_jobs}: must be at least 1")
     overrides = _overrides(args.set)
     params = load(args.params or args.profile, **parse_overrides(overrides))
     out = Path(args.out) if args.out else REPO / "results" / params.profile
@@ -187,7 +200,10 @@ def regenerate(args) -> int:
         if signal.getsignal(sig) is not signal.SIG_IGN:   # keep `nohup`'s and `&`'s ignored SIGINT
             handlers[sig] = signal.signal(sig, _on_signal)
     tmp = None
+    children: list = []
     try:
+        if args.notebook_jobs > 1 and len(todo) > 1:
+            return _regenerate_concurrently(todo, args, out, executor, address, nb_params, children)
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"
             tmp = safeio.temp_path(target)  # unique to this process; ends in .ipynb for papermill
@@ -214,6 +230,7 @@ def regenerate(args) -> int:
             os.replace(tmp, target)
             print(f"  {nb.name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     finally:
+        _stop_children(children)
         _kill_kernels()
         if tmp is not None:
             tmp.unlink(missing_ok=True)
@@ -234,6 +251,71 @@ def regenerate(args) -> int:
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}")
     return 0
+
+
+def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str, nb_params: dict,
+                             children: list) -> int:
+    """``regenerate --notebook-jobs N``: every notebook of ``todo`` in a child ``regenerate --only``
+    process, at most N at a time, all on this process's cluster (``--scheduler address``). The
+    children inherit ``RFSTUDY_FORCE``; each gets only the ``-p`` parameters its notebook declares.
+    Returns 1 if any notebook failed (the others still finish), else 0."""
+    import subprocess
+
+    import papermill as pm
+
+    base = [sys.executable, "-m", "rfstudy", "regenerate", "--out", str(out.resolve()), "--executor", executor]
+    base += ["--params", str(Path(args.params).resolve())] if args.params else ["--profile", args.profile]
+    base += ["--scheduler", address] if address else []
+    for kv in args.set:
+        base += ["--set", kv]
+    queue, failed, t0 = list(todo), [], time.perf_counter()
+    print(f"regenerate: {len(todo)} notebooks, up to {args.notebook_jobs} at once", flush=True)
+    running: dict = {}
+    while queue or running:
+        while queue and len(running) < args.notebook_jobs:
+            nb = queue.pop(0)
+            declared = set(pm.inspect_notebook(str(nb.path)))
+            cmd = base + ["--only", nb.name]
+            for raw in args.notebook_param:          # as given, where this notebook declares the name
+                if raw.split("=", 1)[0].strip() in declared:
+                    cmd += ["-p", raw]
+            proc = subprocess.Popen(cmd, cwd=str(REPO), preexec_fn=_die_with_parent(os.getpid()))
+            children.append(proc)
+            running[proc] = (nb, time.perf_counter())
+        time.sleep(0.2)
+        for proc in [q for q in running if q.poll() is not None]:
+            nb, t_nb = running.pop(proc)
+            children.remove(proc)
+            if proc.returncode != 0:
+                failed.append(nb.name)
+            print(f"regenerate: {nb.name} {'done' if proc.returncode == 0 else f'FAILED (exit {proc.returncode})'} "
+                  f"after {time.perf_counter() - t_nb:.1f} s", flush=True)
+    unused = set(nb_params) - set().union(*(set(pm.inspect_notebook(str(nb.path))) for nb in todo))
+    if unused:
+        print(f"warning: no notebook declares {sorted(unused)}", file=sys.stderr)
+    figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
+    print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}, {time.perf_counter() - t0:.1f} s")
+    if failed:
+        print(f"error: notebook(s) failed: {', '.join(failed)} (their executed copies are in {out / 'notebooks'})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _stop_children(children: list) -> None:
+    """SIGTERM the child ``regenerate`` processes still running (each stops its kernel), then wait."""
+    for proc in children:
+        if proc.poll() is None:
+            try:
+                proc.send_signal(signal.SIGTERM)
+            except OSError:
+                pass
+    for proc in children:
+        try:
+            proc.wait(timeout=30)
+        except Exception:
+            proc.kill()
+    children.clear()
 
 
 def _warn_duration(params) -> None:

@@ -159,6 +159,7 @@ def shutdown() -> None:
         except Exception:
             pass
     _CLIENTS.clear()
+    _AHEAD.clear()
     c, cluster = _LOCAL.pop("client", None), _LOCAL.pop("cluster", None)
     for obj in (c, cluster):
         if obj is not None:
@@ -220,16 +221,27 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
     return table, attrs
 
 
+#: futures of runs submitted ahead (``execute_runs(..., wait=False)``), by task key: held here so
+#: that Dask keeps each task (and its result) until a later ``execute_runs`` of the same run collects it
+_AHEAD: dict[str, Any] = {}
+
+
 def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
                  scheduler: str | None = None, workers: int | None = None, force: bool = False,
                  progress: bool | str = True, stream: TextIO | None = None,
-                 label: str = "study") -> list[tuple[pd.DataFrame, dict]]:
+                 label: str = "study", wait: bool = True) -> list[tuple[pd.DataFrame, dict]]:
     """Execute every run of ``specs`` and return ``(table, store attributes)`` per spec, in order.
 
     ``executor``, ``scheduler``, ``workers``: default ``run.executor``, ``run.scheduler`` (or
     ``RFSTUDY_SCHEDULER``) and ``run.workers`` of the first spec's parameters. Specs naming the
     same run (same store folder) are executed once. ``progress``: one bar (or log line per run)
     for the study on the Dask path; the store's per-run progress on the sequential path.
+
+    ``wait=False`` (Dask only; the sequential path does nothing then and returns ``[]``) submits
+    the runs and returns at once: a later call with the same runs finds their tasks in flight (a
+    task's key is its run's identity, so the scheduler shares it, also with another process's
+    client) instead of queueing them behind a barrier. This is how a notebook puts all of its
+    studies on the cluster before it waits for the first (:func:`rfstudy.runner.submit_studies`).
     """
     from rfstudy import store
     from rfstudy.progress import RunProgress
@@ -248,6 +260,8 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
     for n, s in zip(names, specs):
         unique.setdefault(n, s)
     if name == "sequential":
+        if not wait:
+            return []
         done: dict[str, tuple[pd.DataFrame, dict]] = {}
         for n in names:
             if n not in done:
@@ -265,8 +279,15 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
     for i, n in enumerate(order):
         # the task's key is the run's identity (plus a force token): a run submitted twice is one task
         key = f"rfstudy-run-{n}" + (f"-{force_tag}" if force_tag else "")
-        futures[c.submit(_execute_one, unique[n], root, force, token, False, threads, key=key,
-                         priority=len(order) - i)] = n
+        fut = _AHEAD.pop(key, None) if wait else None
+        if fut is None:
+            fut = c.submit(_execute_one, unique[n], root, force, token, False, threads, key=key,
+                           priority=len(order) - i)
+        futures[fut] = n
+        if not wait:
+            _AHEAD[key] = fut
+    if not wait:
+        return []
     results: dict[str, tuple[pd.DataFrame, dict]] = {}
     with RunProgress(len(order), f"{label}: {len(order)} runs on {n_workers} Dask worker(s)",
                      mode=mode, stream=stream, unit="run", every=1) as bar:

@@ -294,19 +294,8 @@ def run_studies(studies, *, out, force: bool = False, progress: bool | str = Tru
     ``methods``, ``q_values``, ``seeds``, ``table_name`` (the keywords of :func:`run_study`).
     Returns the tables in the order of ``studies``."""
     from rfstudy import executor as ex
-    from rfstudy.trackers import METHODS
 
-    plans = []
-    for st in studies:
-        params = st["params"]
-        methods = list(params.run.methods if st.get("methods") is None else st["methods"])
-        unknown = [m for m in methods if m not in METHODS]
-        if unknown:
-            raise ValueError(f"unknown method(s) {unknown}; known: {sorted(METHODS)}")
-        q_values = study_q_values(params) if st.get("q_values") is None else [int(q) for q in st["q_values"]]
-        seeds = [int(s) for s in (params.seeds if st.get("seeds") is None else st["seeds"])]
-        specs = [ex.RunSpec(params, method, q, seed) for method in methods for q in q_values for seed in seeds]
-        plans.append((params, methods, q_values, seeds, str(st.get("table_name") or TABLE_NAME), specs))
+    plans = _plan(studies)
     if not plans:
         return []
     p0 = plans[0][0]
@@ -330,6 +319,47 @@ def run_studies(studies, *, out, force: bool = False, progress: bool | str = Tru
         tables_out.append(_write_study(params, out, tables, runs, methods=methods, q_values=q_values,
                                        seeds=seeds, table_name=table_name, wall_s=wall, executor=name))
     return tables_out
+
+
+def submit_studies(studies, *, out, executor: str | None = None, scheduler: str | None = None) -> int:
+    """Put the runs of ``studies`` (as for :func:`run_studies`) on the Dask cluster and return at
+    once, so that a notebook's later studies do not wait behind its first one: the
+    :func:`run_study` / :func:`run_studies` calls that follow collect the same tasks (the run's
+    identity is the task's key; see :func:`rfstudy.executor.execute_runs`). With
+    ``regenerate --notebook-jobs N`` the notebooks also share one scheduler, so every run of a
+    profile can be in flight at once and the wall time tends to the longest run's. Returns the
+    number of runs submitted (0 on the sequential path, where this does nothing). Runs are
+    recomputed only under ``regenerate --force``'s token (``RFSTUDY_FORCE``)."""
+    from rfstudy import executor as ex
+
+    plans = _plan(studies)
+    if not plans:
+        return 0
+    name, _ = ex.resolve(plans[0][0], executor, scheduler)
+    if name == "sequential":
+        return 0
+    specs = [s for plan in plans for s in plan[5]]
+    ex.execute_runs(specs, root=Path(out), executor=executor, scheduler=scheduler, progress=False, wait=False)
+    return len({s.run_name(out) for s in specs})
+
+
+def _plan(studies) -> list[tuple]:
+    """``(params, methods, q_values, seeds, table_name, specs)`` of every study (defaults filled in)."""
+    from rfstudy import executor as ex
+    from rfstudy.trackers import METHODS
+
+    plans = []
+    for st in studies:
+        params = st["params"]
+        methods = list(params.run.methods if st.get("methods") is None else st["methods"])
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; known: {sorted(METHODS)}")
+        q_values = study_q_values(params) if st.get("q_values") is None else [int(q) for q in st["q_values"]]
+        seeds = [int(s) for s in (params.seeds if st.get("seeds") is None else st["seeds"])]
+        specs = [ex.RunSpec(params, method, q, seed) for method in methods for q in q_values for seed in seeds]
+        plans.append((params, methods, q_values, seeds, str(st.get("table_name") or TABLE_NAME), specs))
+    return plans
 
 
 def _write_study(params, out: Path, tables, runs, *, methods, q_values, seeds, table_name, wall_s,

@@ -187,7 +187,8 @@ def _write(table: pd.DataFrame, path: Path) -> None:
 def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False, progress: bool | str = True,
               table_name: str = TABLE_NAME) -> pd.DataFrame:
     """Run every regime of :func:`regimes` (one :func:`rfstudy.runner.run_study` per regime, at
-    Q = ``scene.n_targets``), add the references and the CRBs, and write the tables (module
+    Q = ``scene.n_targets``; on Dask all regimes' runs are submitted first, so they run side by
+    side while the bounds of finished regimes are computed here), add the references and the CRBs, and write the tables (module
     docstring). Returns the per-block table; :func:`load_sweep` reads both tables back.
 
     The per-regime combined tables of ``run_study`` go to ``tables/<table_name>_runs/``.
@@ -201,7 +202,11 @@ def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False,
     runs_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     blocks_out, targets_out, regime_meta = [], [], []
-    for reg in regimes(params, method_list):
+    todo = regimes(params, method_list)
+    if not force:   # every regime's runs on the cluster at once (Dask; nothing on the sequential path)
+        runner.submit_studies([dict(params=regime_params(params, r["offset_db"], r["clutter_dbm"]),
+                                    methods=r["methods"], q_values=[q], seeds=seeds) for r in todo], out=out)
+    for reg in todo:
         o, c = reg["offset_db"], reg["clutter_dbm"]
         P = regime_params(params, o, c)
         name = f"offset{o:g}_clutter{c:g}"

@@ -37,3 +37,22 @@ def test_notebooks_command_lists_the_ordered_list():
     res = run_cli("notebooks", timeout=60)
     assert res.returncode == 0
     assert res.stdout.split() == [nb.name for nb in NOTEBOOKS]
+
+
+def test_notebook_jobs_run_notebooks_side_by_side_on_one_cluster(tmp_path):
+    """--notebook-jobs 2: two notebooks in child processes at once; both executed, their figures
+    written, a notebook parameter handed only to the notebook that declares it."""
+    names = [n.name for n in NOTEBOOKS if n.name.startswith(("01_", "01b"))]
+    res = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--notebook-jobs", "2",
+                  "--only", names[0], "--only", names[1], "-p", "no_such_param=3")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "2 notebooks, up to 2 at once" in res.stdout
+    for name in names:
+        assert (tmp_path / "notebooks" / f"{name}.ipynb").is_file()
+        assert f"regenerate: {name} done" in res.stdout
+    for nb in NOTEBOOKS:
+        if nb.name in names:
+            assert all((tmp_path / "figures" / f"{stem}.png").is_file() for stem in nb.figures)
+    assert res.stderr.count("no notebook declares ['no_such_param']") == 1
+    bad = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--notebook-jobs", "0", timeout=60)
+    assert bad.returncode == 2 and "--notebook-jobs 0" in bad.stderr and "Traceback" not in bad.stderr

@@ -61,6 +61,28 @@ def test_duplicate_runs_are_one_task(ci_params, two_workers, tmp_path):
     assert log.count("computed") == 1                                              # computed once
 
 
+def test_submitted_studies_are_collected_by_the_later_study(ci_params, two_workers, tmp_path):
+    """runner.submit_studies puts the runs on the cluster and returns at once; the run_study that
+    follows collects the same tasks (no second computation) and its table is the sequential one."""
+    p = ci_params.with_overrides(**{"system.n_blocks": 6, "system.n_train_blocks": 3})
+    studies = [dict(params=p, methods=["kf", "music"], q_values=[3], seeds=[0]),
+               dict(params=p.with_overrides(**{"beams.policy": "random"}), methods=["kf"], q_values=[3],
+                    seeds=[0], table_name="random")]
+    assert runner.submit_studies(studies, out=tmp_path / "dask", scheduler=two_workers) == 3
+    assert len(ex._AHEAD) == 3
+    assert runner.submit_studies(studies, out=tmp_path / "seq", executor="sequential") == 0
+    first = runner.run_studies(studies[:1], out=tmp_path / "dask", executor="dask", scheduler=two_workers,
+                               progress=False)[0]
+    second = runner.run_study(studies[1]["params"], out=tmp_path / "dask", methods=["kf"], q_values=[3], seeds=[0],
+                              executor="dask", scheduler=two_workers, progress=False, table_name="random")
+    assert not ex._AHEAD                                   # every submitted task was collected
+    seq = runner.run_studies(studies, out=tmp_path / "seq", executor="sequential", progress=False)
+    pd.testing.assert_frame_equal(_numbers(first), _numbers(seq[0]), check_exact=True)
+    pd.testing.assert_frame_equal(_numbers(second), _numbers(seq[1]), check_exact=True)
+    for run in (tmp_path / "dask" / "runs").iterdir():      # each computed once
+        assert (run / "run.log").read_text().count("computed") == 1
+
+
 def test_executor_settings(ci_params, monkeypatch):
     monkeypatch.delenv(ex.SCHEDULER_ENV, raising=False)
     monkeypatch.delenv(ex.EXECUTOR_ENV, raising=False)

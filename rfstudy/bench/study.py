@@ -20,7 +20,10 @@ projected wall time on P cores.
    tracked study and its beam policies, notebook 05's study and its second study; runs already
    computed by an earlier batch are reused). Each batch is scheduled longest-run-first on P
    single-threaded workers (LPT list scheduling; no batch finishes before its longest run), and
-   the wall time is the sum over batches, printed for P = 1, 2, 16 and 64.
+   the wall time is the sum over batches, printed for P = 1, 2, 16 and 64; next to it the wall
+   time of ``regenerate --notebook-jobs 4``, where the notebooks run side by side and each
+   submits all of its studies first (:func:`rfstudy.runner.submit_studies`): one LPT pool of all
+   runs, bounded below by the longest run instead of one longest run per batch.
 """
 from __future__ import annotations
 
@@ -137,8 +140,13 @@ def projection(params, *, q: int | None = None, methods=None) -> dict:
     for p in (1, 2, 16, 64):
         walls[p] = sum(lpt_makespan([per_run[r[0]]["per_run_s"] for r in b if r[0] in per_run], p)
                        for b in batches)
+    # regenerate --notebook-jobs 4 with every notebook submitting all of its studies first
+    # (runner.submit_studies): no barrier between batches, one LPT pool of all runs
+    together = {p: lpt_makespan([per_run[r[0]]["per_run_s"] for b in batches for r in b if r[0] in per_run], p)
+                for p in walls}
     longest = max(v["per_run_s"] for v in per_run.values())
-    return {"per_run": per_run, "batches": [len(b) for b in batches], "walls": walls, "longest_s": longest}
+    return {"per_run": per_run, "batches": [len(b) for b in batches], "walls": walls, "together": together,
+            "longest_s": longest}
 
 
 def main(argv=None) -> int:
@@ -180,8 +188,10 @@ def main(argv=None) -> int:
         pr = projection(pp)
         print(f"  runs per batch (04 tracked, 04 policies, 05 study, 05 second study): {pr['batches']} "
               f"= {sum(pr['batches'])}; longest run {pr['longest_s'] / 3600:.2f} h")
+        print("  single-threaded workers: batches one after another (regenerate) | all runs submitted at once "
+              "(regenerate --notebook-jobs 4)")
         for p, w in pr["walls"].items():
-            print(f"  {p:3d} single-threaded workers: {w / 3600:8.2f} h")
+            print(f"  {p:3d} workers: {w / 3600:8.2f} h | {pr['together'][p] / 3600:8.2f} h")
     return 0
 
 

@@ -175,6 +175,8 @@ ddpm_plus:
   subspace: esprit          # the block's subspace estimate in the conditioner: esprit | music (angles + LS distances, rfstudy.doa)
   recurrent: false          # false = rows are the block's subspace estimates sorted by angle, with their rank (a set estimator, scored by assignment); true = condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it (tracks, scored by assignment). Tuned on seeds 100-102 (quick, Q = 9): +100 dB no clutter, angle RSSE 8.5 deg (false) vs 10.6 (true), ESPRIT 10.0; the paper's link budget 41.3 deg (false) vs 115.8 (true; 127.9 with pretrain_rollouts 1), the echo-free grid 37.2, train-mean 74.3
   residual: true            # predict x_{l+1,q} minus the packed base state (own estimate, or subspace estimate when not recurrent); false = the state itself
+  validate_echo: true       # use the echo in inference only if the block's subspace estimates beat an echo-free fallback on the second half of the training blocks (angle RSSE by assignment; the fallback, the better of the rank prior at the scene's mean distance and the scene's own mean sorted targets, fitted on the first half); else predict the fallback, so the tracker does not invent targets it cannot see (false = always the model). Chosen on tuning seeds 100-104 (quick, the paper's link budget)
+  prior_scenes: 64          # the rank prior: mean q-th target in angle order over every block of this many simulated scenes (seeds pretrain_seed + i, trajectories only; for targets spread uniformly over the sector the echo-free grid, with the scene model's distances)
   gate_deg: 3.0             # association gate: a subspace estimate farther than this from the track is not associated
   reacquire_blocks: 3       # track management: a track unassociated this many blocks in a row jumps to the nearest free, lit subspace estimate (0 = never)
   reacquire_illumination: 0.1   # ... lit = transmit illumination of its direction at least this (1 = on a beam peak at full power)
@@ -185,6 +187,7 @@ ddpm_plus:
   pretrain_seed: 10000      # first pre-training scene seed (must exceed every evaluation seed)
   pretrain_blocks: 300      # blocks per pre-training scene (0 = system.n_blocks)
   pretrain_epochs: 10       # epochs over the pre-training rows
+  pretrain_beams: policy    # beams of the pre-training blocks: policy (beams.policy on the noisy truth) | predicted | oracle | random | fixed
   rehearsal_rows: 0         # this many pre-training rows fill the replay buffer before the online phase (rehearsal: the online epochs adapt without forgetting the pre-training prior; 0 = none)
   pretrain_rollouts: 0      # DAgger-style rounds after that: the pre-trained tracker runs its own closed loop on pretrain_scenes new scenes (seeds after the pre-training ones), their rows (its own priors, labels the assigned truth) join the set, pretrain_epochs more epochs (0 = none)
   hidden: 128               # Denoiser base width (rfstudy.models.ddpm.Denoiser on one target: state 3, conditioner 8 or 3)
@@ -207,6 +210,8 @@ cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same
   subspace: esprit
   recurrent: false
   residual: true
+  validate_echo: true
+  prior_scenes: 64
   gate_deg: 3.0
   reacquire_blocks: 3
   reacquire_illumination: 0.1
@@ -217,6 +222,7 @@ cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same
   pretrain_seed: 10000
   pretrain_blocks: 300
   pretrain_epochs: 10
+  pretrain_beams: policy
   rehearsal_rows: 0
   pretrain_rollouts: 0
   kernel_size: 3

@@ -356,6 +356,8 @@ CHOICES: dict[str, str] = {
     "sweep.fine_methods": "rfstudy.trackers:METHODS",
     "run.beyond_methods": "rfstudy.trackers:METHODS",
     "ddpm_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
+    "ddpm_plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
+    "cnn_plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
     "cnn_plus.subspace": "rfstudy.trackers.plus:SUBSPACES",
@@ -471,9 +473,10 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
             "must be [low, high] with 0 <= low <= high"
         yield f"{sec}.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
         yield f"{sec}.prior_correlation", -1 <= m["prior_correlation"] <= 1, "must be in [-1, 1]"
+        yield f"{sec}.prior_scenes", m["prior_scenes"] >= 1, "must be at least 1"
         yield f"{sec}.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
-        yield f"{sec}.pretrain_seed", m["pretrain_scenes"] == 0 or m["pretrain_seed"] > max(d["seeds"]), \
-            "pre-training scenes must have seeds above every evaluation seed"
+        yield f"{sec}.pretrain_seed", (m["pretrain_scenes"] == 0 and not m["validate_echo"]) or m["pretrain_seed"] > max(d["seeds"]), \
+            "pre-training and prior scenes must have seeds above every evaluation seed"
         yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
         yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
         yield f"{sec}.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"

@@ -14,8 +14,8 @@ from rfstudy.params import ParamsError, load
 from rfstudy.runner import ClosedLoop
 from rfstudy.trackers import plus as plus_module
 from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
-                                   recurrent_features, rollout_rows, simulate_rows, snapshot_features,
-                                   unpack_rows)
+                                   rank_prior, recurrent_features, rollout_rows, simulate_rows, snapshot_features,
+                                   sorted_label_rows, unpack_rows, validation_rsse_deg)
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
@@ -169,3 +169,54 @@ def test_rehearsal_fills_the_buffer_with_the_same_pretraining_rows_for_every_see
     assert all(tuple(np.round(r, 5)) in rows for r in a.buffer.tensors()[0].numpy())
     with pytest.raises(ParamsError, match="rehearsal_rows"):
         load("ci", **{"ddpm_plus.rehearsal_rows": 10 ** 5})
+
+
+def test_rank_prior_is_the_mean_sorted_truth_of_its_own_scenes(params):
+    from rfstudy.features import distance_to_rho, state_bounds
+    from rfstudy.scene import Scene
+
+    p = params.with_overrides(**{"ddpm_plus.prior_scenes": 2})
+    got = rank_prior(p, "ddpm_plus", 3)
+    rows = []
+    for i in range(2):                               # by hand: every block of scenes pretrain_seed + i
+        sc = Scene(p, 3, seed=p.ddpm_plus.pretrain_seed + i)
+        for _ in range(p.system.n_blocks):
+            t = sc.truth()
+            rows.append(pack_rows(t.angles, distance_to_rho(t.distances, **state_bounds(p))))
+            sc.advance()
+    np.testing.assert_allclose(got, sorted_label_rows(np.concatenate(rows), 3).mean(0), atol=1e-12)
+    assert np.all(np.diff(unpack_rows(got)[0]) > 0)                      # in angle order
+    assert np.allclose(rank_prior(p.with_overrides(**{"ddpm_plus.lr": 0.5, "cnn_plus.prior_scenes": 2}), "cnn_plus", 3), got)  # model-free
+    assert validation_rsse_deg(np.radians([[1.0, 0.0]]), np.radians([[0.0, 1.0]])) == 0.0   # sorted matching
+    assert np.isclose(validation_rsse_deg(np.radians([[3.0, 4.0]]), np.zeros((1, 2))), 5.0)
+
+
+@pytest.mark.parametrize("method", ["ddpm_plus", "cnn_plus"])
+def test_the_echo_is_used_only_where_it_beats_the_rank_prior_on_the_training_blocks(params, method):
+    """validate_echo: with +100 dB and no clutter the subspace estimates beat the prior on the
+    training blocks and the model predicts; in the paper's link budget they do not, and every
+    inference prediction is the rank prior (it does not invent targets it cannot see)."""
+    n_train = params.system.n_train_blocks
+    loud = ClosedLoop(params, method, 3, 0)
+    t = loud.run(n_train + 3)
+    inf = t[t["phase"] == "inference"]
+    assert loud.tracker._use_echo is True and (inf["diag_echo_used"] == 1.0).all()
+    assert (inf["diag_validation_rsse_subspace_deg"] < inf["diag_validation_rsse_fallback_deg"]).all()
+
+    quiet_p = load("ci", **{f"{method}.device": "cpu"})            # the paper's link budget and clutter
+    quiet = ClosedLoop(quiet_p, method, 3, 0)
+    t = quiet.run(n_train + 3)
+    inf = t[t["phase"] == "inference"]
+    tr = quiet.tracker
+    assert tr._use_echo is False and (inf["diag_echo_used"] == 0.0).all()
+    assert (inf["diag_validation_rsse_subspace_deg"] >= inf["diag_validation_rsse_fallback_deg"]).all()
+    pred = tr.predict()
+    assert pred.n_samples == 1
+    np.testing.assert_allclose(pred.angles[0], tr.fallback()[0])
+    # ci runs are short, the targets barely move: the scene's own training mean is the fallback
+    assert tr._fallback_kind == "scene" and (inf["diag_fallback_scene"] == 1.0).all()
+    v = np.asarray(tr._val)
+    np.testing.assert_allclose(tr.fallback()[0], v[:, 0].mean(0))
+    off = ClosedLoop(quiet_p.with_overrides(**{f"{method}.validate_echo": False}), method, 3, 0)
+    off.run(n_train + 1)
+    assert off.tracker._use_echo is True                            # validation off: always the model

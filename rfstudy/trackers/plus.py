@@ -34,6 +34,22 @@ reads that conditioner. The trackers here change four things, each a named param
    and learns from the priors it produces itself.
 4. **Residual prediction** (``residual: true``): the model predicts x_{l+1,q} minus the packed
    state of its base (the track's estimate, or the subspace estimate without recurrence).
+5. **The echo is validated before it is trusted** (``validate_echo: true``). In the training
+   blocks the truth is known, so the tracker scores the block's subspace estimate against it
+   (angle RSSE by assignment, :func:`validation_rsse_deg`) next to an echo-free *rank prior*
+   (:func:`rank_prior`: the mean q-th target in angle order over ``prior_scenes`` simulated
+   trajectories with seeds disjoint from the evaluation seeds, the ``grid`` reference with the
+   scene model's distances). At the first inference block it decides once: if the estimates were
+   not closer to the truth than the prior, the echo carries no usable target information in this
+   run (the paper's link budget, where ESPRIT and MUSIC return the clutter lit by the beams) and
+   every inference prediction is an echo-free fallback, so the tracker does not invent targets
+   it cannot see. The fallback is the better, on the second half of the training blocks, of two
+   predictions fitted on the first half (:meth:`PlusTracker._decide`): the rank prior's angles at
+   the scene's mean distance, or the scene's own mean q-th target in angle order (better where
+   the targets barely move during the run).
+   The decision, the fallback chosen and both RSSEs are in the table (``diag_echo_used``,
+   ``diag_fallback_scene``, ``diag_validation_rsse_subspace_deg``,
+   ``diag_validation_rsse_fallback_deg``).
 
 **Training.** In training blocks the recurrent input is the truth of blocks l and l-1 plus a
 perturbation of random size (``prior_noise_deg``: log-uniform per row between the two values, in
@@ -78,6 +94,10 @@ from rfstudy.trackers.learned import learned_state, load_learned_state
 from rfstudy.types import Observation, Prediction, TargetState
 
 SUBSPACES = ("esprit", "music")
+#: beams of the pre-training rows (``pretrain_beams``): ``policy`` = ``beams.policy`` on the noisy
+#: truth; or one policy of rfstudy.beams for those rows only (``random``: beams that say nothing
+#: about where the targets are)
+PRETRAIN_BEAMS = ("policy", "predicted", "oracle", "random", "fixed")
 #: feature names of one row, recurrent and not (the conditioner's coordinates, in order)
 FEATURES_RECURRENT = ("u", "rho", "du_velocity", "drho_velocity", "du_measured", "drho_measured",
                       "associated", "illumination")
@@ -200,7 +220,8 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
             if l > 0:
                 noisy = _perturb(rng, truth.angles, rho_t, *m.prior_noise_deg, m.prior_noise_m, d_range, n=1)[0]
                 guess = Prediction(noisy[0], rho_to_distance(noisy[1], **bounds))   # one sample (K = 1)
-                beams, _ = selector.next_beams(params.beams.policy, guess, guess, fixed=beams, rng=rng)
+                policy = params.beams.policy if m.pretrain_beams == "policy" else m.pretrain_beams
+                beams, _ = selector.next_beams(policy, guess, guess, fixed=beams, rng=rng)
             powers = equal_powers(params, len(beams))
             blk = simulate_block(scene, beams, powers, seed=int(seed), block=l)   # streams [seed, 1|2, l]
             obs = Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
@@ -226,6 +247,51 @@ def _assign_truth(base_rows, nxt: TargetState) -> np.ndarray:
     out = np.zeros(len(ang), dtype=int)
     out[rows] = cols
     return out
+
+
+def sorted_label_rows(labels, n_targets: int) -> np.ndarray:
+    """Packed label rows ``(R, 3)``, Q per block, as ``(B, Q, 3)`` sorted by angle within each block."""
+    x = np.asarray(labels, dtype=np.float64).reshape(-1, int(n_targets), 3)
+    order = np.argsort(np.arctan2(x[..., 0], x[..., 1]), axis=1)
+    return np.take_along_axis(x, order[..., None], axis=1)
+
+
+_PRIOR_CACHE: dict[str, np.ndarray] = {}
+
+
+def rank_prior(params, section: str, n_targets: int) -> np.ndarray:
+    """The echo-free rank prior ``(Q, 3)`` (packed rows, :func:`pack_rows`): the mean over every
+    block of ``<section>.prior_scenes`` simulated scenes (seeds ``pretrain_seed + i``, disjoint
+    from the evaluation seeds; trajectories only, no echo, ``system.n_blocks`` blocks each) of the
+    q-th target in angle order (sin, cos and rho(d) averaged). For targets spread uniformly over
+    the sector this is the ``grid`` reference of rfstudy.diagnostics, with the distances the scene
+    model implies; cached per process."""
+    from rfstudy.scene import Scene
+
+    m = params[section]
+    tree = json.loads(_section_key(params, section, n_targets))
+    tree["p"].pop(section)
+    tree["section"] = "prior"                    # the same for ddpm_plus and cnn_plus
+    key = json.dumps({"prior": [int(m.prior_scenes), int(m.pretrain_seed)], **tree}, sort_keys=True)
+    if key not in _PRIOR_CACHE:
+        bounds = state_bounds(params)
+        total, n = np.zeros((int(n_targets), 3)), 0
+        for i in range(int(m.prior_scenes)):
+            scene = Scene(params, n_targets, seed=int(m.pretrain_seed) + i)
+            for _ in range(int(params.system.n_blocks)):
+                t = scene.truth()
+                total += sorted_label_rows(pack_rows(t.angles, distance_to_rho(t.distances, **bounds)), n_targets)[0]
+                n += 1
+                scene.advance()
+        _PRIOR_CACHE[key] = total / max(n, 1)
+    return _PRIOR_CACHE[key].copy()
+
+
+def validation_rsse_deg(estimates, truths) -> float:
+    """Mean over blocks of the angle RSSE [deg] of sorted ``estimates`` against sorted ``truths``
+    ``(B, Q)`` [rad] (on one angle axis the sorted matching is the optimal assignment)."""
+    e, t = np.sort(np.asarray(estimates, float), -1), np.sort(np.asarray(truths, float), -1)
+    return float(np.degrees(np.sqrt(((e - t) ** 2).sum(-1))).mean())
 
 
 def measure(params, section: str, obs: Observation, n_targets: int) -> tuple[np.ndarray, np.ndarray]:
@@ -369,6 +435,7 @@ class PlusTracker(Tracker):
         self.train_generator = generator(s_train, self.device)
         self.sample_generator = generator(s_sample, self.device)
         self.rng = np.random.default_rng(s_prior)
+        self._prior_rows: np.ndarray | None = None   # (Q, 3) the echo-free rank prior (rank_prior), once needed
         self.pretrain_s = 0.0
         if pretrain:
             self._load_or_pretrain()
@@ -402,6 +469,14 @@ class PlusTracker(Tracker):
         self._n_reacquired = 0
         self._c: np.ndarray | None = None          # (Q, d_c) conditioner rows of the last block
         self._base: np.ndarray | None = None       # (Q, 3) base rows
+        # validate_echo: sorted true angles, sorted subspace angles and the true distances in the
+        # angle order (3, Q) of every training block; the decision taken on them at the first
+        # inference block (None = not taken yet) and the echo-free fallback it chose
+        self._val: list[np.ndarray] = []
+        self._use_echo: bool | None = None
+        self._fallback: tuple[np.ndarray, np.ndarray] | None = None
+        self._fallback_kind = ""
+        self._val_rsse = (float("nan"), float("nan"))
 
     # hooks
     def _build_model(self) -> torch.nn.Module:
@@ -478,11 +553,18 @@ class PlusTracker(Tracker):
         if obs.training and obs.truth is not None:
             prev = self._prev_truth if self._prev_truth is not None else obs.truth
             c, base = training_rows(self.params, self.section, obs, prev, self.rng)
+            if m.validate_echo:   # the block's subspace estimate against its truth (sorted angles)
+                meas_a = unpack_rows(base)[0] if not m.recurrent else measure(self.params, self.section, obs, q)[0]
+                order = np.argsort(obs.truth.angles)
+                self._val.append(np.stack([np.asarray(obs.truth.angles)[order], np.sort(meas_a),
+                                           np.asarray(obs.truth.distances)[order]]))
             self._prev_truth = obs.truth
             if self._est is None:            # tracks start from the truth of the first block
                 r = distance_to_rho(obs.truth.distances, **self.bounds)
                 self._est = (np.asarray(obs.truth.angles, float).copy(), r)
         else:
+            if self._use_echo is None:
+                self._decide()
             meas_a, meas_r = measure(self.params, self.section, obs, q)
             if not m.recurrent:
                 c = snapshot_features(meas_a, meas_r, illumination(meas_a, V, obs.powers, self.params.tx_power_w))
@@ -501,7 +583,54 @@ class PlusTracker(Tracker):
                 base = pack_rows(*est)
             self._diag = {"associated": float(c[:, 6].mean()), "reacquired": float(self._n_reacquired)} \
                 if m.recurrent else {}
+            if m.validate_echo:
+                self._diag.update(echo_used=float(self._use_echo), validation_rsse_subspace_deg=self._val_rsse[0],
+                                  validation_rsse_fallback_deg=self._val_rsse[1],
+                                  fallback_scene=float(self._fallback_kind == "scene"))
         self._c, self._base = c, base
+
+    def prior(self) -> tuple[np.ndarray, np.ndarray]:
+        """The echo-free rank prior (angles [rad], rho), (Q,) each (:func:`rank_prior`)."""
+        if self._prior_rows is None:
+            self._prior_rows = rank_prior(self.params, self.section, self.n_targets)
+        return unpack_rows(self._prior_rows)
+
+    def fallback(self) -> tuple[np.ndarray, np.ndarray]:
+        """The echo-free prediction (angles [rad], rho), (Q,) each, chosen by :meth:`_decide`
+        (before that: the rank prior)."""
+        return self._fallback if self._fallback is not None else self.prior()
+
+    def _fallback_candidates(self, v: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The two echo-free predictions fitted on training blocks ``v`` ``(B, 3, Q)`` (sorted
+        true angles, sorted subspace angles, true distances in the angle order): ``prior``, the
+        rank prior's angles at the blocks' mean true distance (right where the targets move far
+        during inference, as on quick); ``scene``, the blocks' mean q-th target in angle order,
+        angle and distance (right where they barely move, as on ci)."""
+        rho = lambda d: distance_to_rho(np.asarray(d, float), **self.bounds)  # noqa: E731
+        return {"prior": (self.prior()[0], np.full(self.n_targets, rho([v[:, 2].mean()])[0])),
+                "scene": (v[:, 0].mean(0), rho(v[:, 2].mean(0)))}
+
+    def _decide(self) -> None:
+        """``validate_echo``, decided once at the first inference block from the training blocks
+        (their truth is known). The first half of them fits the two echo-free candidates of
+        :meth:`_fallback_candidates`, the second half scores them and the block's subspace
+        estimates (angle RSSE by assignment, :func:`validation_rsse_deg`). The better candidate,
+        refitted on every training block, is the fallback; the echo is used in inference only if
+        the subspace estimates beat it. Otherwise every inference prediction is the fallback:
+        where the echo does not carry the targets (the paper's link budget) the tracker must not
+        invent them. With fewer than two training blocks the echo is used."""
+        if not self.m.validate_echo or len(self._val) < 2:
+            self._use_echo = True
+            return
+        v = np.asarray(self._val)                                       # (B, 3, Q)
+        first, second = v[: len(v) // 2], v[len(v) // 2:]
+        scores = {k: validation_rsse_deg(np.broadcast_to(a, second[:, 0].shape), second[:, 0])
+                  for k, (a, _) in self._fallback_candidates(first).items()}
+        best = min(scores, key=scores.get)
+        self._fallback = self._fallback_candidates(v)[best]
+        self._fallback_kind = best
+        self._val_rsse = (validation_rsse_deg(second[:, 1], second[:, 0]), scores[best])
+        self._use_echo = bool(self._val_rsse[0] < self._val_rsse[1])
 
     def _reacquire(self, meas_a, V, powers) -> None:
         """Track management (``reacquire_blocks`` > 0): a track with no associated subspace
@@ -536,7 +665,9 @@ class PlusTracker(Tracker):
     def predict(self, *, n_samples: int | None = None, guidance_weight: float | None = None) -> Prediction:
         if self._c is None:
             raise RuntimeError("observe() a block before predict()")
-        if not self.norm_c.fitted:           # nothing learned yet: the base itself
+        if self._use_echo is False:          # validate_echo: the echo failed on the training blocks
+            x = pack_rows(*self.fallback())[None]
+        elif not self.norm_c.fitted:           # nothing learned yet: the base itself
             draws = np.broadcast_to(np.zeros(3) if self.m.residual else self.norm_x.mean, (1,) + self._base.shape)
             x = (draws + self._base) if self.m.residual else draws
         else:
@@ -594,6 +725,9 @@ class PlusTracker(Tracker):
             "prev_truth": None if self._prev_truth is None else [t(self._prev_truth.angles), t(self._prev_truth.distances)],
             "c": t(self._c), "base": t(self._base), "training": self._training,
             "missed": torch.from_numpy(self._missed.copy()),
+            "prior_rows": t(self._prior_rows), "val": t(np.asarray(self._val).reshape(-1, 3, self.n_targets)),
+            "use_echo": self._use_echo, "val_rsse": list(self._val_rsse), "fallback": pair(self._fallback),
+            "fallback_kind": self._fallback_kind,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -607,6 +741,13 @@ class PlusTracker(Tracker):
         self._c, self._base = n(state["c"]), n(state["base"])
         self._training = bool(state["training"])
         self._missed = state["missed"].numpy().astype(np.int64).copy()
+        self._prior_rows = n(state["prior_rows"])
+        self._val = list(n(state["val"]))
+        self._use_echo = state["use_echo"]
+        self._val_rsse = tuple(float(v) for v in state["val_rsse"])
+        fb = state["fallback"]
+        self._fallback = None if fb is None else (n(fb[0]), n(fb[1]))
+        self._fallback_kind = str(state["fallback_kind"])
 
 
 class DDPMPlusTracker(PlusTracker):

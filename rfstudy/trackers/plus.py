@@ -3,7 +3,7 @@ can identify (arXiv 2510.25464 reproduced in notebooks 01-05; this module is not
 
 The paper's C-DDPM conditions on c_l = Norm_c([z_l, E_l]) (a VAE code of the raw echo) and
 predicts the 3Q-vector of the next state ordered by target index. Notebook 05 shows it never
-reads that conditioner. The trackers here change four things, each a named parameter of the
+reads that conditioner. The trackers here change five things, each a named parameter of the
 ``ddpm_plus:`` / ``cnn_plus:`` sections (params/paper.yaml):
 
 1. **A stable conditioner** built from deterministic functions of the echo (nothing learned, so a
@@ -35,20 +35,18 @@ reads that conditioner. The trackers here change four things, each a named param
 4. **Residual prediction** (``residual: true``): the model predicts x_{l+1,q} minus the packed
    state of its base (the track's estimate, or the subspace estimate without recurrence).
 5. **The echo is validated before it is trusted** (``validate_echo: true``). In the training
-   blocks the truth is known, so the tracker scores the block's subspace estimate against it
-   (angle RSSE by assignment, :func:`validation_rsse_deg`) next to an echo-free *rank prior*
-   (:func:`rank_prior`: the mean q-th target in angle order over ``prior_scenes`` simulated
-   trajectories with seeds disjoint from the evaluation seeds, the ``grid`` reference with the
-   scene model's distances). At the first inference block it decides once: if the estimates were
-   not closer to the truth than the prior, the echo carries no usable target information in this
-   run (the paper's link budget, where ESPRIT and MUSIC return the clutter lit by the beams) and
-   every inference prediction is an echo-free fallback, so the tracker does not invent targets
-   it cannot see. The fallback is the better, on the second half of the training blocks, of two
-   predictions fitted on the first half (:meth:`PlusTracker._decide`): the rank prior's angles at
-   the scene's mean distance, or the scene's own mean q-th target in angle order (better where
-   the targets barely move during the run).
-   The decision, the fallback chosen and both RSSEs are in the table (``diag_echo_used``,
-   ``diag_fallback_scene``, ``diag_validation_rsse_subspace_deg``,
+   blocks the truth is known, so at the first inference block the tracker decides once
+   (:meth:`PlusTracker._decide`): two echo-free predictions are fitted on the first half of the
+   training blocks, the *rank prior's* angles (:func:`rank_prior`: the mean q-th target in angle
+   order over ``prior_scenes`` simulated trajectories with seeds disjoint from the evaluation
+   seeds) at the scene's mean distance, and the scene's own mean q-th target in angle order
+   (better where the targets barely move during the run); the better on the second half is the
+   fallback. If the block's subspace estimates were not closer to the truth than the fallback on
+   that second half (angle RSSE by assignment, :func:`validation_rsse_deg`), the echo carries no
+   usable target information in this run (the paper's link budget, where ESPRIT and MUSIC return
+   the clutter lit by the beams) and every inference prediction is the fallback, so the tracker
+   does not invent targets it cannot see. The decision, the fallback chosen and both RSSEs are in
+   the table (``diag_echo_used``, ``diag_fallback_scene``, ``diag_validation_rsse_subspace_deg``,
    ``diag_validation_rsse_fallback_deg``).
 
 **Training.** In training blocks the recurrent input is the truth of blocks l and l-1 plus a

@@ -301,8 +301,8 @@ class Faults:
         return codes == [0, 0] and self.ok(root)
 
     # CLI faults ---------------------------------------------------------------------------------
-    def regenerate(self, out) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "rfstudy", "regenerate", "--out", str(out), *SMALL],
+    def regenerate(self, out, *extra) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-m", "rfstudy", "regenerate", "--out", str(out), *SMALL, *extra],
                                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
@@ -313,9 +313,9 @@ class Faults:
         return (same(t, self.clean) and csv.equals(pd.read_csv(io.StringIO(summary.to_csv(index=False))))
                 and not temps(out))
 
-    def cli_signal(self, sig):
-        out = self.tmp / f"cli-{sig}"
-        proc = self.regenerate(out)
+    def cli_signal(self, sig, *extra):
+        out = self.tmp / f"cli-{sig}{'-jobs' if extra else ''}"
+        proc = self.regenerate(out, *extra)
         while not list((out / "runs").glob("*/run.log")) and proc.poll() is None:
             time.sleep(0.05)
         proc.send_signal(sig)
@@ -335,6 +335,11 @@ class Faults:
     def cli_sigkill(self):
         return self.cli_signal(signal.SIGKILL)
 
+    def cli_sigterm_notebook_jobs(self):
+        """SIGTERM to ``regenerate --notebook-jobs 2`` (05 and 01b in child processes): the children
+        stop their kernels, nothing half-written is left, the next call completes."""
+        return self.cli_signal(signal.SIGTERM, "--only", "01b", "--notebook-jobs", "2")
+
     def cli_two_at_once(self):
         out = self.tmp / "cli-two"
         procs = [self.regenerate(out), self.regenerate(out)]
@@ -346,13 +351,15 @@ STORE_FAULTS = ["flipped_byte_readable", "truncated_result", "meta_deleted", "me
                 "result_swapped_with_another_run", "killed_then_truncated_checkpoint", "foreign_checkpoint",
                 "stale_temps_everywhere", "full_disk_during_result_write", "stale_lock_file",
                 "sigkill_worker_mid_run", "two_workers_one_run"]
-CLI_FAULTS = ["cli_sigint", "cli_sigterm", "cli_sigkill", "cli_two_at_once"]
+CLI_FAULTS = ["cli_sigint", "cli_sigterm", "cli_sigkill", "cli_two_at_once", "cli_sigterm_notebook_jobs"]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=4, help="bad inputs tried in parallel")
     ap.add_argument("--skip-cli-faults", action="store_true")
+    ap.add_argument("--fault", action="append", default=[], metavar="NAME",
+                    help="try only these faults (and every bad input); names as printed")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="rfstudy-tour-") as tmp:
         tmp = Path(tmp)
@@ -364,7 +371,8 @@ def main(argv=None) -> int:
         handled = sum(ok for _, ok, _ in results)
         faults = Faults(tmp / "faults")
         survived = []
-        for name in STORE_FAULTS + ([] if a.skip_cli_faults else CLI_FAULTS):
+        names = STORE_FAULTS + ([] if a.skip_cli_faults else CLI_FAULTS)
+        for name in [n for n in names if not a.fault or n in a.fault]:
             t0 = time.perf_counter()
             try:
                 ok = bool(getattr(faults, name)())

@@ -268,16 +268,16 @@ def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str,
     base += ["--scheduler", address] if address else []
     for kv in args.set:
         base += ["--set", kv]
+    declared = {nb.name: set(pm.inspect_notebook(str(nb.path))) for nb in todo}
     queue, failed, t0 = list(todo), [], time.perf_counter()
     print(f"regenerate: {len(todo)} notebooks, up to {args.notebook_jobs} at once", flush=True)
     running: dict = {}
     while queue or running:
         while queue and len(running) < args.notebook_jobs:
             nb = queue.pop(0)
-            declared = set(pm.inspect_notebook(str(nb.path)))
             cmd = base + ["--only", nb.name]
             for raw in args.notebook_param:          # as given, where this notebook declares the name
-                if raw.split("=", 1)[0].strip() in declared:
+                if raw.split("=", 1)[0].strip() in declared[nb.name]:
                     cmd += ["-p", raw]
             proc = subprocess.Popen(cmd, cwd=str(REPO), preexec_fn=_die_with_parent(os.getpid()))
             children.append(proc)
@@ -290,7 +290,7 @@ def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str,
                 failed.append(nb.name)
             print(f"regenerate: {nb.name} {'done' if proc.returncode == 0 else f'FAILED (exit {proc.returncode})'} "
                   f"after {time.perf_counter() - t_nb:.1f} s", flush=True)
-    unused = set(nb_params) - set().union(*(set(pm.inspect_notebook(str(nb.path))) for nb in todo))
+    unused = set(nb_params) - set().union(*declared.values())
     if unused:
         print(f"warning: no notebook declares {sorted(unused)}", file=sys.stderr)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []

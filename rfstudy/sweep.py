@@ -202,13 +202,12 @@ def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False,
     runs_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     blocks_out, targets_out, regime_meta = [], [], []
-    todo = regimes(params, method_list)
+    todo = [(reg, regime_params(params, reg["offset_db"], reg["clutter_dbm"])) for reg in regimes(params, method_list)]
     if not force:   # every regime's runs on the cluster at once (Dask; nothing on the sequential path)
-        runner.submit_studies([dict(params=regime_params(params, r["offset_db"], r["clutter_dbm"]),
-                                    methods=r["methods"], q_values=[q], seeds=seeds) for r in todo], out=out)
-    for reg in todo:
+        runner.submit_studies([dict(params=P, methods=reg["methods"], q_values=[q], seeds=seeds) for reg, P in todo],
+                              out=out)
+    for reg, P in todo:
         o, c = reg["offset_db"], reg["clutter_dbm"]
-        P = regime_params(params, o, c)
         name = f"offset{o:g}_clutter{c:g}"
         t_reg = time.perf_counter()
         table = runner.run_study(P, out=out, methods=reg["methods"], q_values=[q], seeds=seeds, force=force,

@@ -226,7 +226,7 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
                               training=True, truth=truth)
             scene.advance()
             nxt = scene.truth()
-            c, base = training_rows(params, section, obs, prev, rng)
+            c, base, _ = training_rows(params, section, obs, prev, rng)
             x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))
             if not m.recurrent:                       # label of row q: the truth assigned to estimate q
                 x = x[_assign_truth(base, nxt)]
@@ -298,8 +298,9 @@ def measure(params, section: str, obs: Observation, n_targets: int) -> tuple[np.
     return np.asarray(est.angles), distance_to_rho(est.distances, **state_bounds(params))
 
 
-def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> tuple[np.ndarray, np.ndarray]:
-    """Conditioner rows and base rows of a training block whose truth (of l and l-1) is known."""
+def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Conditioner rows, base rows and the block's sorted subspace angles [rad] of a training
+    block whose truth (of l and l-1) is known."""
     m = params[section]
     bounds = state_bounds(params)
     d_range = np.log(bounds["d_max"] / bounds["d_min"])
@@ -308,7 +309,7 @@ def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> 
     V = BeamSelector(params).vectors(obs.beams)
     if not m.recurrent:
         c = snapshot_features(meas_a, meas_r, illumination(meas_a, V, obs.powers, params.tx_power_w))
-        return c, pack_rows(meas_a, meas_r)
+        return c, pack_rows(meas_a, meas_r), meas_a
     rho_t = distance_to_rho(obs.truth.distances, **bounds)
     rho_p = distance_to_rho(prev.distances, **bounds)
     (pa, pr), (ea, er) = _perturb(rng, np.asarray(prev.angles), rho_p, *m.prior_noise_deg, m.prior_noise_m, d_range,
@@ -317,7 +318,7 @@ def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> 
     ea, er = ea - prev.angles + obs.truth.angles, er - rho_p + rho_t
     c = recurrent_features(ea, er, pa, pr, meas_a, meas_r, illumination(ea, V, obs.powers, params.tx_power_w),
                            np.radians(m.gate_deg))
-    return c, pack_rows(ea, er)
+    return c, pack_rows(ea, er), meas_a
 
 
 _FEATURE_KEYS = ("subspace", "recurrent", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m", "prior_correlation",
@@ -550,9 +551,8 @@ class PlusTracker(Tracker):
         V = self.selector.vectors(obs.beams)
         if obs.training and obs.truth is not None:
             prev = self._prev_truth if self._prev_truth is not None else obs.truth
-            c, base = training_rows(self.params, self.section, obs, prev, self.rng)
+            c, base, meas_a = training_rows(self.params, self.section, obs, prev, self.rng)
             if m.validate_echo:   # the block's subspace estimate against its truth (sorted angles)
-                meas_a = unpack_rows(base)[0] if not m.recurrent else measure(self.params, self.section, obs, q)[0]
                 order = np.argsort(obs.truth.angles)
                 self._val.append(np.stack([np.asarray(obs.truth.angles)[order], np.sort(meas_a),
                                            np.asarray(obs.truth.distances)[order]]))

@@ -238,7 +238,7 @@ run:
   beyond_methods: [ddpm_plus, cnn_plus]   # BEYOND THE PAPER: methods notebook 07 and the +100 dB regimes of notebook 06 add (not in 05, for the make-figures budget); validated against rfstudy.trackers.METHODS
   checkpoint_every: 250     # blocks between checkpoints
   keep_checkpoints: 2       # newest checkpoints kept per run
-  torch_threads: 0          # 0 = torch default
+  torch_threads: 1          # STUDY DECISION (how, not what): torch threads per process (each Dask worker, each notebook kernel); a fixed count is part of the portable arithmetic (rfstudy.runtime: MKL's reproducible mode needs one), and one thread per process keeps two processes on 2 cores from stalling each other (30 online VAE updates 2.4 s with 1 thread, 20 s with 2 under other load); 0 = torch's default (one per core: the last digits of learned methods' numbers then depend on the machine)
   executor: dask            # STUDY DECISION (how, not what: never changes a number): dask = every run (method, Q, seed) a task on dask.distributed, one single-threaded worker process per core, tables bit-identical to sequential = one run after the other in this process
   scheduler: ""             # address of a running Dask scheduler (tcp://host:8786) to use instead of a LocalCluster; "" = the RFSTUDY_SCHEDULER environment variable (set by `regenerate`), else a LocalCluster started by this process
   workers: 0                # LocalCluster worker processes (1 thread each); 0 = one per core

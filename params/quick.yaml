@@ -20,7 +20,6 @@ cnn:
   buffer_size: 1024
 run:
   checkpoint_every: 50
-  torch_threads: 1          # one torch thread per Dask worker and in the notebook kernels (params.from_notebook): two workers share the 2 cores without oversubscription, and a kernel does not stall when anything else runs (measured on a clean clone: notebook 04 in 122 s, against 3.5 min in one 2-thread process before); ddpm/cnn numbers differ from the 2-thread tables at float rounding only
 ddpm_plus:                  # notebook 07 within the make-figures budget: pre-training on 2 scenes x 300 blocks, 5 epochs (paper profile: 10 scenes, 10 epochs)
   pretrain_scenes: 2
   pretrain_epochs: 5

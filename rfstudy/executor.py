@@ -109,13 +109,15 @@ def resolve(params, executor: str | None = None, scheduler: str | None = None) -
 
 
 # The cluster --------------------------------------------------------------------------------------
+LOOPBACK = "127.0.0.1"   # the only interface a cluster started here listens on
 _LOCAL: dict[str, Any] = {}     # this process's LocalCluster and Client (started once)
 _CLIENTS: dict[str, Any] = {}   # Clients of existing schedulers, by address
 
 
 def start_local_cluster(n_workers: int = 0):
     """A ``LocalCluster`` of ``n_workers`` single-threaded worker processes (0 = one per core),
-    with no dashboard and quiet logs; BLAS/OpenMP limited to one thread in every worker."""
+    listening on the loopback interface only (its dashboard too) and with quiet logs; BLAS/OpenMP
+    limited to one thread in every worker."""
     import logging
 
     from distributed import LocalCluster
@@ -129,8 +131,10 @@ def start_local_cluster(n_workers: int = 0):
     env = {"OPENBLAS_NUM_THREADS": "1", "RFSTUDY_BLAS_THREADS": "1", "MALLOC_TRIM_THRESHOLD_": "65536"}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):
         # one task per worker at a time; a worker that dies (out of memory) is replaced by its nanny
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            silence_logs=logging.CRITICAL, env=env)
+        # loopback only: the scheduler, the workers, their nannies and the dashboard listen on
+        # 127.0.0.1 (":0" would serve the dashboard on every interface); tests/test_network.py
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
+                            dashboard_address=f"{LOOPBACK}:0", silence_logs=logging.CRITICAL, env=env)
 
 
 def client(n_workers: int = 0, address: str = ""):

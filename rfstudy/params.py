@@ -640,8 +640,9 @@ def from_notebook(profile: str, params_file: str = "", overrides: Any = None) ->
     in-kernel training, notebooks 02-04), as the runner does for every closed-loop run: a 2-thread
     torch process stalls as soon as anything else runs on a 2-core machine (measured: 30 online
     VAE updates at the quick sizes 2.4 s with 1 thread, 20 s with 2, under one other process)."""
-    from rfstudy.runtime import apply_torch_threads
+    from rfstudy.runtime import apply_torch_threads, pin_arithmetic
 
+    pin_arithmetic()   # torch reads its variables at its first operation (NumPy's at import)
     params = load(params_file or profile, **parse_overrides(overrides))
     apply_torch_threads(params)
     return params

@@ -1,10 +1,93 @@
 """Process-wide settings, applied explicitly (``import rfstudy`` changes nothing).
 
 Called by the CLI, the benchmarks, the notebooks' setup cell and tests/conftest.py.
+
+**One arithmetic on every x86-64 machine** (:func:`pin_arithmetic`). The closed loop turns a
+last-bit difference of one matrix product into a different beam choice a few blocks later, so the
+CPU's instruction set would otherwise show in the tables (measured: 2.3e-4 relative on a ci
+number between an AVX-512 and an AVX2 machine). ``RFSTUDY_ARITHMETIC=portable`` (the default)
+holds each library that allows it to one instruction path before it first computes:
+
+=============================  ==================================  ===============================
+variable                       value                               library, why
+=============================  ==================================  ===============================
+``ATEN_CPU_CAPABILITY``        ``avx2`` (``default`` without AVX2)  torch's own kernels: the AVX2
+                                                                   build, not AVX-512's
+``MKL_CBWR``                   ``COMPATIBLE``                      torch's BLAS (oneMKL): the one
+                                                                   branch oneMKL keeps identical
+                                                                   on Intel and non-Intel CPUs
+``ONEDNN_MAX_CPU_ISA``         ``AVX2``                            oneDNN (torch's Conv1d)
+``NPY_DISABLE_CPU_FEATURES``   ``X86_V4 AVX512_ICL AVX512_SPR``    NumPy's own SIMD loops
+=============================  ==================================  ===============================
+
+plus one torch thread per process (``run.torch_threads: 1`` in every profile). A variable that
+is already set is left as it is (so the spread measurement, ``tests/arithmetic_spread.py``, can
+vary it). ``RFSTUDY_ARITHMETIC=native`` sets nothing: each library picks its fastest path, and
+the last digits of learned methods' numbers then depend on the CPU. NumPy's OpenBLAS picks its
+kernel by CPU (``OPENBLAS_CORETYPE``; left to the machine's environment on purpose, since some
+machines set it to avoid a faulty kernel): the ci tolerances in tests/test_notebook_numbers.py are
+set from the measured spread that such a change causes.
 """
 from __future__ import annotations
 
 import os
+
+ARITHMETIC_ENV = "RFSTUDY_ARITHMETIC"
+ARITHMETIC_MODES = ("portable", "native")
+ARITHMETIC_VARIABLES = ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "NPY_DISABLE_CPU_FEATURES")
+
+
+def cpu_flags() -> frozenset[str]:
+    """The CPU's feature flags from ``/proc/cpuinfo`` (empty where there is none)."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def portable_settings(flags: frozenset[str] | None = None) -> dict[str, str]:
+    """The variables of the portable arithmetic for a CPU with ``flags`` (default: this one's)."""
+    flags = cpu_flags() if flags is None else flags
+    return {
+        "ATEN_CPU_CAPABILITY": "avx2" if {"avx2", "fma"} <= flags else "default",
+        "MKL_CBWR": "COMPATIBLE",
+        "ONEDNN_MAX_CPU_ISA": "AVX2",
+        "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+    }
+
+
+def arithmetic_mode(environ=None) -> str:
+    """``RFSTUDY_ARITHMETIC`` (``portable`` when unset); ValueError naming the variable otherwise."""
+    environ = os.environ if environ is None else environ
+    mode = environ.get(ARITHMETIC_ENV, "").strip().lower() or "portable"
+    if mode not in ARITHMETIC_MODES:
+        raise ValueError(f"{ARITHMETIC_ENV}={environ.get(ARITHMETIC_ENV)!r}: must be one of "
+                         f"{', '.join(ARITHMETIC_MODES)}")
+    return mode
+
+
+def pin_arithmetic(environ=None) -> dict[str, str]:
+    """Apply the portable arithmetic (module docstring) to ``environ`` (default ``os.environ``) unless
+    ``RFSTUDY_ARITHMETIC=native``; variables already set are kept. Effective for this process when
+    called before NumPy and torch are imported (``python -m rfstudy``, ``python -m rfstudy.bench``,
+    tests/conftest.py), and for every process started afterwards (notebook kernels, Dask workers).
+    Returns :func:`arithmetic`."""
+    environ = os.environ if environ is None else environ
+    if arithmetic_mode(environ) == "portable":
+        for name, value in portable_settings().items():
+            environ.setdefault(name, value)
+    return arithmetic(environ)
+
+
+def arithmetic(environ=None) -> dict[str, str]:
+    """The arithmetic settings in force: the mode and each variable's value ("" when unset). Part of
+    every run's key and metadata, so a run computed under other settings is not taken for this one."""
+    environ = os.environ if environ is None else environ
+    return {"mode": arithmetic_mode(environ), **{k: environ.get(k, "") for k in ARITHMETIC_VARIABLES}}
 
 
 def limit_threads(blas_threads: int | None = None) -> int:

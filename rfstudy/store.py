@@ -65,7 +65,7 @@ import pandas as pd
 import torch
 
 import rfstudy
-from rfstudy import safeio
+from rfstudy import runtime, safeio
 from rfstudy.progress import RunProgress
 
 FORMAT = 1                      # checkpoint envelope version; bump when the layout changes
@@ -169,7 +169,7 @@ def key_parameters(params, method: str, n_targets: int, seed: int) -> dict:
                 if value is not None:
                     tree.setdefault(section, {})[dotted.split(".", 1)[1]] = value
     return {"params": tree, "method": str(method), "n_targets": int(n_targets), "seed": int(seed),
-            "code": code_version()}
+            "code": code_version(), "arithmetic": runtime.arithmetic()}
 
 
 def run_key(params, method: str, n_targets: int, seed: int) -> str:
@@ -267,11 +267,13 @@ def _git_commit() -> str | None:
         return None
 
 
-def _versions() -> dict[str, str]:
+def _versions() -> dict:
     import numpy
 
     return {"python": platform.python_version(), "numpy": numpy.__version__,
-            "torch": torch.__version__, "pandas": pd.__version__, "rfstudy": rfstudy.__version__}
+            "torch": torch.__version__, "pandas": pd.__version__, "rfstudy": rfstudy.__version__,
+            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "arithmetic": runtime.arithmetic()}
 
 
 git_commit = _git_commit      # public names (run tables' metadata use them too)

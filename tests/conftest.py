@@ -7,8 +7,9 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from rfstudy.runtime import limit_threads  # noqa: E402
+from rfstudy.runtime import limit_threads, pin_arithmetic  # noqa: E402
 
+pin_arithmetic()  # before NumPy and torch load: the arithmetic the README names (rfstudy.runtime)
 limit_threads()  # small matrices: BLAS threading only costs (see rfstudy.runtime)
 
 

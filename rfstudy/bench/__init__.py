@@ -12,12 +12,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 
 def wall_times(fn, repeats: int, *, sync=None) -> np.ndarray:
     """Wall-clock seconds of ``repeats`` calls of ``fn()`` (``sync()`` before and after each, e.g.
     a CUDA synchronise). Every benchmark takes its best-of / median from these."""
+    import numpy as np   # not at import time: ``python -m rfstudy.bench`` pins the arithmetic first
+
     times = np.empty(max(1, int(repeats)))
     for i in range(times.size):
         if sync is not None:

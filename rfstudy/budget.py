@@ -135,12 +135,11 @@ def cnn_macs(d: Mapping, q: int) -> tuple[int, int]:
 # Memory --------------------------------------------------------------------------------------------
 def machine_memory() -> int:
     """Bytes of memory this process may use: MemTotal, a cgroup limit, or RFSTUDY_MEMORY_BYTES."""
-    env = os.environ.get(MEMORY_ENV, "").strip()
-    if env:
-        try:
-            return int(float(env))
-        except ValueError:
-            pass
+    from rfstudy import envvars
+
+    env = envvars.memory_bytes()      # a bad value: EnvironmentVariableError naming the variable
+    if env is not None:
+        return env
     limits = []
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():

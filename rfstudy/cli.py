@@ -329,10 +329,16 @@ def _warn_duration(params) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rfstudy import envvars
     from rfstudy.runtime import limit_threads
 
-    limit_threads()
     args = _parser().parse_args(argv)
+    try:   # every RFSTUDY_* variable, before it is read (BLAS threads just below)
+        envvars.check()
+    except ParamsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    limit_threads()
     try:
         if args.command == "regenerate":
             return regenerate(args)

@@ -100,11 +100,12 @@ def limit_threads(torch_threads: int = 1) -> None:
 
 def resolve(params, executor: str | None = None, scheduler: str | None = None) -> tuple[str, str]:
     """``(executor, scheduler address or "")`` from the arguments, the environment and ``params.run``."""
-    name = executor or os.environ.get(EXECUTOR_ENV, "").strip() or str(params.run.executor)
+    from rfstudy import envvars   # a bad RFSTUDY_EXECUTOR / RFSTUDY_SCHEDULER: one message naming it
+
+    name = executor or envvars.executor() or str(params.run.executor)
     if name not in EXECUTORS:
         raise ValueError(f"unknown executor {name!r}; known: {EXECUTORS}")
-    address = scheduler if scheduler is not None else (str(params.run.scheduler)
-                                                        or os.environ.get(SCHEDULER_ENV, "").strip())
+    address = scheduler if scheduler is not None else (str(params.run.scheduler) or envvars.scheduler())
     return name, address
 
 

@@ -31,19 +31,74 @@ MAX_FILE_BYTES = 1 << 20        # a parameter file is a page of text: larger fil
 MAX_YAML_NODES = 10_000         # nodes of a document with every alias expanded (paper.yaml: ~200)
 
 
+class _KeyedYAMLError(yaml.YAMLError):
+    """A YAML document that parses but is refused, with the dotted key where it happens."""
+
+    def __init__(self, path: list[str], message: str):
+        super().__init__(message)
+        self.path, self.message = path, message
+
+
 class _Loader(yaml.SafeLoader):
     """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``28e9`` as numbers, and
-    refuses a document whose aliases expand to more than :data:`MAX_YAML_NODES` nodes (an "alias
-    bomb": a few hundred bytes that expand to gigabytes once printed or hashed)."""
+    refuses, before anything is constructed:
+
+    - a document of more than :data:`MAX_YAML_NODES` values as written (a list of 10^5 seeds: the
+      message names the longest list or mapping and its length),
+    - a document whose aliases expand to more than :data:`MAX_YAML_NODES` nodes (an "alias bomb":
+      a few hundred bytes that expand to gigabytes once printed or hashed),
+    - a mapping that has a key twice (a section or a leaf written twice: YAML would let the last
+      one silently win); ``<<`` merge keys are YAML's own and may repeat."""
 
     def compose_document(self):
         node = super().compose_document()
+        nodes = list(_distinct_nodes(node))
+        if len(nodes) > MAX_YAML_NODES:
+            path, big = max(((p, n) for p, n in nodes if isinstance(n, (yaml.SequenceNode, yaml.MappingNode))),
+                            key=lambda pn: len(pn[1].value), default=([], node))
+            what = "list" if isinstance(big, yaml.SequenceNode) else "mapping"
+            raise _KeyedYAMLError(path, f"a {what} of {len(big.value)} entries (a parameter file holds at most "
+                                        f"{MAX_YAML_NODES} values)")
         size = _expanded_size(node)
         if size > MAX_YAML_NODES:
             raise yaml.YAMLError(f"the document expands to {'more than ' if size == math.inf else ''}"
                                  f"{size if size != math.inf else MAX_YAML_NODES} nodes with its aliases "
                                  f"(limit {MAX_YAML_NODES}); aliases may not nest that deep")
+        for path, n in nodes:
+            if not isinstance(n, yaml.MappingNode):
+                continue
+            first: dict = {}
+            for key_node, _ in n.value:
+                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                seen = first.setdefault((key_node.tag, key_node.value), key_node)
+                if seen is not key_node:
+                    a, b = seen.start_mark, key_node.start_mark
+                    where = (f"lines {a.line + 1} and {b.line + 1}" if a.line != b.line
+                             else f"line {a.line + 1}, columns {a.column + 1} and {b.column + 1}")
+                    raise _KeyedYAMLError(path + [str(key_node.value)], f"written twice ({where}); keep one "
+                                                                        "(YAML would silently use the last)")
         return node
+
+
+def _distinct_nodes(root) -> Iterator[tuple[list[str], Any]]:
+    """``(dotted path as a list, node)`` of every distinct node of a composed YAML graph, each once
+    (an alias is not followed twice), depth first; the path names mapping keys and list indices."""
+    seen: set[int] = set()
+    stack: list[tuple[list[str], Any]] = [([], root)]
+    while stack:
+        path, node = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        yield path, node
+        if isinstance(node, yaml.MappingNode):
+            for k, v in reversed(node.value):
+                name = str(k.value) if isinstance(k, yaml.ScalarNode) else "?"
+                stack.append((path + [name], v))
+                stack.append((path, k))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((path + [f"[{i}]"], v) for i, v in reversed(list(enumerate(node.value))))
 
 
 def _expanded_size(root) -> float:
@@ -225,6 +280,9 @@ def _yaml(text: str, source: str | Path, key: str | None = None) -> Any:
     """``text`` parsed with :class:`_Loader`; a :class:`ParamsError` with the position otherwise."""
     try:
         return yaml.load(text, Loader=_Loader)
+    except _KeyedYAMLError as exc:
+        dotted = ".".join(filter(None, [key or ""] + [p for p in exc.path if not p.startswith("[")]))
+        raise ParamsError(source, dotted or None, exc.message) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -492,7 +550,13 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "ddpm.sample_steps", 0 <= dd["sample_steps"] <= dd["n_steps"], "must be in 0..ddpm.n_steps (0 = T_d)"
     yield "ddpm.ddim_eta", 0 <= dd["ddim_eta"] <= 1, "must be in [0, 1]"
     yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"
+    problem = scheduler_problem(d["run"]["scheduler"])
+    yield "run.scheduler", problem is None, problem
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
+    for key in DISTINCT_LISTS:               # lists that are sets: a repeated entry would repeat runs
+        values = _get(d, key)
+        twice = sorted({v for v in values if values.count(v) > 1}, key=str)
+        yield key, not twice, f"values must be distinct, got {short(twice[0] if len(twice) == 1 else twice)} twice"
     for key in CHOICES:                      # option values: the owning module's list (CHOICES)
         value, known = _get(d, key), allowed(key)
         values = value if isinstance(value, list) else [value]
@@ -522,7 +586,7 @@ SIZE_RANGES: dict[str, tuple[int, int]] = {
     "cnn.buffer_size": (1, 10_000_000), "cnn.kernel_size": (1, 1025),
     "doa.music_grid": (16, 1 << 24), "metrics.gospa_p": (1, 100),
     "run.checkpoint_every": (1, 1_000_000), "run.keep_checkpoints": (1, 1000),
-    "run.torch_threads": (0, 1024),
+    "run.torch_threads": (0, 1024), "run.workers": (0, 1024),
 }
 LIST_RANGES: dict[str, tuple[int, int, int]] = {   # key: (min length, max length, max element)
     "seeds": (1, 1000, 2**32 - 1), "scene.q_values": (1, 100, 1000),
@@ -538,6 +602,35 @@ FLOAT_RANGES: dict[str, tuple[float, float]] = {
     "features.ema_eps": (1e-30, 1.0), "ddpm.guidance_weight": (0.0, 1e6),
 }
 PROFILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}")
+# Lists that are sets (which runs exist, which methods run): each value at most once. A repeated
+# seed would double every row of the study table, a repeated Q or method every run of it.
+# (sweep.offsets_db, sweep.coarse_offsets_db and sweep.clutter_dbm are checked with the sweep.)
+DISTINCT_LISTS = ("seeds", "scene.q_values", "run.methods", "run.extra_methods", "run.beyond_methods",
+                  "sweep.fine_methods")
+
+# Dask scheduler addresses (run.scheduler, --scheduler, RFSTUDY_SCHEDULER). STUDY DECISION: an
+# address, not a scheduler file: [scheme://]host:port with a scheme Dask connects over (tcp by
+# default), a host name, an IPv4 address or a bracketed IPv6 address, and a port in 1..65535.
+SCHEDULER_SCHEMES = ("tcp", "tls", "ucx", "ws", "wss")
+_HOST = r"(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*)"
+SCHEDULER_ADDRESS = re.compile(rf"(?:(?P<scheme>[a-z]+)://)?(?P<host>{_HOST}):(?P<port>[0-9]{{1,5}})")
+
+
+def scheduler_problem(address: Any) -> str | None:
+    """Why ``address`` is not a Dask scheduler address, or None when it is one (or is empty)."""
+    if not isinstance(address, str):
+        return f"must be a scheduler address, got {short(address)}"
+    if not address:
+        return None
+    m = SCHEDULER_ADDRESS.fullmatch(address)
+    forms = f"({'|'.join(SCHEDULER_SCHEMES)})://host:port or host:port, e.g. tcp://127.0.0.1:8786 (or empty)"
+    if m is None:
+        return f"must be a scheduler address {forms}, got {short(address)}"
+    if m["scheme"] is not None and m["scheme"] not in SCHEDULER_SCHEMES:
+        return f"unknown scheme {m['scheme']!r}: must be one of {', '.join(SCHEDULER_SCHEMES)}"
+    if not 1 <= int(m["port"]) <= 65535:
+        return f"port {m['port']} must be in 1..65535, got {short(address)}"
+    return None
 
 
 def leaves(tree: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:

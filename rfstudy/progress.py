@@ -12,7 +12,6 @@ variable ``RFSTUDY_PROGRESS`` (``bar`` | ``log`` | ``off``) overrides ``auto``.
 """
 from __future__ import annotations
 
-import os
 import sys
 import time
 from datetime import timedelta
@@ -35,10 +34,10 @@ def resolve_mode(mode: str = "auto", stream: TextIO | None = None) -> str:
     if mode not in _MODES:
         raise ValueError(f"unknown progress mode {mode!r}; known: {_MODES}")
     if mode == "auto":
-        env = os.environ.get("RFSTUDY_PROGRESS", "").strip().lower()
+        from rfstudy import envvars   # a bad RFSTUDY_PROGRESS: one message naming it
+
+        env = envvars.progress()
         if env:
-            if env not in _MODES[1:]:
-                raise ValueError(f"unknown RFSTUDY_PROGRESS={env!r}; known: {_MODES[1:]}")
             return env
         stream = stream if stream is not None else sys.stderr
         isatty = getattr(stream, "isatty", None)

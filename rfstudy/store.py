@@ -393,9 +393,9 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
                      ) -> pd.DataFrame:
     """:func:`execute` with the run's lock held."""
     mode = {True: "auto", False: "off"}.get(progress, progress)
-    token = os.environ.get(FORCE_ENV, "").strip()
-    if token.lower() in ("", "0", "false", "no"):
-        token = ""
+    from rfstudy import envvars
+
+    token = envvars.force()       # "" when unset or 0/false/no; a bad value: one message naming it
     stream = stream if stream is not None else sys.stderr
     key = run_key(params, method, n_targets, seed)
     directory = run_dir(root, params, method, n_targets, seed)

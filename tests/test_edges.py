@@ -1,0 +1,151 @@
+"""The edges of issue 19, tried as a new user would on the ci profile.
+
+Each ends in a one-line ``error: ...`` naming the variable, key, file or notebook and a non-zero
+exit before anything runs, or is survived with tables identical to a clean run's:
+environment variables, YAML semantics (duplicated keys, repeated entries of lists that are sets,
+ranges of run.workers and run.scheduler, a very long list), CLI selectors (--only, -p), files that
+are self-consistent but wrong (checkpoint shapes, result schema, a folder where a file should be),
+SIGHUP and dead kernels, symlinked run folders, and the kernels' transport.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rfstudy import budget, cli, envvars, executor, notebooks as nbs
+from rfstudy.params import ParamsError, load, parse_overrides, scheduler_problem
+
+from test_robustness import cli_main, one_line_error
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(autouse=True)
+def sequential_runs(monkeypatch):
+    """Closed loops in this process (the store's messages are read here), as in test_robustness."""
+    monkeypatch.setenv("RFSTUDY_EXECUTOR", "sequential")
+
+
+# 1. Environment variables -----------------------------------------------------------------------
+BAD_ENVIRONMENT = [
+    ("RFSTUDY_BLAS_THREADS", "abc"), ("RFSTUDY_BLAS_THREADS", "-1"), ("RFSTUDY_BLAS_THREADS", "100000"),
+    ("RFSTUDY_BLAS_THREADS", ""), ("RFSTUDY_EXECUTOR", "unknown"), ("RFSTUDY_MEMORY_BYTES", "1e999"),
+    ("RFSTUDY_MEMORY_BYTES", "abc"), ("RFSTUDY_MEMORY_BYTES", "-1"), ("RFSTUDY_MEMORY_BYTES", "0"),
+    ("RFSTUDY_MEMORY_BYTES", "1.5"), ("RFSTUDY_MEMORY_BYTES", "nan"), ("RFSTUDY_SCHEDULER", "garbage"),
+    ("RFSTUDY_SCHEDULER", "http://host:8786"), ("RFSTUDY_SCHEDULER", "tcp://host:99999"),
+    ("RFSTUDY_FORCE", "two words"), ("RFSTUDY_FORCE", "x" * 200), ("RFSTUDY_PROGRESS", "loud"),
+    ("RFSTUDY_ARITHMETIC", "fast"),
+]
+
+
+@pytest.mark.parametrize("name, value", BAD_ENVIRONMENT)
+def test_a_bad_environment_variable_is_one_line_naming_it(monkeypatch, capsys, tmp_path, name, value):
+    monkeypatch.setenv(name, value)
+    for args in (["check", "--profile", "ci"], ["regenerate", "--profile", "ci", "--out", str(tmp_path / "o")]):
+        rc, err = cli_main(args, capsys)
+        assert rc == 2 and f"environment: variable '{name}'" in one_line_error(err), (args, err)
+    assert not (tmp_path / "o").exists()            # refused before anything ran
+
+
+def test_every_variable_the_library_reads_is_checked_in_one_place():
+    import re
+
+    read = set()
+    for path in (REPO / "rfstudy").rglob("*.py"):
+        read |= set(re.findall(r"RFSTUDY_[A-Z_]+", path.read_text()))
+    unchecked = read - set(envvars.VARIABLES) - set(envvars.TEST_ONLY)
+    assert not unchecked, f"RFSTUDY_* variables without a check in rfstudy.envvars: {sorted(unchecked)}"
+    good = {"RFSTUDY_BLAS_THREADS": "0", "RFSTUDY_EXECUTOR": "dask", "RFSTUDY_SCHEDULER": "tls://[::1]:8786",
+            "RFSTUDY_MEMORY_BYTES": "4.5e9", "RFSTUDY_FORCE": "regenerate-17", "RFSTUDY_PROGRESS": " LOG ",
+            "RFSTUDY_ARITHMETIC": "native"}
+    envvars.check(good)
+    envvars.check({})
+    assert envvars.memory_bytes(good) == 4_500_000_000 and envvars.progress(good) == "log"
+    assert envvars.force({"RFSTUDY_FORCE": "false"}) == "" and envvars.blas_threads({}) == 1
+
+
+def test_the_library_readers_give_the_same_message(monkeypatch):
+    """A notebook kernel or a test that sets a bad value meets the check, not a traceback or a
+    silently ignored value."""
+    monkeypatch.setenv("RFSTUDY_MEMORY_BYTES", "abc")
+    with pytest.raises(ParamsError, match="variable 'RFSTUDY_MEMORY_BYTES'"):
+        budget.machine_memory()
+    with pytest.raises(ParamsError, match="variable 'RFSTUDY_MEMORY_BYTES'"):
+        load("ci")                                  # the memory estimate reads it
+    monkeypatch.setenv("RFSTUDY_MEMORY_BYTES", str(8 << 30))
+    assert budget.machine_memory() == 8 << 30
+    monkeypatch.setenv("RFSTUDY_EXECUTOR", "unknown")
+    with pytest.raises(ParamsError, match="variable 'RFSTUDY_EXECUTOR'"):
+        executor.resolve(load("ci"))
+
+
+def test_a_bad_variable_through_python_m_rfstudy_has_no_traceback():
+    import os
+
+    for name, value in (("RFSTUDY_BLAS_THREADS", "abc"), ("RFSTUDY_MEMORY_BYTES", "1e999")):
+        res = subprocess.run([sys.executable, "-m", "rfstudy", "check", "--profile", "ci"], cwd=REPO,
+                             capture_output=True, text=True, timeout=120, env=dict(os.environ, **{name: value}))
+        assert res.returncode == 2 and name in one_line_error(res.stderr)
+
+
+# 2. YAML semantics ------------------------------------------------------------------------------
+@pytest.mark.parametrize("text, key", [
+    ("inherit: ci\nsystem:\n  n_tx: 8\n  n_tx: 9\n", "system.n_tx"),
+    ("inherit: ci\nsystem:\n  n_tx: 8\nscene:\n  n_targets: 3\nsystem:\n  n_rx: 9\n", "system"),
+    ("inherit: ci\nprofile: a\nprofile: b\n", "profile"),
+    ("inherit: ci\nscene:\n  types:\n    car: {speed_mps: 3, speed_mps: 4}\n", "scene.types.car.speed_mps"),
+])
+def test_a_key_written_twice_is_an_error_naming_the_file_and_the_key(tmp_path, text, key):
+    path = tmp_path / "dup.yaml"
+    path.write_text(text)
+    with pytest.raises(ParamsError) as exc:
+        load(path)
+    assert exc.value.key == key and str(path) in str(exc.value) and "written twice (line" in str(exc.value)
+    with pytest.raises(ParamsError, match="key 'system.n_tx': written twice"):
+        parse_overrides("{system.n_tx: 3, system.n_tx: 4}")
+    # YAML's merge keys are not duplicates
+    merged = tmp_path / "merge.yaml"
+    merged.write_text("inherit: ci\nsystem:\n  <<: {n_tx: 8, n_rx: 8}\n  n_tx: 6\n")
+    assert (load(merged).system.n_tx, load(merged).system.n_rx) == (6, 8)
+
+
+@pytest.mark.parametrize("key, value", [
+    ("seeds", [0, 1, 0]), ("scene.q_values", [3, 3]), ("run.methods", ["kf", "kf"]),
+    ("run.extra_methods", ["stonesoup_gnn", "stonesoup_gnn"]), ("run.beyond_methods", ["ddpm_plus", "ddpm_plus"]),
+    ("sweep.fine_methods", ["kf", "music", "kf"]),
+])
+def test_lists_that_are_sets_refuse_a_repeated_entry(key, value):
+    with pytest.raises(ParamsError, match=f"key '{key}': values must be distinct"):
+        load("ci", **{key: value})
+
+
+def test_run_workers_has_a_range_and_run_scheduler_a_form():
+    for workers in (100_000, 1025, -1):
+        with pytest.raises(ParamsError, match="key 'run.workers'"):
+            load("ci", **{"run.workers": workers})
+    assert load("ci", **{"run.workers": 1024}).run.workers == 1024
+    for address in ("garbage", "tcp://", "tcp://host", "http://host:8786", "host:0", "host:65536",
+                    "/path/to/scheduler.json", "tcp://a b:1"):
+        with pytest.raises(ParamsError, match="key 'run.scheduler'"):
+            load("ci", **{"run.scheduler": address})
+        assert scheduler_problem(address)
+    for address in ("", "tcp://127.0.0.1:8786", "tls://scheduler.example.org:8786", "host:8786",
+                    "tcp://[::1]:8786", "ucx://10.0.0.1:13337"):
+        assert scheduler_problem(address) is None, address
+    assert load("ci", **{"run.scheduler": "tls://scheduler.example.org:8786"}).run.scheduler
+
+
+def test_a_very_long_list_is_refused_by_its_length_not_by_aliases(tmp_path, capsys):
+    path = tmp_path / "long.yaml"
+    path.write_text("inherit: ci\nseeds: [" + ", ".join(map(str, range(100_000))) + "]\n")
+    with pytest.raises(ParamsError) as exc:
+        load(path)
+    assert exc.value.key == "seeds" and "a list of 100000 entries" in str(exc.value)
+    assert "alias" not in str(exc.value)
+    rc, err = cli_main(["check", "--params", str(path)], capsys)
+    assert rc == 2 and "a list of 100000 entries" in one_line_error(err)
+    with pytest.raises(ParamsError, match="key 'seeds': a list of 20000 entries"):
+        parse_overrides("seeds=[" + ",".join(map(str, range(20_000))) + "]")

@@ -194,7 +194,7 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
     in this process: ``threads`` = 0); returns the table and its store attributes (status,
     run_dir, key, resumed_from)."""
     from rfstudy import store
-    from rfstudy.runner import ClosedLoop
+    from rfstudy.runner import COLUMNS, ClosedLoop
 
     limit = threads > 0
     if limit:
@@ -206,15 +206,16 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
         def make_loop():
             return ClosedLoop(spec.params, spec.method, spec.n_targets, spec.seed)
 
+        # a finished result is reused only with every documented column (rfstudy.store.result_problem)
         if limit:   # a worker: the run's per-block progress goes to its run.log only
             with open(os.devnull, "w") as sink:
                 table = store.execute(make_loop, params=spec.params, method=spec.method,
                                       n_targets=spec.n_targets, seed=spec.seed, root=root, force=force,
-                                      progress=False, stream=sink)
+                                      progress=False, stream=sink, required_columns=tuple(COLUMNS))
         else:
             table = store.execute(make_loop, params=spec.params, method=spec.method,
                                   n_targets=spec.n_targets, seed=spec.seed, root=root, force=force,
-                                  progress=progress)
+                                  progress=progress, required_columns=tuple(COLUMNS))
     finally:
         if force_token:
             if saved is None:

@@ -36,6 +36,19 @@ twice (envelope, then payload): nothing unpickles arbitrary objects. Only the ne
 corrupt file, a checksum mismatch or a checkpoint of another key is reported by name on stderr
 (and in ``run.log``) and skipped; with none valid the run starts afresh and says so.
 
+*Self-consistent but wrong files* (a matching checksum is not enough). A checkpoint whose tensors
+do not have this run's shapes and dtypes (against a fresh loop's ``state_dict``; a tensor whose
+first dimension is 0 there is a buffer that grows, so only that dimension may differ), or whose
+restored loop fails in its first block, is reported, set aside as ``ckpt-<block>.pt.bad-<UTC
+time>`` and the next older checkpoint tried. A ``result.parquet`` without the columns the caller
+requires (``required_columns``: :data:`rfstudy.runner.COLUMNS` for the study's runs), with rows of
+another method, Q or seed, or blocks that are not ``0..n-1`` is not reused: set aside as
+``result.parquet.bad-<UTC time>`` and the run recomputed. A folder (or a symbolic link, or any other
+non-file) where ``lock``, ``run.log``, ``meta.json``, ``result.parquet`` or a checkpoint should be is
+set aside the same way. Every set-aside is one line on stderr and in ``run.log``; nothing is
+deleted. A run folder that is itself a symbolic link is refused (:class:`StoreError`): the store
+never writes outside ``root/runs/``.
+
 *Disk.* One checkpoint costs about the size of the loop's state; a run in progress holds at
 most ``keep_checkpoints + 1`` of them (the new one is written before the oldest is pruned) and
 a finished run none. Measured with ``python -m rfstudy.bench cost`` at the paper's sizes (Q = 9):
@@ -127,6 +140,92 @@ class CheckpointError(RuntimeError):
     """A checkpoint that cannot be used (truncated, corrupt, wrong checksum or foreign key)."""
 
 
+class StoreError(RuntimeError):
+    """A run folder the store refuses to use (a symbolic link: it would write outside the store)."""
+
+
+BAD_SUFFIX = ".bad-"    # a set-aside file: <name>.bad-<UTC time>
+
+
+def set_aside(path: Path) -> Path:
+    """Rename ``path`` (a file, a folder, a link) to ``<name>.bad-<UTC time>`` next to it and return
+    the new path: kept for inspection, never deleted, and no longer under a name the store reads."""
+    path = Path(path)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    aside = path.with_name(f"{path.name}{BAD_SUFFIX}{stamp}")
+    n = 0
+    while aside.exists() or aside.is_symlink():
+        n += 1
+        aside = path.with_name(f"{path.name}{BAD_SUFFIX}{stamp}-{n}")
+    os.rename(path, aside)
+    return aside
+
+
+def _not_a_file(path: Path) -> str | None:
+    """What ``path`` is when it exists and is not a regular file (a folder, a link ...), else None."""
+    if path.is_symlink():
+        return "a symbolic link"
+    if not path.exists() or path.is_file():
+        return None
+    return "a folder" if path.is_dir() else "not a regular file"
+
+
+def _shape_problem(template: Any, state: Any, path: str = "") -> str | None:
+    """Where ``state`` (a checkpoint's) does not fit ``template`` (a fresh loop's ``state_dict``):
+    a tensor of another shape or dtype, or something else where the template has a tensor. Only
+    what both hold is compared (entries that appear later, lists that grow); a tensor whose first
+    dimension is 0 in the template is a growing buffer, so that dimension may differ."""
+    if isinstance(template, torch.Tensor):
+        if state is None:
+            return None
+        if not isinstance(state, torch.Tensor):
+            return f"{path or 'the state'} is a {type(state).__name__}, not a tensor"
+        ts, ss = tuple(template.shape), tuple(state.shape)
+        if state.dtype != template.dtype:
+            return f"tensor {path} is {state.dtype}, this run's is {template.dtype}"
+        if ts != ss and not (len(ts) == len(ss) and ts and ts[0] == 0 and ts[1:] == ss[1:]):
+            return f"tensor {path} has shape {list(ss)}, this run's has {list(ts)}"
+        return None
+    if isinstance(template, dict) and isinstance(state, dict):
+        for k in template:
+            if k in state:
+                why = _shape_problem(template[k], state[k], f"{path}.{k}" if path else str(k))
+                if why:
+                    return why
+    elif isinstance(template, (list, tuple)) and isinstance(state, (list, tuple)) and len(template) == len(state):
+        for i, (a, b) in enumerate(zip(template, state)):
+            why = _shape_problem(a, b, f"{path}[{i}]")
+            if why:
+                return why
+    return None
+
+
+def result_problem(table: pd.DataFrame, *, method: str, n_targets: int, seed: int,
+                   required_columns=(), n_blocks: int | None = None) -> str | None:
+    """Why a result table (checksum and row count already matched) is not this run's, or None:
+    a required column missing, rows of another method, Q or seed, blocks that are not 0..n-1,
+    or (with ``n_blocks``) another number of rows."""
+    missing = [c for c in required_columns if c not in table.columns]
+    if missing:
+        return f"wrong schema: missing column(s) {missing[:6]}{' ...' if len(missing) > 6 else ''}"
+    for col, want in (("method", str(method)), ("Q", int(n_targets)), ("seed", int(seed))):
+        if col in table.columns and len(table) and not (table[col] == want).all():
+            other = sorted({str(v) for v in table[col].unique()})[:3]
+            return f"rows of {col} {', '.join(other)}, not {want}"
+    if "block" in table.columns:
+        try:
+            blocks_ok = [int(b) for b in table["block"]] == list(range(len(table)))
+        except (TypeError, ValueError):
+            blocks_ok = False
+        if not blocks_ok:
+            return "its blocks are not 0..n-1"
+    if "phase" in table.columns and not set(table["phase"].astype(str)) <= {"training", "inference"}:
+        return "unknown phase values"
+    if n_blocks is not None and len(table) != int(n_blocks):
+        return f"{len(table)} rows, the run has {int(n_blocks)} blocks"
+    return None
+
+
 # Keys -------------------------------------------------------------------------------------------
 @lru_cache(maxsize=1)
 def code_version() -> str:
@@ -200,6 +299,8 @@ def list_checkpoints(directory: Path) -> list[tuple[int, Path]]:
     """``(block, path)`` of the checkpoint files in ``directory``, newest (largest block) first."""
     out = []
     for p in Path(directory).glob("ckpt-*.pt"):
+        if p.is_symlink() or not p.is_file():
+            continue
         try:
             out.append((int(p.stem.split("-", 1)[1]), p))
         except ValueError:
@@ -337,8 +438,8 @@ def check_result(directory: Path, meta: dict | None, key: str) -> str | None:
 
 
 def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
-            force: bool = False, progress: bool | str = True, stream: TextIO | None = None
-            ) -> pd.DataFrame:
+            force: bool = False, progress: bool | str = True, stream: TextIO | None = None,
+            required_columns=()) -> pd.DataFrame:
     """Run (or resume, or reuse) one closed loop and return its result table.
 
     Parameters
@@ -366,6 +467,9 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
         ``"bar"``, ``"log"``; ``False``/``"off"``: no progress (messages are still written).
     stream : text stream
         Where messages and progress go (default ``sys.stderr``).
+    required_columns : sequence of str
+        Columns a finished result must have to be reused (with its rows of this method, Q and
+        seed and L blocks); a result without them is set aside and recomputed.
 
     Returns
     -------
@@ -375,22 +479,46 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
         ``resumed`` | ``reused``), ``run_dir``, ``key`` and ``resumed_from`` (block or None).
     """
     directory = run_dir(root, params, method, n_targets, seed)
-    directory.mkdir(parents=True, exist_ok=True)
     out = stream if stream is not None else sys.stderr
+    label = f"{method} Q={int(n_targets)} seed={int(seed)}"
+    if directory.is_symlink():
+        raise StoreError(f"{directory}: the run folder is a symbolic link (to {os.readlink(directory)}); the "
+                         f"store writes only inside {directory.parent}: remove the link")
+    if directory.is_file():        # a file where the run folder should be
+        aside = set_aside(directory)
+        print(f"[{label}] warning: {directory.name} is a file, not a run folder; set aside as {aside.name}",
+              file=out, flush=True)
+    directory.mkdir(parents=True, exist_ok=True)
+    # a folder or a link where the lock, the log or a checkpoint should be (none of the store's
+    # writers makes one, so this is safe before the lock is held)
+    for path in [directory / LOCK_NAME, directory / LOG_NAME] + sorted(directory.glob("ckpt-*.pt")):
+        what = _not_a_file(path)
+        if what:
+            aside = set_aside(path)
+            _log(directory, f"[{label}] warning: {path.name} of {directory.name} is {what}, not a file; set aside "
+                            f"as {aside.name}", out)
 
     def waiting(holder: str) -> None:
-        print(f"[{method} Q={int(n_targets)} seed={int(seed)}] waiting for process {holder}, which "
-              f"holds {directory.name}", file=out, flush=True)
+        print(f"[{label}] waiting for process {holder}, which holds {directory.name}", file=out, flush=True)
 
     # One process at a time per run: a second one waits here, then finds the result and reuses it.
     with safeio.lock(directory / LOCK_NAME, on_wait=waiting):
         return _execute_locked(make_loop, params=params, method=method, n_targets=n_targets,
-                               seed=seed, root=root, force=force, progress=progress, stream=stream)
+                               seed=seed, root=root, force=force, progress=progress, stream=stream,
+                               required_columns=required_columns)
+
+
+def _log(directory: Path, line: str, stream: TextIO, bar: RunProgress | None = None) -> None:
+    """``line`` on ``stream`` (through the progress bar when one is drawn) and in the run's log."""
+    (bar.write(line) if bar is not None else print(line, file=stream, flush=True))
+    stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    with open(Path(directory) / LOG_NAME, "a") as f:
+        f.write(f"{stamp} {line}\n")
 
 
 def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int, root,
-                     force: bool = False, progress: bool | str = True, stream: TextIO | None = None
-                     ) -> pd.DataFrame:
+                     force: bool = False, progress: bool | str = True, stream: TextIO | None = None,
+                     required_columns=()) -> pd.DataFrame:
     """:func:`execute` with the run's lock held."""
     mode = {True: "auto", False: "off"}.get(progress, progress)
     from rfstudy import envvars
@@ -404,11 +532,13 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
     result_path = directory / RESULT_NAME
 
     def say(msg: str, bar: RunProgress | None = None) -> None:
-        line = f"[{label}] {msg}"
-        (bar.write(line) if bar is not None else print(line, file=stream, flush=True))
-        stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        with open(directory / LOG_NAME, "a") as f:
-            f.write(f"{stamp} {line}\n")
+        _log(directory, f"[{label}] {msg}", stream, bar)
+
+    for path in (directory / META_NAME, directory / RESULT_NAME):   # a folder where a file should be
+        what = _not_a_file(path)
+        if what:
+            say(f"warning: {path.name} of {directory.name} is {what}, not a file; set aside as "
+                f"{set_aside(path).name}")
 
     # 1. Reuse a finished run with the same key. --------------------------------------------
     meta = read_meta(directory)
@@ -425,13 +555,22 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
                 why = f"unreadable ({type(exc).__name__})"
         if why is None and len(table) != meta.get("n_rows"):
             why = f"{len(table)} rows, meta.json records {meta.get('n_rows')}"
+        wrong = None
+        if why is None:      # the checksum matches: is it this run's table?
+            wrong = why = result_problem(table, method=method, n_targets=n_targets, seed=seed,
+                                         required_columns=required_columns,
+                                         n_blocks=int(params.system.n_blocks) if required_columns else None)
         if why is None:
             say(f"reused {directory.name} (finished {meta.get('finished')}, {len(table)} rows)")
             table.attrs["store"] = {"status": "reused", "run_dir": str(directory), "key": key,
                                     "resumed_from": None}
             return table
-        say(f"{result_path.name} of {directory.name} not reused: {why}; recomputing")
-        result_path.unlink(missing_ok=True)
+        if wrong:
+            say(f"warning: {result_path.name} of {directory.name} not reused: {why}; set aside as "
+                f"{set_aside(result_path).name}; recomputing")
+        else:
+            say(f"{result_path.name} of {directory.name} not reused: {why}; recomputing")
+            result_path.unlink(missing_ok=True)
     if force:
         for _, p in list_checkpoints(directory):
             p.unlink(missing_ok=True)
@@ -441,31 +580,56 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
         say(f"removed interrupted write {stale.name}")
 
     # 2. Build the loop and resume from the newest valid checkpoint. -------------------------
-    loop = _build(make_loop, params, method, n_targets, seed)
-    resumed_from, before_s = None, 0.0
+    def resume(candidates):
+        """``(loop, block, compute seconds, path)`` from the newest usable checkpoint of
+        ``candidates``, else a fresh loop and ``(None, 0.0, None)``."""
+        loop = _build(make_loop, params, method, n_targets, seed)
+        template = loop.state_dict() if candidates else None
+        for block, path in candidates:
+            try:
+                ck_block, state, ck_elapsed = load_checkpoint(path, key=key, with_elapsed=True)
+            except CheckpointError as exc:
+                say(f"skipping checkpoint {exc}")
+                continue
+            wrong = _shape_problem(template, state)
+            if wrong:   # checksum fine, contents not this run's: keep it aside, never load it again
+                say(f"warning: skipping checkpoint {path.name}: {wrong}; set aside as {set_aside(path).name}")
+                continue
+            try:
+                loop.load_state_dict(state)
+            except Exception as exc:  # a state that does not fit this loop (e.g. code changed shape)
+                say(f"skipping checkpoint {path.name}: does not load into this loop "
+                    f"({type(exc).__name__}: {str(exc)[:120]})")
+                loop = _build(make_loop, params, method, n_targets, seed)
+                continue
+            if int(loop.block) != ck_block:
+                say(f"skipping checkpoint {path.name}: restored loop is at block {loop.block}, "
+                    f"not {ck_block}")
+                loop = _build(make_loop, params, method, n_targets, seed)
+                continue
+            say(f"resumed from {path.name} (block {ck_block}/{params.system.n_blocks}, "
+                f"{ck_elapsed:.1f} s of compute kept)")
+            return loop, ck_block, ck_elapsed, path
+        return loop, None, 0.0, None
+
     found = list_checkpoints(directory)
-    for block, path in found:
+    candidates, stepped = found, 0
+    t0 = time.perf_counter()
+    while True:
+        loop, resumed_from, before_s, used = resume(candidates)
+        if used is None or loop.done:
+            break
+        # the restored loop's first block: a state that loads but does not compute (a tensor of
+        # another shape the template could not see, e.g. one that is None in a fresh loop) fails here
         try:
-            ck_block, state, ck_elapsed = load_checkpoint(path, key=key, with_elapsed=True)
-        except CheckpointError as exc:
-            say(f"skipping checkpoint {exc}")
-            continue
-        try:
-            loop.load_state_dict(state)
-        except Exception as exc:  # a state that does not fit this loop (e.g. code changed shape)
-            say(f"skipping checkpoint {path.name}: does not load into this loop "
-                f"({type(exc).__name__}: {str(exc)[:120]})")
-            loop = _build(make_loop, params, method, n_targets, seed)
-            continue
-        if int(loop.block) != ck_block:
-            say(f"skipping checkpoint {path.name}: restored loop is at block {loop.block}, "
-                f"not {ck_block}")
-            loop = _build(make_loop, params, method, n_targets, seed)
-            continue
-        resumed_from, before_s = ck_block, ck_elapsed
-        say(f"resumed from {path.name} (block {ck_block}/{params.system.n_blocks}, "
-            f"{before_s:.1f} s of compute kept)")
-        break
+            loop.step()
+            stepped = 1
+            break
+        except (ArithmeticError, AttributeError, LookupError, RuntimeError, TypeError, ValueError) as exc:
+            say(f"warning: checkpoint {used.name} does not run: its first block fails ({type(exc).__name__}: "
+                f"{str(exc)[:120]}); set aside as {set_aside(used).name}")
+            candidates = [(b, p) for b, p in candidates if b < resumed_from]
+            t0 = time.perf_counter()
     if resumed_from is None and found:
         say("no valid checkpoint; starting afresh from block 0")
 
@@ -479,12 +643,13 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
             "force_token": token or None,
             "key_parameters": key_parameters(params, method, n_targets, seed)}
     _write_meta(directory, meta)
-    t0 = time.perf_counter()
     ckpt_bytes = None
-    with RunProgress(int(params.system.n_blocks), label, initial=int(loop.block), mode=mode,
+    with RunProgress(int(params.system.n_blocks), label, initial=int(loop.block) - stepped, mode=mode,
                      stream=stream) as bar:
-        while not loop.done:
-            loop.step()
+        while stepped or not loop.done:
+            if not stepped:
+                loop.step()
+            stepped = 0
             bar.update(1)
             if loop.block % every == 0 and not loop.done:
                 ckpt_bytes = save_checkpoint(checkpoint_path(directory, loop.block),

@@ -9,10 +9,13 @@ SIGHUP and dead kernels, symlinked run folders, and the kernels' transport.
 """
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
+import pandas.testing as pdt
 import pytest
 
 from rfstudy import budget, cli, envvars, executor, notebooks as nbs
@@ -149,3 +152,141 @@ def test_a_very_long_list_is_refused_by_its_length_not_by_aliases(tmp_path, caps
     assert rc == 2 and "a list of 100000 entries" in one_line_error(err)
     with pytest.raises(ParamsError, match="key 'seeds': a list of 20000 entries"):
         parse_overrides("seeds=[" + ",".join(map(str, range(20_000))) + "]")
+
+
+# 4. Self-consistent but wrong files --------------------------------------------------------------
+from rfstudy import runner, store  # noqa: E402
+from rfstudy.runner import ClosedLoop  # noqa: E402
+
+from loop_helpers import Killed, dying_loops  # noqa: E402
+from test_robustness import numbers  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def ckpt_params():
+    return load("ci", **{"run.checkpoint_every": 5, "run.methods": ["kf", "music"], "run.extra_methods": []})
+
+
+@pytest.fixture(scope="module")
+def clean_kf(ckpt_params, tmp_path_factory):
+    return store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0,
+                         root=tmp_path_factory.mktemp("clean-kf"), progress=False)
+
+
+def killed_run(params, root, at_block=13):
+    try:
+        store.execute(dying_loops(ClosedLoop, at_block), params=params, method="kf", n_targets=3, seed=0,
+                      root=root, progress=False)
+    except Killed:
+        pass
+    d = store.run_dir(root, params, "kf", 3, 0)
+    assert [b for b, _ in store.list_checkpoints(d)] == [10, 5]
+    return d
+
+
+def rewrite_checkpoint(path: Path, key: str, change) -> None:
+    """Change the state of a checkpoint and save it again: a matching checksum, a wrong state."""
+    block, state, elapsed = store.load_checkpoint(path, key=key, with_elapsed=True)
+    change(state)
+    store.save_checkpoint(path, state, key=key, block=block, elapsed_s=elapsed)
+
+
+def bad_files(d: Path) -> list[str]:
+    return sorted(p.name.split(store.BAD_SUFFIX)[0] for p in d.iterdir() if store.BAD_SUFFIX in p.name)
+
+
+@pytest.mark.parametrize("where, change, message", [
+    # a scene tensor with another shape: seen on load against a fresh loop's state
+    ("scene.pos", lambda s: s["scene"].update(pos=s["scene"]["pos"][:2]), "tensor scene.pos has shape [2, 2]"),
+    ("scene.heading", lambda s: s["scene"].update(heading=s["scene"]["heading"].float()), "tensor scene.heading is"),
+    # a tracker tensor that a fresh loop does not hold yet (None): its first block fails
+    ("tracker.x", lambda s: s["tracker"].update(x=s["tracker"]["x"][:2]), "does not run: its first block fails"),
+])
+def test_a_checkpoint_with_a_matching_checksum_and_wrong_shapes_is_set_aside(ckpt_params, clean_kf, tmp_path,
+                                                                           capsys, where, change, message):
+    d = killed_run(ckpt_params, tmp_path)
+    key = store.run_key(ckpt_params, "kf", 3, 0)
+    rewrite_checkpoint(d / "ckpt-10.pt", key, change)
+    capsys.readouterr()
+    table = store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=tmp_path,
+                          progress=False)
+    err = capsys.readouterr().err
+    warned = [ln for ln in err.splitlines() if "warning:" in ln]
+    assert len(warned) == 1 and message in warned[0] and "ckpt-10.pt" in warned[0] and "set aside as" in warned[0], err
+    assert "resumed from ckpt-5.pt" in err and table.attrs["store"]["resumed_from"] == 5
+    assert bad_files(d) == ["ckpt-10.pt"]                      # kept for inspection, never loaded again
+    pdt.assert_frame_equal(numbers(table), numbers(clean_kf), check_exact=True)
+    capsys.readouterr()
+    store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=tmp_path, progress=False)
+    assert "reused" in capsys.readouterr().err
+
+
+def test_a_result_with_a_matching_checksum_and_the_wrong_schema_is_set_aside(ckpt_params, tmp_path, capsys):
+    """The issue's case: the file and meta.json agree (checksum, rows), but 'phase' is missing."""
+    clean = runner.run_study(ckpt_params, out=tmp_path / "clean", progress=False)
+    runner.run_study(ckpt_params, out=tmp_path, progress=False)
+    d = store.run_dir(tmp_path, ckpt_params, "kf", 3, 0)
+    wrong = pd.read_parquet(d / store.RESULT_NAME).drop(columns=["phase"])
+    meta = store.read_meta(d)
+    meta.update(result_sha256=store._write_result(d / store.RESULT_NAME, wrong), n_rows=len(wrong))
+    (d / store.META_NAME).write_text(json.dumps(meta))
+    capsys.readouterr()
+    table = runner.run_study(ckpt_params, out=tmp_path, progress=False)
+    err = capsys.readouterr().err
+    warned = [ln for ln in err.splitlines() if "warning:" in ln]
+    assert len(warned) == 1 and "result.parquet of kf-Q3-s0-" in warned[0], err
+    assert "wrong schema: missing column(s) ['phase']" in warned[0] and "set aside as result.parquet.bad-" in warned[0]
+    assert bad_files(d) == ["result.parquet"]
+    pdt.assert_frame_equal(numbers(table), numbers(clean), check_exact=True)
+    # rows of another run with a matching checksum are not this run's either
+    other = pd.read_parquet(store.run_dir(tmp_path, ckpt_params, "music", 3, 0) / store.RESULT_NAME)
+    meta = store.read_meta(d)
+    meta.update(result_sha256=store._write_result(d / store.RESULT_NAME, other), n_rows=len(other))
+    (d / store.META_NAME).write_text(json.dumps(meta))
+    capsys.readouterr()
+    table = runner.run_study(ckpt_params, out=tmp_path, progress=False)
+    assert "rows of method music, not kf" in capsys.readouterr().err
+    pdt.assert_frame_equal(numbers(table), numbers(clean), check_exact=True)
+
+
+@pytest.mark.parametrize("name", [store.META_NAME, store.LOCK_NAME, store.RESULT_NAME, store.LOG_NAME, "ckpt-10.pt"])
+def test_a_folder_where_a_file_should_be_is_set_aside_and_the_run_completes(ckpt_params, clean_kf, tmp_path,
+                                                                          capsys, name):
+    if name.startswith("ckpt-"):
+        d = killed_run(ckpt_params, tmp_path)
+    else:
+        store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=tmp_path,
+                      progress=False)
+        d = store.run_dir(tmp_path, ckpt_params, "kf", 3, 0)
+    (d / name).unlink()
+    (d / name).mkdir()
+    (d / name / "inside").write_text("kept")
+    capsys.readouterr()
+    for _ in range(2):                              # the first call mends it, the next reuses
+        table = store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=tmp_path,
+                              progress=False)
+        pdt.assert_frame_equal(numbers(table), numbers(clean_kf), check_exact=True)
+    err = capsys.readouterr().err
+    warned = [ln for ln in err.splitlines() if "warning:" in ln]
+    assert len(warned) == 1 and f"{name} of {d.name} is a folder, not a file; set aside as {name}.bad-" in warned[0]
+    assert bad_files(d) == [name] and (d / name).is_file() == (name != "ckpt-10.pt")
+    (aside,) = d.glob(f"{name}.bad-*")
+    assert (aside / "inside").read_text() == "kept"
+
+
+# 6. Symlinks ---------------------------------------------------------------------------------------
+def test_a_run_folder_that_is_a_symlink_is_refused(ckpt_params, tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    root = tmp_path / "results"
+    d = store.run_dir(root, ckpt_params, "kf", 3, 0)
+    d.parent.mkdir(parents=True)
+    d.symlink_to(outside, target_is_directory=True)
+    with pytest.raises(store.StoreError) as exc:
+        store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=root, progress=False)
+    message = str(exc.value)
+    assert "\n" not in message and str(d) in message and "symbolic link" in message and str(outside) in message
+    assert not list(outside.iterdir())              # nothing written outside the results folder
+    with pytest.raises(store.StoreError):
+        runner.run_study(ckpt_params, out=root, progress=False, methods=["kf"], q_values=[3], seeds=[0])
+    assert not list(outside.iterdir())

@@ -15,10 +15,22 @@ submits all of its closed-loop runs before it waits for the first
 once and on a large cluster the wall time tends to the longest run's, not the sum of one longest
 run per notebook batch (``python -m rfstudy.bench study`` projects both).
 
-SIGINT and SIGTERM stop the notebook kernel first (it runs in its own session, so it would not
-see a Ctrl-C), remove the temporary executed notebook and exit 130 / 143; the kernel is also
-started with ``PR_SET_PDEATHSIG`` (Linux), so even a SIGKILL of the command takes it along.
-Closed-loop runs interrupted this way resume from their checkpoints on the next call.
+SIGINT, SIGTERM and SIGHUP (a closed terminal or ssh session) stop the notebook kernel first (it
+runs in its own session, so it would not see a Ctrl-C), remove the temporary executed notebook and
+exit 130 / 143 / 129; the kernel is also started with ``PR_SET_PDEATHSIG`` (Linux), so even a
+SIGKILL of the command takes it along. Closed-loop runs interrupted this way resume from their
+checkpoints on the next call. A kernel that dies (killed, out of memory) ends the command with one
+line naming the notebook and exit status 1.
+
+Before anything runs, the command checks every ``RFSTUDY_*`` environment variable
+(:mod:`rfstudy.envvars`), the profile, the ``--only`` selectors (a notebook's number or name:
+``--only 01`` is ``01_system_model`` only) and every ``-p`` parameter against the parameters cell
+of each selected notebook (a name no selected notebook declares, a value of another type or out
+of the range the cell states: :func:`rfstudy.notebooks.notebook_parameters`).
+
+Notebook kernels talk to this process over IPC sockets (Unix domain sockets in a private temporary
+folder), not TCP: nothing listens on the network, and ipykernel has no unencrypted TCP to warn
+about.
 """
 from __future__ import annotations
 
@@ -33,7 +45,7 @@ from pathlib import Path
 from rfstudy import executor as ex
 from rfstudy import notebooks as nbs
 from rfstudy import safeio
-from rfstudy.params import ParamsError, load, parse_overrides
+from rfstudy.params import ParamsError, load, parse_overrides, scheduler_problem, short
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -51,7 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     rg = sub.add_parser("regenerate", help="execute every notebook and regenerate every figure")
     common(rg)
     rg.add_argument("--out", default="", help="results folder (default results/<profile>/)")
-    rg.add_argument("--only", action="append", default=[], help="run only these notebooks (name or prefix)")
+    rg.add_argument("--only", action="append", default=[],
+                    help="run only these notebooks: a number (01, 01b, 05) or a name (05_evaluation)")
     rg.add_argument("--force", action="store_true", help="recompute closed-loop runs even if cached")
     rg.add_argument("--executor", choices=("dask", "sequential"), default="",
                     help="where the closed-loop runs execute (default run.executor: dask)")
@@ -84,6 +97,11 @@ class CommandError(Exception):
 # killed (its whole process group) before the command exits on a signal.
 _KERNELS: list = []
 _SIGNALLED: list[int] = []
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+RESERVED = ("profile", "params_file", "overrides", "out_dir")   # notebook parameters regenerate sets
+# The kernels' IPC sockets: one private folder per process (removed by _remove_ipc_dir). A Unix
+# socket path has at most 107 bytes, so a temporary folder with a longer name falls back to TCP.
+_IPC: dict = {}
 
 
 def _die_with_parent(parent: int):
@@ -102,10 +120,50 @@ def _die_with_parent(parent: int):
     return preexec
 
 
+def _ipc_base() -> str | None:
+    """A fresh socket name prefix in this process's private IPC folder, or None (use TCP)."""
+    import itertools
+    import tempfile
+
+    if "dir" not in _IPC:
+        if len(tempfile.gettempdir()) > 60:
+            return None
+        _IPC["dir"] = tempfile.mkdtemp(prefix="rfstudy-kernels-")   # mode 0700: this user only
+        _IPC["n"] = itertools.count()
+    return os.path.join(_IPC["dir"], f"k{next(_IPC['n'])}")
+
+
+def _remove_ipc_dir() -> None:
+    import shutil
+
+    d = _IPC.pop("dir", None)
+    _IPC.clear()
+    if d:
+        shutil.rmtree(d, ignore_errors=True)
+
+
 def _kernel_manager_class():
     from jupyter_client import AsyncKernelManager
+    from traitlets import default
 
     class TrackedKernelManager(AsyncKernelManager):
+        """A kernel over IPC sockets (no TCP port: ipykernel's "running over TCP without
+        encryption" warning does not apply), recorded in _KERNELS, dying with this process."""
+
+        @default("transport")
+        def _rfstudy_transport(self):
+            base = _ipc_base()
+            if base is None:
+                return "tcp"
+            self._rfstudy_ipc_base = base
+            return "ipc"
+
+        @default("ip")
+        def _rfstudy_ip(self):
+            if self.transport == "ipc":
+                return getattr(self, "_rfstudy_ipc_base", None) or _ipc_base() or "127.0.0.1"
+            return "127.0.0.1"
+
         async def _async_launch_kernel(self, kernel_cmd, **kw):
             preexec = _die_with_parent(os.getpid())
             if preexec is not None:
@@ -134,10 +192,33 @@ def _kill_kernels() -> None:
             proc.wait(timeout=10)
         except Exception:
             pass
-        try:
-            km.cleanup_connection_file()
-        except Exception:
-            pass
+        for cleanup in (km.cleanup_connection_file, km.cleanup_ipc_files):
+            try:
+                cleanup()
+            except Exception:
+                pass
+
+
+def _kernel_death(km) -> str:
+    """How the kernel of ``km`` ended, for the one-line message of a dead kernel."""
+    proc = getattr(getattr(km, "provisioner", None), "process", None)
+    code = proc.poll() if proc is not None else None
+    if code is None:
+        return "kernel died"
+    if code < 0:
+        name = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
+        hint = " (out of memory, or killed by hand)" if -code == signal.SIGKILL else ""
+        return f"kernel died: killed by {name}{hint}"
+    return f"kernel died: exit status {code}"
+
+
+class _QuietDeadKernel:
+    """A filter for papermill's logger: nbclient logs "Kernel died while waiting for execute
+    reply." before it raises DeadKernelError, which regenerate reports in one line itself."""
+
+    @staticmethod
+    def filter(record) -> bool:
+        return not str(record.getMessage()).startswith("Kernel died")
 
 
 def _on_signal(signum, frame):
@@ -164,15 +245,20 @@ def regenerate(args) -> int:
 
     if args.notebook_jobs < 1:
         raise CommandError(f"--notebook-jobs {args.notebook_jobs}: must be at least 1")
+    if args.scheduler and scheduler_problem(args.scheduler):
+        raise CommandError(f"--scheduler {short(args.scheduler)}: {scheduler_problem(args.scheduler)}")
     overrides = _overrides(args.set)
     params = load(args.params or args.profile, **parse_overrides(overrides))
     out = Path(args.out) if args.out else REPO / "results" / params.profile
-    nb_params = parse_overrides("; ".join(args.notebook_param), source="<-p/--notebook-param>")
-    _results_folder(out)
-    reserved = {"profile", "params_file", "overrides", "out_dir"} & set(nb_params)
+    nb_params, nb_raw = _notebook_values(args.notebook_param)
+    reserved = set(RESERVED) & set(nb_params)
     if reserved:
         raise ParamsError("<command line>", sorted(reserved)[0], "set it with --profile/--params/--set/--out")
-    todo = [nb for nb in nbs.existing() if not args.only or any(nb.name.startswith(o) for o in args.only)]
+    # which notebooks, and each one's -p parameters checked against its parameters cell: all
+    # before the results folder, a cluster or a kernel exists
+    todo = list(nbs.select(args.only))
+    per_notebook = nbs.notebook_parameters(todo, nb_params, nb_raw, reserved=RESERVED)
+    _results_folder(out)
     print(f"regenerate: profile {params.profile} ({params.source}), hash {params.digest()}, "
           f"{len(todo)} notebook(s) -> {out}", flush=True)
     _warn_duration(params)
@@ -196,20 +282,25 @@ def regenerate(args) -> int:
         # `regenerate --force` share the runs they recompute
         os.environ["RFSTUDY_FORCE"] = f"regenerate-{time.time_ns()}"
     handlers = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(sig) is not signal.SIG_IGN:   # keep `nohup`'s and `&`'s ignored SIGINT
+    for sig in _STOP_SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:   # keep `nohup`'s ignored SIGHUP, `&`'s SIGINT
             handlers[sig] = signal.signal(sig, _on_signal)
+    import logging
+
+    from nbclient.exceptions import DeadKernelError
+
+    pm_log = logging.getLogger("papermill")
+    pm_log.addFilter(_QuietDeadKernel)
     tmp = None
     children: list = []
     try:
         if args.notebook_jobs > 1 and len(todo) > 1:
-            return _regenerate_concurrently(todo, args, out, executor, address, nb_params, children)
+            return _regenerate_concurrently(todo, args, out, executor, address, per_notebook, children)
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"
             tmp = safeio.temp_path(target)  # unique to this process; ends in .ipynb for papermill
             t0 = time.perf_counter()
-            declared = set(pm.inspect_notebook(str(nb.path)))
-            extra = {k: v for k, v in nb_params.items() if k in declared}
+            extra = per_notebook[nb.name]
             print(f"  {nb.name} ..." + (f" (with {extra})" if extra else ""), flush=True)
             try:
                 pm.execute_notebook(
@@ -226,12 +317,22 @@ def regenerate(args) -> int:
                       f"{exc.evalue.splitlines()[0] if exc.evalue else ''} (executed copy: {target})",
                       file=sys.stderr)
                 return 1
+            except DeadKernelError:
+                how = _kernel_death(_KERNELS[-1]) if _KERNELS else "kernel died"
+                _kill_kernels()
+                if tmp.exists():
+                    os.replace(tmp, target)
+                print(f"error: notebook {nb.name}: {how} (executed copy so far: {target}; closed-loop runs "
+                      f"resume from their checkpoints on the next call)", file=sys.stderr)
+                return 1
             _kill_kernels()   # papermill shut it down already; this only makes sure
             os.replace(tmp, target)
             print(f"  {nb.name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     finally:
         _stop_children(children)
         _kill_kernels()
+        _remove_ipc_dir()
+        pm_log.removeFilter(_QuietDeadKernel)
         if tmp is not None:
             tmp.unlink(missing_ok=True)
         for sig, old in handlers.items():
@@ -245,30 +346,26 @@ def regenerate(args) -> int:
                 os.environ[k] = v
         if cluster is not None:
             cluster.close()
-    unused = set(nb_params) - set().union(*(set(pm.inspect_notebook(str(nb.path))) for nb in todo)) if todo else set()
-    if unused:
-        print(f"warning: no notebook declares {sorted(unused)}", file=sys.stderr)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}")
     return 0
 
 
-def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str, nb_params: dict,
+def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str, per_notebook: dict,
                              children: list) -> int:
     """``regenerate --notebook-jobs N``: every notebook of ``todo`` in a child ``regenerate --only``
     process, at most N at a time, all on this process's cluster (``--scheduler address``). The
-    children inherit ``RFSTUDY_FORCE``; each gets only the ``-p`` parameters its notebook declares.
+    children inherit ``RFSTUDY_FORCE``; each gets only the ``-p`` parameters its notebook declares
+    (``per_notebook``, checked already), as one JSON mapping.
     Returns 1 if any notebook failed (the others still finish), else 0."""
+    import json
     import subprocess
-
-    import papermill as pm
 
     base = [sys.executable, "-m", "rfstudy", "regenerate", "--out", str(out.resolve()), "--executor", executor]
     base += ["--params", str(Path(args.params).resolve())] if args.params else ["--profile", args.profile]
     base += ["--scheduler", address] if address else []
     for kv in args.set:
         base += ["--set", kv]
-    declared = {nb.name: set(pm.inspect_notebook(str(nb.path))) for nb in todo}
     queue, failed, t0 = list(todo), [], time.perf_counter()
     print(f"regenerate: {len(todo)} notebooks, up to {args.notebook_jobs} at once", flush=True)
     running: dict = {}
@@ -276,9 +373,8 @@ def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str,
         while queue and len(running) < args.notebook_jobs:
             nb = queue.pop(0)
             cmd = base + ["--only", nb.name]
-            for raw in args.notebook_param:          # as given, where this notebook declares the name
-                if raw.split("=", 1)[0].strip() in declared[nb.name]:
-                    cmd += ["-p", raw]
+            if per_notebook.get(nb.name):
+                cmd += ["-p", json.dumps(per_notebook[nb.name])]
             proc = subprocess.Popen(cmd, cwd=str(REPO), preexec_fn=_die_with_parent(os.getpid()))
             children.append(proc)
             running[proc] = (nb, time.perf_counter())
@@ -290,9 +386,6 @@ def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str,
                 failed.append(nb.name)
             print(f"regenerate: {nb.name} {'done' if proc.returncode == 0 else f'FAILED (exit {proc.returncode})'} "
                   f"after {time.perf_counter() - t_nb:.1f} s", flush=True)
-    unused = set(nb_params) - set().union(*declared.values())
-    if unused:
-        print(f"warning: no notebook declares {sorted(unused)}", file=sys.stderr)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}, {time.perf_counter() - t0:.1f} s")
     if failed:
@@ -316,6 +409,25 @@ def _stop_children(children: list) -> None:
         except Exception:
             proc.kill()
     children.clear()
+
+
+def _notebook_values(items: list[str]) -> tuple[dict, dict]:
+    """The ``-p`` items as ``(values, text as written)``: each item is ``NAME=VALUE`` (several
+    joined by ``;``) or a YAML mapping; values are parsed as YAML (rfstudy.params.parse_overrides),
+    the text is kept for the notebooks' text parameters."""
+    values: dict = {}
+    raw: dict = {}
+    for item in items:
+        parsed = parse_overrides(item, source="<-p/--notebook-param>")
+        values.update(parsed)
+        if item.strip().startswith("{"):
+            for k in parsed:
+                raw.pop(k, None)
+            continue
+        for part in filter(None, (x.strip() for x in item.split(";"))):
+            k, v = part.split("=", 1)
+            raw[k.strip()] = v.strip()
+    return values, raw
 
 
 def _warn_duration(params) -> None:
@@ -351,13 +463,16 @@ def main(argv: list[str] | None = None) -> int:
             for nb in nbs.NOTEBOOKS:
                 print(f"{nb.name}{'' if nb.path.exists() else '  (missing)'}")
             return 0
-    except (ParamsError, CommandError) as exc:
+    except (ParamsError, CommandError, nbs.NotebookArgumentError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         signum = _SIGNALLED[-1] if _SIGNALLED else signal.SIGINT
-        print(f"interrupted ({signal.Signals(signum).name}); the kernel is stopped, and closed-loop runs "
-              f"resume from their checkpoints on the next call", file=sys.stderr)
+        try:   # after a SIGHUP the terminal may be gone
+            print(f"interrupted ({signal.Signals(signum).name}); the kernel is stopped, and closed-loop runs "
+                  f"resume from their checkpoints on the next call", file=sys.stderr)
+        except (OSError, ValueError):
+            pass
         return 128 + int(signum)
     except OSError as exc:   # a full disk, a folder that vanished or cannot be written ...
         what = "no space left on device" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))

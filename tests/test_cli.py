@@ -19,7 +19,7 @@ def run_cli(*args, timeout=300):
 def test_regenerate_one_notebook_with_an_override_and_a_notebook_parameter(tmp_path):
     nb = next(n for n in NOTEBOOKS if n.name.startswith("01b"))
     res = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--only", "01b",
-                  "--set", "system.reflectivity_offset_db=40", "-p", "no_such_param=3")
+                  "--set", "system.reflectivity_offset_db=40", "-p", "offset_db=40.0")
     assert res.returncode == 0, res.stderr[-2000:]
     executed = tmp_path / "notebooks" / f"{nb.name}.ipynb"
     assert executed.is_file()
@@ -29,7 +29,9 @@ def test_regenerate_one_notebook_with_an_override_and_a_notebook_parameter(tmp_p
                 if "injected-parameters" in c.get("metadata", {}).get("tags", [])]
     src = "".join(injected[0]["source"])
     assert "system.reflectivity_offset_db=40" in src and 'profile = "ci"' in src
-    assert "no_such_param" not in src and "no notebook declares ['no_such_param']" in res.stderr
+    assert "offset_db = 40.0" in src
+    # the kernel talks over IPC sockets: no TCP port, and no ipykernel warning about one
+    assert "without encryption" not in res.stderr and "[IPKernelApp] WARNING" not in res.stderr, res.stderr[-2000:]
     assert not list((tmp_path / "notebooks").glob(".tmp-*")), "temporary notebook left behind"
 
 
@@ -44,7 +46,7 @@ def test_notebook_jobs_run_notebooks_side_by_side_on_one_cluster(tmp_path):
     written, a notebook parameter handed only to the notebook that declares it."""
     names = [n.name for n in NOTEBOOKS if n.name.startswith(("01_", "01b"))]
     res = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--notebook-jobs", "2",
-                  "--only", names[0], "--only", names[1], "-p", "no_such_param=3")
+                  "--only", names[0], "--only", names[1], "-p", "block=0")
     assert res.returncode == 0, res.stderr[-2000:]
     assert "2 notebooks, up to 2 at once" in res.stdout
     for name in names:
@@ -53,6 +55,9 @@ def test_notebook_jobs_run_notebooks_side_by_side_on_one_cluster(tmp_path):
     for nb in NOTEBOOKS:
         if nb.name in names:
             assert all((tmp_path / "figures" / f"{stem}.png").is_file() for stem in nb.figures)
-    assert res.stderr.count("no notebook declares ['no_such_param']") == 1
+    injected = {name: "".join(next(c for c in json.loads((tmp_path / "notebooks" / f"{name}.ipynb").read_text())["cells"]
+                                   if "injected-parameters" in c.get("metadata", {}).get("tags", []))["source"])
+                for name in names}
+    assert "block = 0" in injected[names[1]] and "block = " not in injected[names[0]], injected
     bad = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--notebook-jobs", "0", timeout=60)
     assert bad.returncode == 2 and "--notebook-jobs 0" in bad.stderr and "Traceback" not in bad.stderr

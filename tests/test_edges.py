@@ -21,7 +21,7 @@ import pytest
 from rfstudy import budget, cli, envvars, executor, notebooks as nbs
 from rfstudy.params import ParamsError, load, parse_overrides, scheduler_problem
 
-from test_robustness import cli_main, one_line_error
+from test_robustness import cli_main, one_line_error, small_reference  # noqa: F401 (a fixture)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -290,3 +290,118 @@ def test_a_run_folder_that_is_a_symlink_is_refused(ckpt_params, tmp_path):
     with pytest.raises(store.StoreError):
         runner.run_study(ckpt_params, out=root, progress=False, methods=["kf"], q_values=[3], seeds=[0])
     assert not list(outside.iterdir())
+
+
+# 3. CLI selectors -----------------------------------------------------------------------------------
+def names(notebooks) -> list[str]:
+    return [nb.name for nb in notebooks]
+
+
+def test_only_selects_by_exact_number_or_name():
+    assert names(nbs.select(["01"])) == ["01_system_model"]                  # not 01b
+    assert names(nbs.select(["01b"])) == ["01b_classical_estimators"]
+    assert names(nbs.select(["05_evaluation", "notebooks/02_vae.ipynb", "05"])) == ["02_vae", "05_evaluation"]
+    assert nbs.select([]) == nbs.existing()
+
+
+@pytest.fixture
+def nothing_may_start(monkeypatch):
+    """The Dask path, with a test failure if a notebook kernel or a cluster starts."""
+    import papermill
+
+    def started(*args, **kwargs):
+        raise AssertionError("a notebook kernel or a cluster started")
+    monkeypatch.setenv("RFSTUDY_EXECUTOR", "dask")
+    monkeypatch.setattr(papermill, "execute_notebook", started)
+    monkeypatch.setattr(executor, "start_local_cluster", started)
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["--only", "09"], "--only '09': no such notebook; known: 01_system_model, 01b_classical_estimators"),
+    (["--only", ""], "--only '': empty"),
+    (["--only", "0"], "--only '0': no such notebook"),
+    (["--only", "05", "--only", "nope"], "--only 'nope': no such notebook"),
+    (["--only", "05", "-p", "no_such_param=3"], "-p no_such_param: notebook 05_evaluation does not declare it"),
+    (["-p", "no_such_param=3"], "-p no_such_param: no selected notebook declares it"),
+    (["--only", "01", "-p", "smooth_blocks=3"], "-p smooth_blocks: notebook 01_system_model does not declare it"),
+    (["--only", "05", "-p", "smooth_blocks=abc"], "-p smooth_blocks: notebook 05_evaluation takes an integer (int)"),
+    (["--only", "05", "-p", "smooth_blocks=2.5"], "-p smooth_blocks: notebook 05_evaluation takes an integer"),
+    (["--only", "05", "-p", "smooth_blocks=true"], "-p smooth_blocks: notebook 05_evaluation takes an integer"),
+    (["-p", "smooth_blocks=abc"], "-p smooth_blocks: notebook 04_beam_selection takes an integer"),
+    (["--only", "01", "-p", "seed=-1"], "-p seed: notebook 01_system_model takes 'scene seed: any non-negative"),
+    (["--only", "01", "-p", "n_show_blocks=1"], "-p n_show_blocks: notebook 01_system_model takes"),
+    (["--only", "01", "-p", "boost_db=.nan"], "-p boost_db: notebook 01_system_model takes a number (float)"),
+    (["--only", "03", "-p", "sample_sizes=[4, 0]"], "-p sample_sizes: notebook 03_ddpm takes 'K values"),
+    (["--only", "03", "-p", "guidance_weights=[1, x]"], "-p guidance_weights: notebook 03_ddpm takes a list of numbers"),
+    (["--only", "04", "-p", "methods_shown=kf"], "-p methods_shown: notebook 04_beam_selection takes a list of text"),
+    (["--only", "07", "-p", "regimes=[1]"], "-p regimes: notebook 07_beyond_the_paper takes a mapping (dict)"),
+    (["--scheduler", "garbage"], "--scheduler 'garbage': must be a scheduler address"),
+])
+def test_selectors_that_would_do_nothing_or_fail_later_are_errors_before_anything_runs(
+        tmp_path, capsys, nothing_may_start, args, expect):
+    out = tmp_path / "o"
+    rc, err = cli_main(["regenerate", "--profile", "ci", "--out", str(out), *args], capsys)
+    assert rc == 2 and expect in one_line_error(err), err
+    assert not out.exists()                         # not even the results folder
+
+
+def test_a_text_parameter_takes_the_text_as_written():
+    values, raw = cli._notebook_values(["second_study={system.reflectivity_offset_db: 40}",
+                                        "smooth_blocks=5; ablation=all", '{extra_seeds: 2}'])
+    per = nbs.notebook_parameters(nbs.select(["05", "07"]), values, raw, reserved=cli.RESERVED)
+    assert per == {"05_evaluation": {"second_study": "{system.reflectivity_offset_db: 40}", "smooth_blocks": 5},
+                   "07_beyond_the_paper": {"ablation": "all", "extra_seeds": 2}}
+    values, raw = cli._notebook_values(['second_study=""', "offsets_db=[0, 60]"])
+    per = nbs.notebook_parameters(nbs.select(["05", "06"]), values, raw)
+    assert per == {"05_evaluation": {"second_study": ""}, "06_sensing_regimes": {"offsets_db": "[0, 60]"}}
+
+
+# 5. Signals, dead kernels, the kernels' transport ----------------------------------------------------
+def test_a_kernel_that_dies_is_one_line_naming_the_notebook(tmp_path, monkeypatch, capsys):
+    import nbformat
+
+    folder = tmp_path / "nbs"
+    folder.mkdir()
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_code_cell('profile = "quick"\nparams_file = ""\noverrides = ""\nout_dir = ""')
+    cell.metadata["tags"] = ["parameters"]
+    nb.cells = [cell, nbformat.v4.new_code_cell("import os, signal\nos.kill(os.getpid(), signal.SIGKILL)")]
+    nb.metadata["kernelspec"] = {"name": "python3", "language": "python", "display_name": "Python 3"}
+    nbformat.write(nb, str(folder / "99_dies.ipynb"))
+    monkeypatch.setattr(nbs, "NOTEBOOK_DIR", folder)
+    monkeypatch.setattr(nbs, "NOTEBOOKS", (nbs.Notebook("99_dies", ()),))
+    out = tmp_path / "o"
+    rc, err = cli_main(["regenerate", "--profile", "ci", "--out", str(out), "--only", "99"], capsys)
+    assert rc == 1
+    assert one_line_error(err).startswith("error: notebook 99_dies: kernel died: killed by SIGKILL"), err
+    assert (out / "notebooks" / "99_dies.ipynb").is_file() and not list((out / "notebooks").glob(".tmp-*"))
+    assert not cli._KERNELS and not cli._IPC
+
+
+def test_kernels_use_ipc_sockets_in_a_private_folder():
+    km = cli._kernel_manager_class()(kernel_name="python3")
+    try:
+        assert km.transport == "ipc"
+        folder = Path(km.ip).parent
+        assert folder.name.startswith("rfstudy-kernels-") and folder.stat().st_mode & 0o777 == 0o700
+    finally:
+        cli._remove_ipc_dir()
+    assert not folder.exists()
+
+
+@pytest.mark.notebooks
+def test_sighup_stops_the_kernel_like_sigterm_and_a_rerun_completes(small_reference, tmp_path):
+    import signal
+
+    from test_robustness import alive, check_tables, interrupt_when_running, regenerate, temps
+
+    proc, err, kernels = interrupt_when_running(tmp_path, signal.SIGHUP)
+    assert proc.returncode == 128 + signal.SIGHUP, err[-2000:]
+    assert "Traceback" not in err and "interrupted (SIGHUP)" in err, err[-3000:]
+    assert not any(alive(k) for k in kernels), "kernel still running after SIGHUP"
+    assert not temps(tmp_path), "temporary files left by SIGHUP"
+    again = regenerate(tmp_path)
+    _, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err[-2000:]
+    check_tables(tmp_path, small_reference)
+    assert not temps(tmp_path)

@@ -489,7 +489,12 @@ def test_full_disk_gives_one_line_naming_the_path(tmp_path, capsys, monkeypatch)
 
 
 # 7. A file without `profile:` is named after itself ---------------------------------------------
-def test_a_file_without_profile_is_named_after_the_file(tmp_path, capsys):
+def test_a_file_without_profile_is_named_after_the_file(tmp_path, capsys, monkeypatch):
+    import papermill
+
+    def executed(source, output, **kwargs):    # no kernel: only where the notebook would be written
+        Path(output).write_text("{}")
+    monkeypatch.setattr(papermill, "execute_notebook", executed)
     path = tmp_path / "my_study.yaml"
     path.write_text("inherit: ci\nsystem:\n  n_blocks: 30\n")
     p = load(path)
@@ -501,7 +506,7 @@ def test_a_file_without_profile_is_named_after_the_file(tmp_path, capsys):
     rc, _ = cli_main(["check", "--params", str(path)], capsys)
     assert rc == 0 and "profile my_study" in cli_main.out
     # the default output folder is results/<file stem>/, never the parent's results/ci/
-    rc, _ = cli_main(["regenerate", "--params", str(path), "--only", "no-such-notebook"], capsys)
+    rc, _ = cli_main(["regenerate", "--params", str(path), "--only", "01b"], capsys)
     try:
         assert rc == 0 and f"profile my_study ({path})" in cli_main.out
         assert f"-> {REPO / 'results' / 'my_study'}" in cli_main.out

@@ -50,23 +50,26 @@ def test_the_local_cluster_listens_on_loopback_only():
 
 def test_a_regenerate_listens_on_loopback_only(tmp_path):
     """Polls every socket that a running ``regenerate`` (its cluster and its notebook kernel) listens
-    on, from start to exit."""
+    on, from start to exit, the kernel's included (its messages go over IPC sockets)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "rfstudy", "regenerate", "--profile", "ci", "--only", "01",
                              "--out", str(tmp_path / "out")], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     seen: set[tuple[int, str, int]] = set()
-    kernel_seen = False
+    kernels: set[int] = set()
     deadline = time.monotonic() + 600
     while proc.poll() is None and time.monotonic() < deadline:
-        now = listening(proc.pid)
-        seen |= now
-        kernel_seen |= any("ipykernel" in " ".join(_cmdline(pid)) for pid, _, _ in now)
+        seen |= listening(proc.pid)
+        try:
+            kernels |= {c.pid for c in psutil.Process(proc.pid).children(recursive=True)
+                        if "ipykernel" in " ".join(_cmdline(c.pid))}
+        except psutil.NoSuchProcess:
+            pass
         time.sleep(0.2)
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 0, out[-2000:]
-    assert seen and kernel_seen, f"no cluster or kernel socket seen: {sorted(seen)}"
-    assert {ip for _, ip, _ in seen} <= LOOPBACK, sorted(seen)
+    assert seen and kernels, f"no cluster socket or no kernel seen: {sorted(seen)}, {kernels}"
+    assert {ip for _, ip, _ in seen} <= LOOPBACK, sorted(seen)     # kernels' sockets included
 
 
 def _cmdline(pid: int) -> list[str]:

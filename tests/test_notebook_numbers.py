@@ -3,12 +3,14 @@
 
 Two kinds of checks:
 
-* **Regression** (ci profile): the values measured on the ci profile when these tests were written
-  (``EXPECTED``), with tolerances a real change of the numbers breaks. NumPy-only quantities are
-  deterministic to rounding (``rel=1e-9``); quantities that pass through torch training are
-  deterministic on one machine and get ``rel=1e-4`` so that a different BLAS/CPU kernel does not
-  fail them while any change of the algorithm (a different draw, a changed loss, a bug in the
-  sampler) moves them by far more.
+* **Regression** (ci profile): the values measured on the ci profile (``EXPECTED``), under the
+  portable arithmetic that tests/conftest.py and ``python -m rfstudy`` pin (rfstudy.runtime), with
+  a relative tolerance per notebook set from the *measured* spread of its numbers over every
+  arithmetic setting that can differ between machines (tests/ci_spread.json, written by
+  ``python tests/arithmetic_spread.py --write tests/ci_spread.json``): ``SAFETY`` times the
+  largest relative deviation any setting caused, and ``EXACT`` where no setting moved a digit.
+  The same script shows that the tolerances still catch a real change (one more epoch, another
+  seed stream, another conditioner-drop probability or learning rate).
 * **Physics** that holds on any profile: the d^-4 link budget, powers adding up, the reflectivity
   offset moving only the targets, common random numbers making beam statistics independent of the
   method, and MUSIC finding a lit, strong, clutter-free target.
@@ -20,6 +22,7 @@ results folder; a notebook whose summary is missing is executed here first. To c
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 from pathlib import Path
@@ -33,32 +36,49 @@ from rfstudy.notebooks import NOTEBOOKS, read_summary
 from rfstudy.params import load
 
 NAMES = [nb.name for nb in NOTEBOOKS]
-TORCH = ("02_vae", "03_ddpm", "04_beam_selection", "05_evaluation", "06_sensing_regimes",
-         "07_beyond_the_paper")   # numbers through torch training
+SPREAD_FILE = Path(__file__).with_name("ci_spread.json")
+SAFETY = 10.0        # tolerance = SAFETY x the relative deviation measured over the arithmetic settings
+EXACT = 1e-12        # where no arithmetic setting moved a digit
+FLIP = 1e-6          # above: a discrete decision changed (a bound turning infinite), not rounding
 
-# Measured on the ci profile (python -m rfstudy regenerate --profile ci; tables/*.summary.json), 2026-12-14.
+
+def tolerance(name: str, key: str, spread: dict | None = None) -> float:
+    """The relative tolerance of ci number ``name.key``: ``SAFETY`` times the larger of the key's own
+    measured spread and its notebook's rounding level (the largest spread of the notebook's keys
+    that moved by rounding only, below ``FLIP``), so a key that no setting happened to move still
+    gets the rounding its neighbours showed; ``EXACT`` where nothing in the notebook moved."""
+    if spread is None:
+        spread = json.loads(SPREAD_FILE.read_text())["spread"]
+    keys = spread[name]
+    rounding = max((v for v in keys.values() if v < FLIP), default=0.0)
+    worst = max(float(keys.get(key, 0.0)), rounding)
+    return EXACT if worst == 0.0 else max(EXACT, SAFETY * worst)
+
+
+# Measured on the ci profile under the portable arithmetic (python -m rfstudy regenerate --profile ci;
+# tables/*.summary.json), 2026-12-16, AMD EPYC (AVX2); python tests/arithmetic_spread.py re-measures them.
 EXPECTED: dict[str, dict[str, float | None]] = {
     '01_system_model': {
         'clutter_to_noise_db': 35.0,
         'echo_dbm_targets_noise_boosted': -89.53922326380217,
         'echo_dbm_with_targets': -59.075237426254034,
         'echo_dbm_without_targets': -59.07523825594602,
-        'scene_max_abs_angle_deg': 59.93626194856258,
-        'scene_mean_distance_m': 32.52682926760975,
+        'scene_max_abs_angle_deg': 59.93626194856208,
+        'scene_mean_distance_m': 32.526829267609706,
         'target_snr_db_r_cell': -51.72008795761664,
         'target_snr_db_r_min': -23.76128778417589,
     },
     '01b_classical_estimators': {
         'clutter_dbm_offset+0': -59.071213237013396,
         'clutter_dbm_offset+40': -59.071213237013396,
-        'esprit_offset+0_gospa': 16.326321858734953,
-        'esprit_offset+0_rsse_angle_deg': 11.079864957194793,
+        'esprit_offset+0_gospa': 16.32632185873495,
+        'esprit_offset+0_rsse_angle_deg': 11.079864957194797,
         'esprit_offset+0_rsse_distance_m': 27.71812090896935,
-        'esprit_offset+40_gospa': 16.3262811039868,
-        'esprit_offset+40_rsse_angle_deg': 11.085541787188058,
+        'esprit_offset+40_gospa': 16.32628110398681,
+        'esprit_offset+40_rsse_angle_deg': 11.085541787188085,
         'esprit_offset+40_rsse_distance_m': 27.71812090896935,
         'music_offset+0_gospa': 16.306516054050302,
-        'music_offset+0_rsse_angle_deg': 20.344670841277836,
+        'music_offset+0_rsse_angle_deg': 20.34467084127783,
         'music_offset+0_rsse_distance_m': 27.71812090896935,
         'music_offset+40_gospa': 16.30641166518826,
         'music_offset+40_rsse_angle_deg': 20.345456758022934,
@@ -81,84 +101,84 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'final_train_loss_paper': 1.0152671337127686,
         'first_train_loss_offset': 0.7175394892692566,
         'first_train_loss_paper': 0.7175394892692566,
-        'guided_rsse_angle_deg_offset': 14.054211226590246,
-        'guided_rsse_angle_deg_paper': 14.14702713903485,
-        'inference_rsse_angle_deg_offset': 14.032643106667027,
-        'inference_rsse_angle_deg_paper': 14.12955457197261,
-        'inference_rsse_distance_m_offset': 1.1447260461854074,
-        'inference_rsse_distance_m_paper': 1.1505413548107621,
+        'guided_rsse_angle_deg_offset': 14.054211292245885,
+        'guided_rsse_angle_deg_paper': 14.147027157407848,
+        'inference_rsse_angle_deg_offset': 14.032643180540244,
+        'inference_rsse_angle_deg_paper': 14.1295545857766,
+        'inference_rsse_distance_m_offset': 1.1447260454441406,
+        'inference_rsse_distance_m_paper': 1.1505413552005075,
         'reference_rsse_angle_deg_offset': 13.91380004899625,
         'reference_rsse_angle_deg_paper': 13.91380004899625,
     },
     '04_beam_selection': {
         'ddpm_fixed_beam_hit_rate': 0.38888888888888884,
-        'ddpm_fixed_illumination_db': -11.883347270840112,
-        'ddpm_fixed_rsse_angle_deg': 9.96718498057423,
-        'ddpm_fixed_rsse_distance_m': 0.7281253694431625,
+        'ddpm_fixed_illumination_db': -11.883347270840117,
+        'ddpm_fixed_rsse_angle_deg': 9.967185020343857,
+        'ddpm_fixed_rsse_distance_m': 0.7281253661505002,
         'ddpm_oracle_beam_hit_rate': 0.6666666666666666,
         'ddpm_oracle_illumination_db': -8.194608191022683,
-        'ddpm_oracle_rsse_angle_deg': 9.782569054691004,
-        'ddpm_oracle_rsse_distance_m': 0.7262589893064778,
+        'ddpm_oracle_rsse_angle_deg': 9.782569059484574,
+        'ddpm_oracle_rsse_distance_m': 0.7262589884001852,
         'ddpm_predicted_beam_hit_rate': 0.47222222222222215,
-        'ddpm_predicted_illumination_db': -9.676258176424577,
-        'ddpm_predicted_rsse_angle_deg': 9.843981057263893,
-        'ddpm_predicted_rsse_distance_m': 0.7242293349808332,
+        'ddpm_predicted_illumination_db': -9.676258176424575,
+        'ddpm_predicted_rsse_angle_deg': 9.84398105719445,
+        'ddpm_predicted_rsse_distance_m': 0.7242293386883527,
         'ddpm_random_beam_hit_rate': 0.3055555555555555,
-        'ddpm_random_illumination_db': -14.03345286618491,
-        'ddpm_random_rsse_angle_deg': 9.88943849701815,
-        'ddpm_random_rsse_distance_m': 0.7274040753730864,
+        'ddpm_random_illumination_db': -14.033452866184914,
+        'ddpm_random_rsse_angle_deg': 9.889438487793319,
+        'ddpm_random_rsse_distance_m': 0.7274040778030962,
         'kf_fixed_beam_hit_rate': 0.38888888888888884,
-        'kf_fixed_illumination_db': -11.883347270840112,
-        'kf_fixed_rsse_angle_deg': 9.319390457334924,
-        'kf_fixed_rsse_distance_m': 1.2785079112160618,
+        'kf_fixed_illumination_db': -11.883347270840117,
+        'kf_fixed_rsse_angle_deg': 9.319390457334928,
+        'kf_fixed_rsse_distance_m': 1.2785079112160609,
         'kf_oracle_beam_hit_rate': 0.6666666666666666,
         'kf_oracle_illumination_db': -8.194608191022683,
-        'kf_oracle_rsse_angle_deg': 9.77211608046185,
-        'kf_oracle_rsse_distance_m': 1.2785079112160618,
+        'kf_oracle_rsse_angle_deg': 9.772116080461855,
+        'kf_oracle_rsse_distance_m': 1.2785079112160609,
         'kf_predicted_beam_hit_rate': 0.47222222222222215,
-        'kf_predicted_illumination_db': -9.647546915813232,
-        'kf_predicted_rsse_angle_deg': 9.7891284498876,
-        'kf_predicted_rsse_distance_m': 1.2785079112160618,
+        'kf_predicted_illumination_db': -9.64754691581323,
+        'kf_predicted_rsse_angle_deg': 9.789128449887604,
+        'kf_predicted_rsse_distance_m': 1.2785079112160609,
         'kf_random_beam_hit_rate': 0.3055555555555555,
-        'kf_random_illumination_db': -14.03345286618491,
-        'kf_random_rsse_angle_deg': 9.425675150254694,
-        'kf_random_rsse_distance_m': 1.2785079112160618,
+        'kf_random_illumination_db': -14.033452866184914,
+        'kf_random_rsse_angle_deg': 9.4256751502547,
+        'kf_random_rsse_distance_m': 1.2785079112160609,
     },
     '05_evaluation': {
-        'cnn_gospa': 9.45849881949968,
-        'cnn_rsse_angle_deg': 9.588666701688558,
-        'cnn_rsse_distance_m': 0.7606273045158222,
-        'ddpm_gospa': 9.656215285794664,
-        'ddpm_rsse_angle_deg': 9.843981057263893,
-        'ddpm_rsse_distance_m': 0.7242293349808332,
-        'esprit_gospa': 15.583670056087664,
+        'cnn_gospa': 9.458498707526891,
+        'cnn_rsse_angle_deg': 9.588666555051434,
+        'cnn_rsse_distance_m': 0.7606272982569552,
+        'ddpm_gospa': 9.656215297815882,
+        'ddpm_rsse_angle_deg': 9.84398105719445,
+        'ddpm_rsse_distance_m': 0.7242293386883527,
+        'esprit_gospa': 15.583670056087668,
         'esprit_rsse_angle_deg': 45.52452933352628,
         'esprit_rsse_distance_m': 27.22226282908312,
         'kf_gospa': 8.214610548459115,
-        'kf_rsse_angle_deg': 9.7891284498876,
-        'kf_rsse_distance_m': 1.2785079112160618,
-        'music_gospa': 15.625436324618276,
-        'music_rsse_angle_deg': 10.325106386085464,
+        'kf_rsse_angle_deg': 9.789128449887604,
+        'kf_rsse_distance_m': 1.2785079112160609,
+        'music_gospa': 15.625436324618272,
+        'music_rsse_angle_deg': 10.325106386085473,
         'music_rsse_distance_m': 27.22226282908312,
-        'second_cnn_rsse_angle_deg': 9.62273784225467,
-        'second_cnn_rsse_distance_m': 0.7583723022925062,
-        'second_ddpm_rsse_angle_deg': 9.886012429913581,
-        'second_ddpm_rsse_distance_m': 0.7178733205217537,
-        'second_esprit_rsse_angle_deg': 69.61964991135746,
-        'second_esprit_rsse_distance_m': 20.097277614620065,
-        'second_kf_rsse_angle_deg': 9.860761432037476,
-        'second_kf_rsse_distance_m': 1.2624368825622467,
+        'second_cnn_rsse_angle_deg': 9.624916011279552,
+        'second_cnn_rsse_distance_m': 0.7582586570663211,
+        'second_ddpm_rsse_angle_deg': 9.886012416913525,
+        'second_ddpm_rsse_distance_m': 0.7178733282758225,
+        'second_esprit_rsse_angle_deg': 69.61964991135744,
+        'second_esprit_rsse_distance_m': 20.09727761462005,
+        'second_kf_rsse_angle_deg': 9.86076143203748,
+        'second_kf_rsse_distance_m': 1.2624368825622458,
         'second_music_found_rate_chance': 0.09670370370370374,
         'second_music_found_rate_lit': 0.7857142857142857,
         'second_music_found_rate_unlit': 0.25,
-        'second_music_rsse_angle_deg': 26.831599051994456,
-        'second_music_rsse_distance_m': 11.38167144321897,
-        'second_stonesoup_gnn_rsse_angle_deg': 100.1268448919201,
-        'second_stonesoup_gnn_rsse_distance_m': 18.150829193146418,
+        'second_music_rsse_angle_deg': 26.83159905199447,
+        'second_music_rsse_distance_m': 11.381671443218963,
+        'second_stonesoup_gnn_rsse_angle_deg': 100.12684489192009,
+        'second_stonesoup_gnn_rsse_distance_m': 18.15082919314641,
         'second_stonesoup_jpda_rsse_angle_deg': 79.69824764902948,
         'second_stonesoup_jpda_rsse_distance_m': 12.525611501757771,
         'stonesoup_gnn_gospa': 12.361396146152694,
-        'stonesoup_gnn_rsse_angle_deg': 82.85253020658925,
+        'stonesoup_gnn_rsse_angle_deg': 82.85253020658924,
         'stonesoup_gnn_rsse_distance_m': 9.705901162526116,
         'stonesoup_jpda_gospa': 12.096731987132932,
         'stonesoup_jpda_rsse_angle_deg': 82.89142205511452,
@@ -166,23 +186,23 @@ EXPECTED: dict[str, dict[str, float | None]] = {
     },
     '06_sensing_regimes': {
         'clutter_ge_noise_share': 1.0,
-        'crb_gap_db.cnn.-55 dBm': 47.45917148827836,
-        'crb_gap_db.cnn.none': 65.72246178592094,
-        'crb_gap_db.cnn_plus.-55 dBm': 47.72804484567045,
-        'crb_gap_db.cnn_plus.none': 55.67530667225479,
-        'crb_gap_db.ddpm.-55 dBm': 47.62550860290463,
-        'crb_gap_db.ddpm.none': 66.1011038300785,
-        'crb_gap_db.ddpm_plus.-55 dBm': 48.94808561719258,
-        'crb_gap_db.ddpm_plus.none': 60.93365395296402,
-        'crb_gap_db.esprit.-55 dBm': 66.141637633937,
-        'crb_gap_db.esprit.none': 49.268943476277784,
-        'crb_gap_db.kf.-55 dBm': 48.36187640478652,
+        'crb_gap_db.cnn.-55 dBm': 47.46113737315859,
+        'crb_gap_db.cnn.none': 65.72246170804769,
+        'crb_gap_db.cnn_plus.-55 dBm': 47.71503319855463,
+        'crb_gap_db.cnn_plus.none': 55.67530657005989,
+        'crb_gap_db.ddpm.-55 dBm': 47.625508591482706,
+        'crb_gap_db.ddpm.none': 66.10110382878398,
+        'crb_gap_db.ddpm_plus.-55 dBm': 48.23403148750013,
+        'crb_gap_db.ddpm_plus.none': 60.93365398330661,
+        'crb_gap_db.esprit.-55 dBm': 66.14163763393762,
+        'crb_gap_db.esprit.none': 49.26894347627781,
+        'crb_gap_db.kf.-55 dBm': 48.361876404783885,
         'crb_gap_db.kf.none': 65.3550622861213,
-        'crb_gap_db.music.-55 dBm': 57.81052127070126,
-        'crb_gap_db.music.none': 49.323657158216996,
-        'crb_gap_db.stonesoup_gnn.-55 dBm': 55.11022032913353,
+        'crb_gap_db.music.-55 dBm': 57.81052127070105,
+        'crb_gap_db.music.none': 49.323657158217,
+        'crb_gap_db.stonesoup_gnn.-55 dBm': 55.110220329134066,
         'crb_gap_db.stonesoup_gnn.none': 53.252804955979315,
-        'crb_gap_db.stonesoup_jpda.-55 dBm': 63.65693313204778,
+        'crb_gap_db.stonesoup_jpda.-55 dBm': 63.656933132051876,
         'crb_gap_db.stonesoup_jpda.none': 53.25560026029965,
         'first_below_ref_db.cnn.-55 dBm': 100.0,
         'first_below_ref_db.cnn.none': 100.0,
@@ -206,36 +226,36 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'n_block_rows': 768.0,
         'n_regimes': 4.0,
         'n_target_rows': 864.0,
-        'ref_grid_deg': 26.734408556679096,
+        'ref_grid_deg': 26.734408556679085,
         'ref_train_mean_deg': 9.687988778641136,
-        'rsse_angle_assign.cnn.-55 dBm.100': 9.62273784225467,
-        'rsse_angle_assign.cnn.none.100': 9.534188948260706,
+        'rsse_angle_assign.cnn.-55 dBm.100': 9.624916011279552,
+        'rsse_angle_assign.cnn.none.100': 9.534188862782042,
         'rsse_angle_assign.cnn_plus.-55 dBm.100': 10.511514613050087,
-        'rsse_angle_assign.cnn_plus.none.100': 3.971099737176418,
-        'rsse_angle_assign.ddpm.-55 dBm.100': 9.886012429913581,
-        'rsse_angle_assign.ddpm.none.100': 9.927175699141932,
+        'rsse_angle_assign.cnn_plus.none.100': 3.971099690453952,
+        'rsse_angle_assign.ddpm.-55 dBm.100': 9.886012416913525,
+        'rsse_angle_assign.ddpm.none.100': 9.927175697662404,
         'rsse_angle_assign.ddpm_plus.-55 dBm.100': 10.511514613050087,
-        'rsse_angle_assign.ddpm_plus.none.100': 4.996549442715364,
+        'rsse_angle_assign.ddpm_plus.none.100': 4.996549460169908,
         'rsse_angle_assign.esprit.-55 dBm.0': 45.52452933352628,
-        'rsse_angle_assign.esprit.-55 dBm.100': 69.61964991135746,
-        'rsse_angle_assign.esprit.none.0': 39.404345581936994,
-        'rsse_angle_assign.esprit.none.100': 1.5677770553337698,
-        'rsse_angle_assign.grid.-55 dBm.0': 26.734408556679096,
-        'rsse_angle_assign.grid.-55 dBm.100': 26.734408556679096,
-        'rsse_angle_assign.grid.none.0': 26.734408556679096,
-        'rsse_angle_assign.grid.none.100': 26.734408556679096,
-        'rsse_angle_assign.kf.-55 dBm.0': 9.7891284498876,
-        'rsse_angle_assign.kf.-55 dBm.100': 9.860761432037476,
-        'rsse_angle_assign.kf.none.0': 9.448426740823386,
-        'rsse_angle_assign.kf.none.100': 9.31630569077013,
-        'rsse_angle_assign.music.-55 dBm.0': 10.325106386085464,
-        'rsse_angle_assign.music.-55 dBm.100': 26.831599051994456,
-        'rsse_angle_assign.music.none.0': 38.98254220095147,
-        'rsse_angle_assign.music.none.100': 1.5710836903328251,
-        'rsse_angle_assign.stonesoup_gnn.-55 dBm.100': 20.90558738831754,
+        'rsse_angle_assign.esprit.-55 dBm.100': 69.61964991135744,
+        'rsse_angle_assign.esprit.none.0': 39.40434558193701,
+        'rsse_angle_assign.esprit.none.100': 1.5677770553337762,
+        'rsse_angle_assign.grid.-55 dBm.0': 26.734408556679085,
+        'rsse_angle_assign.grid.-55 dBm.100': 26.734408556679085,
+        'rsse_angle_assign.grid.none.0': 26.734408556679085,
+        'rsse_angle_assign.grid.none.100': 26.734408556679085,
+        'rsse_angle_assign.kf.-55 dBm.0': 9.789128449887604,
+        'rsse_angle_assign.kf.-55 dBm.100': 9.86076143203748,
+        'rsse_angle_assign.kf.none.0': 9.448426740823392,
+        'rsse_angle_assign.kf.none.100': 9.316305690770136,
+        'rsse_angle_assign.music.-55 dBm.0': 10.325106386085473,
+        'rsse_angle_assign.music.-55 dBm.100': 26.83159905199447,
+        'rsse_angle_assign.music.none.0': 38.982542200951464,
+        'rsse_angle_assign.music.none.100': 1.571083690332827,
+        'rsse_angle_assign.stonesoup_gnn.-55 dBm.100': 20.905587388317546,
         'rsse_angle_assign.stonesoup_gnn.none.100': 2.4072863847050168,
         'rsse_angle_assign.stonesoup_jpda.-55 dBm.100': 58.424765400441764,
-        'rsse_angle_assign.stonesoup_jpda.none.100': 2.4080612254192784,
+        'rsse_angle_assign.stonesoup_jpda.none.100': 2.40806122541928,
         'rsse_angle_assign.train-mean.-55 dBm.0': 9.687988778641136,
         'rsse_angle_assign.train-mean.-55 dBm.100': 9.687988778641136,
         'rsse_angle_assign.train-mean.none.0': 9.687988778641136,
@@ -243,19 +263,19 @@ EXPECTED: dict[str, dict[str, float | None]] = {
     },
     '07_beyond_the_paper': {
         'a_claim_all': 0.0,
-        'a_cnn_plus_gospa': 12.186545331591727,
-        'a_cnn_plus_rsse_angle_deg_assign': 3.978007890000359,
-        'a_ddpm_plus_gospa': 14.680637700678467,
-        'a_ddpm_plus_rsse_angle_deg_assign': 6.304620279580572,
+        'a_cnn_plus_gospa': 12.186544903978572,
+        'a_cnn_plus_rsse_angle_deg_assign': 3.978008296357041,
+        'a_ddpm_plus_gospa': 14.680637700358243,
+        'a_ddpm_plus_rsse_angle_deg_assign': 6.304620288444869,
         'a_echo_used': 1.0,
         'a_esprit_gospa': 12.887280398086283,
-        'a_esprit_rsse_angle_deg_assign': 1.3287357100697226,
+        'a_esprit_rsse_angle_deg_assign': 1.3287357100697288,
         'a_grid_gospa': 17.287429827111836,
-        'a_grid_rsse_angle_deg_assign': 20.901428183331202,
-        'a_kf_gospa': 4.209667476602683,
-        'a_kf_rsse_angle_deg_assign': 4.781580500832691,
-        'a_music_gospa': 12.896302753383289,
-        'a_music_rsse_angle_deg_assign': 1.3301006197858332,
+        'a_grid_rsse_angle_deg_assign': 20.901428183331195,
+        'a_kf_gospa': 4.209667476602684,
+        'a_kf_rsse_angle_deg_assign': 4.781580500832689,
+        'a_music_gospa': 12.89630275338329,
+        'a_music_rsse_angle_deg_assign': 1.330100619785834,
         'a_n_seeds': 2.0,
         'a_train-mean_gospa': 9.883634810615789,
         'a_train-mean_rsse_angle_deg_assign': 11.515452380477925,
@@ -264,14 +284,14 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'b_ddpm_plus_gospa': 10.099784401139166,
         'b_ddpm_plus_rsse_angle_deg_assign': 10.511514613050087,
         'b_echo_used': 0.0,
-        'b_esprit_gospa': 14.926817624569354,
-        'b_esprit_rsse_angle_deg_assign': 69.61964991135746,
+        'b_esprit_gospa': 14.92681762456936,
+        'b_esprit_rsse_angle_deg_assign': 69.61964991135744,
         'b_grid_gospa': 17.320508075688775,
-        'b_grid_rsse_angle_deg_assign': 26.734408556679096,
+        'b_grid_rsse_angle_deg_assign': 26.734408556679085,
         'b_kf_gospa': 8.310710183594828,
-        'b_kf_rsse_angle_deg_assign': 9.860761432037476,
-        'b_music_gospa': 13.189636897052125,
-        'b_music_rsse_angle_deg_assign': 26.831599051994456,
+        'b_kf_rsse_angle_deg_assign': 9.86076143203748,
+        'b_music_gospa': 13.189636897052123,
+        'b_music_rsse_angle_deg_assign': 26.83159905199447,
         'b_train-mean_gospa': 9.523475020243334,
         'b_train-mean_rsse_angle_deg_assign': 9.687988778641136,
         'c_cnn_plus_gospa': 10.099784401139166,
@@ -279,14 +299,14 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'c_ddpm_plus_gospa': 10.099784401139166,
         'c_ddpm_plus_rsse_angle_deg_assign': 10.511514613050087,
         'c_echo_used': 0.0,
-        'c_esprit_gospa': 15.583670056087664,
+        'c_esprit_gospa': 15.583670056087668,
         'c_esprit_rsse_angle_deg_assign': 45.52452933352628,
         'c_grid_gospa': 17.320508075688775,
-        'c_grid_rsse_angle_deg_assign': 26.734408556679096,
+        'c_grid_rsse_angle_deg_assign': 26.734408556679085,
         'c_kf_gospa': 8.214610548459115,
-        'c_kf_rsse_angle_deg_assign': 9.7891284498876,
-        'c_music_gospa': 15.625436324618276,
-        'c_music_rsse_angle_deg_assign': 10.325106386085464,
+        'c_kf_rsse_angle_deg_assign': 9.789128449887604,
+        'c_music_gospa': 15.625436324618272,
+        'c_music_rsse_angle_deg_assign': 10.325106386085473,
         'c_train-mean_gospa': 9.523475020243334,
         'c_train-mean_rsse_angle_deg_assign': 9.687988778641136,
     },
@@ -336,12 +356,12 @@ def test_summary_matches_the_ci_measurement(summaries, name):
         pytest.skip(f"no ci values recorded for {name}: add its record_summary keys to EXPECTED")
     got, want = summaries[name], EXPECTED[name]
     assert set(got) == set(want), f"{name}: keys changed: {sorted(set(got) ^ set(want))}"
-    rel = 1e-4 if name in TORCH else 1e-9
     for key, value in want.items():
         if value is None:
             assert got[key] is None, f"{name}.{key}"
         else:
-            assert got[key] == pytest.approx(value, rel=rel, abs=1e-12), f"{name}.{key}"
+            rel = tolerance(name, key)
+            assert got[key] == pytest.approx(value, rel=rel, abs=1e-12), f"{name}.{key} (rel {rel:.1e})"
 
 
 # Physics, on the recorded numbers (any profile) ---------------------------------------------------

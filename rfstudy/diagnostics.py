@@ -26,7 +26,7 @@ import pandas as pd
 
 from rfstudy import metrics
 from rfstudy.array import codebook as beam_codebook, steering
-from rfstudy.runner import parse_list
+from rfstudy.closed_loop import parse_list
 
 REFERENCES = ("train-mean", "grid")
 

@@ -49,6 +49,7 @@ TEST_ONLY = ("RFSTUDY_CI_RESULTS", "RFSTUDY_SRC")   # read by the test suite, no
 BLAS_RANGE = (0, 1024)
 MEMORY_RANGE = (1 << 20, 1 << 60)
 PROGRESS_MODES = ("bar", "log", "off")
+EXECUTORS = ("dask", "sequential")   # where closed-loop runs execute (rfstudy.executor, run.executor)
 FORCE_OFF, FORCE_ALWAYS = ("0", "false", "no"), ("1", "true", "yes")
 FORCE_TOKEN = re.compile(r"[A-Za-z0-9_.:+-]{1,128}")
 
@@ -83,8 +84,6 @@ def blas_threads(environ: Mapping[str, str] | None = None) -> int:
 
 def executor(environ: Mapping[str, str] | None = None) -> str:
     """``RFSTUDY_EXECUTOR`` stripped ("" when unset or empty)."""
-    from rfstudy.executor import EXECUTORS
-
     raw = (os.environ if environ is None else environ).get(EXECUTOR, "")
     name = raw.strip()
     if name and name not in EXECUTORS:

@@ -45,7 +45,9 @@ from typing import Any, Sequence, TextIO
 
 import pandas as pd
 
-EXECUTORS = ("dask", "sequential")
+from rfstudy import envvars
+
+EXECUTORS = envvars.EXECUTORS   # "dask" | "sequential"
 SCHEDULER_ENV = "RFSTUDY_SCHEDULER"      # set by `regenerate` for the notebooks' kernels
 EXECUTOR_ENV = "RFSTUDY_EXECUTOR"        # overrides run.executor (e.g. RFSTUDY_EXECUTOR=sequential)
 
@@ -100,8 +102,6 @@ def limit_threads(torch_threads: int = 1) -> None:
 
 def resolve(params, executor: str | None = None, scheduler: str | None = None) -> tuple[str, str]:
     """``(executor, scheduler address or "")`` from the arguments, the environment and ``params.run``."""
-    from rfstudy import envvars   # a bad RFSTUDY_EXECUTOR / RFSTUDY_SCHEDULER: one message naming it
-
     name = executor or envvars.executor() or str(params.run.executor)
     if name not in EXECUTORS:
         raise ValueError(f"unknown executor {name!r}; known: {EXECUTORS}")
@@ -194,7 +194,7 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
     in this process: ``threads`` = 0); returns the table and its store attributes (status,
     run_dir, key, resumed_from)."""
     from rfstudy import store
-    from rfstudy.runner import COLUMNS, ClosedLoop
+    from rfstudy.closed_loop import COLUMNS, ClosedLoop
 
     limit = threads > 0
     if limit:

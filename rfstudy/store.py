@@ -100,12 +100,6 @@ PRESENTATION_KEYS: tuple[str, ...] = (
 )
 
 
-# Library files whose edits cannot change a run's numbers (they are not part of the code hash).
-_CODE_EXCLUDE_DIRS = ("plots", "bench")
-_CODE_EXCLUDE_FILES = ("store.py", "progress.py", "cli.py", "__main__.py", "notebooks.py", "safeio.py",
-                       "budget.py", "bounds.py", "sweep.py")   # analyses of finished runs (notebook 06)
-
-
 @lru_cache(maxsize=1)
 def section_readers() -> dict[str, frozenset[str]]:
     """Sections (or dotted keys) read by some methods only, and which methods read them: derived
@@ -227,17 +221,85 @@ def result_problem(table: pd.DataFrame, *, method: str, n_targets: int, seed: in
 
 
 # Keys -------------------------------------------------------------------------------------------
+_PKG = Path(rfstudy.__file__).resolve().parent
+LOOP_MODULE = "rfstudy.closed_loop"   # what every run computes with, besides its tracker
+
+
 @lru_cache(maxsize=1)
 def code_version() -> str:
-    """``<rfstudy.__version__>+<hash>`` where the hash covers the library's ``*.py`` sources
-    that can change a run's numbers (plots, benchmarks, CLI and the store itself excluded)."""
-    pkg = Path(rfstudy.__file__).resolve().parent
+    """``<rfstudy.__version__>+<hash>`` of every ``*.py`` source of the library: the whole code, for
+    tables' metadata. A run's key holds :func:`run_code_version` instead."""
+    return _fingerprint(sorted(".".join(p.relative_to(_PKG.parent).with_suffix("").parts).removesuffix(".__init__")
+                               for p in _PKG.rglob("*.py")))
+
+
+def _module_path(name: str) -> Path | None:
+    """The source file of library module ``name`` (a package's ``__init__.py``), or None."""
+    base = _PKG.parent.joinpath(*name.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+@lru_cache(maxsize=None)
+def module_imports(name: str) -> frozenset[str]:
+    """The library modules that module ``name`` imports anywhere in its source (module level or
+    inside a function), with the packages whose ``__init__`` such an import runs."""
+    import ast
+
+    path = _module_path(name)
+    if path is None:
+        return frozenset()
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        targets: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "rfstudy":
+            targets = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            targets = [a.name for a in node.names if a.name.split(".")[0] == "rfstudy"]
+        for t in targets:
+            parts = t.split(".")
+            found.update(".".join(parts[:n]) for n in range(1, len(parts) + 1)
+                         if _module_path(".".join(parts[:n])) is not None)
+    found.discard(name)
+    return frozenset(found)
+
+
+def module_closure(roots) -> list[str]:
+    """``roots`` and every library module they import, directly or not (sorted)."""
+    seen, todo = set(), list(roots)
+    while todo:
+        m = todo.pop()
+        if m not in seen and _module_path(m) is not None:
+            seen.add(m)
+            todo.extend(module_imports(m))
+    return sorted(seen)
+
+
+def run_modules(method: str) -> list[str]:
+    """The library modules a run of ``method`` computes with: the closed loop's imports (the
+    simulator, the beams, the metrics, the loop) and the method's tracker module's. A method that
+    is not registered takes every tracker module (conservative)."""
+    from rfstudy.trackers import METHODS
+
+    trackers = [METHODS[method].split(":")[0]] if method in METHODS else [v.split(":")[0] for v in METHODS.values()]
+    return module_closure([LOOP_MODULE, *trackers])
+
+
+@lru_cache(maxsize=None)
+def run_code_version(method: str) -> str:
+    """``<rfstudy.__version__>+<hash>`` of the sources of :func:`run_modules` only: editing a plot,
+    the CLI, a notebook helper, the store or another method's tracker leaves this run's key (and
+    so its cached result) as it is; editing the simulator or the loop changes every run's."""
+    return _fingerprint(run_modules(method))
+
+
+def _fingerprint(modules) -> str:
     h = hashlib.sha256()
-    for path in sorted(pkg.rglob("*.py")):
-        rel = path.relative_to(pkg)
-        if rel.parts[0] in _CODE_EXCLUDE_DIRS or rel.as_posix() in _CODE_EXCLUDE_FILES:
-            continue
-        h.update(rel.as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for name in modules:
+        path = _module_path(name)
+        h.update(path.relative_to(_PKG).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return f"{rfstudy.__version__}+{h.hexdigest()[:12]}"
 
 
@@ -268,7 +330,7 @@ def key_parameters(params, method: str, n_targets: int, seed: int) -> dict:
                 if value is not None:
                     tree.setdefault(section, {})[dotted.split(".", 1)[1]] = value
     return {"params": tree, "method": str(method), "n_targets": int(n_targets), "seed": int(seed),
-            "code": code_version(), "arithmetic": runtime.arithmetic()}
+            "code": run_code_version(str(method)), "arithmetic": runtime.arithmetic()}
 
 
 def run_key(params, method: str, n_targets: int, seed: int) -> str:
@@ -446,7 +508,7 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
     ----------
     make_loop : callable
         Builds a fresh loop with ``step() -> dict``, ``block``, ``done``, ``table()``,
-        ``state_dict()`` and ``load_state_dict(state)`` (:class:`rfstudy.runner.ClosedLoop`).
+        ``state_dict()`` and ``load_state_dict(state)`` (:class:`rfstudy.closed_loop.ClosedLoop`).
         Called as ``make_loop()`` when it takes no arguments, else as
         ``make_loop(params, method, n_targets, seed)``.
     params : rfstudy.params.Params

@@ -3,7 +3,7 @@
 ``python -m rfstudy.bench cost [--profile paper] [--methods ddpm,kf] [--q 9] [--train 3]
 [--late 2] [--infer 3] [--set KEY=VALUE ...]``
 
-For each method it builds one :class:`rfstudy.runner.ClosedLoop` with the profile's parameters,
+For each method it builds one :class:`rfstudy.closed_loop.ClosedLoop` with the profile's parameters,
 changing only ``system.n_train_blocks`` (to ``--train + --late``) and ``system.n_blocks``
 (to ``--train + --late + --infer``) so that it reaches inference after a few blocks; every size that sets the
 cost of a block (N_t, N_r, N, K, T_d, U-Net width, epochs per block, batch and buffer sizes) is
@@ -109,7 +109,7 @@ def measure(params, method: str, n_targets: int, *, seed: int = 0, n_train: int 
     after the first and the last block (and its growth per block: the result rows).
     """
     from rfstudy import store
-    from rfstudy.runner import ClosedLoop
+    from rfstudy.closed_loop import ClosedLoop
 
     n_train_total = int(n_train) + int(n_late)
     p = params.with_overrides(**{"system.n_train_blocks": n_train_total,

@@ -38,7 +38,7 @@ def _rel(a, b) -> float:
 
 
 def _loop(params, method: str, q: int, device: str):
-    from rfstudy.runner import ClosedLoop
+    from rfstudy.closed_loop import ClosedLoop
 
     p = params.with_overrides(**{"ddpm.device": device, "cnn.device": device, "system.n_train_blocks": 1,
                                  "system.n_blocks": 2})

@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 
 from rfstudy.array import codebook_angles
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
-from rfstudy.runner import parse_list
+from rfstudy.closed_loop import parse_list
 
 POLICY_COLORS = {"predicted": "C3", "fixed": "C7", "random": "C8", "oracle": "C9"}
 

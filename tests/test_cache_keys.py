@@ -1,0 +1,73 @@
+"""A run's key fingerprints the code that run computes with (rfstudy.store.run_code_version): an
+edit elsewhere reuses its cached result, an edit of the simulator or the loop recomputes every run.
+
+The edits are real: a copy of the package is edited and the keys are computed in fresh processes
+that import the copy."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from rfstudy import store
+
+REPO = Path(__file__).resolve().parent.parent
+METHODS = ["kf", "music", "ddpm", "ddpm_plus", "stonesoup_gnn"]
+KEYS = f"""
+import json
+from rfstudy import store
+from rfstudy.params import load
+p = load("ci")
+print(json.dumps({{m: store.run_key(p, m, 3, 0) for m in {METHODS!r}}}))
+"""
+
+
+def keys(root: Path) -> dict[str, str]:
+    out = subprocess.run([sys.executable, "-c", KEYS], cwd=root, capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(root)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def edit(root: Path, module: str) -> None:
+    path = root / (module.replace(".", "/") + ".py")
+    path.write_text(path.read_text() + "\n# an edit\n")
+
+
+def test_what_a_run_computes_with():
+    for m in METHODS:
+        mods = set(store.run_modules(m))
+        assert {"rfstudy.closed_loop", "rfstudy.scene", "rfstudy.echo", "rfstudy.loop", "rfstudy.beams",
+                "rfstudy.metrics"} <= mods, m
+        assert not {mod for mod in mods if mod.startswith(("rfstudy.plots", "rfstudy.bench"))}, m
+        assert not mods & {"rfstudy.cli", "rfstudy.notebooks", "rfstudy.sweep", "rfstudy.runner",
+                           "rfstudy.store", "rfstudy.executor", "rfstudy.diagnostics"}, m
+    assert "rfstudy.trackers.learned" not in store.run_modules("kf")
+    assert "rfstudy.trackers.kalman" not in store.run_modules("ddpm")
+    # an unregistered method keys on every tracker module
+    assert {"rfstudy.trackers.learned", "rfstudy.trackers.kalman"} <= set(store.run_modules("sixth"))
+
+
+def test_an_edit_recomputes_exactly_the_runs_that_compute_with_it(tmp_path):
+    root = tmp_path / "src"
+    root.mkdir()
+    shutil.copytree(REPO / "rfstudy", root / "rfstudy", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(REPO / "params", root / "params")
+    base = keys(root)
+    assert len(set(base.values())) == len(METHODS)
+
+    for module in ("rfstudy.plots.evaluation", "rfstudy.cli", "rfstudy.store", "rfstudy.sweep", "rfstudy.notebooks"):
+        edit(root, module)
+    assert keys(root) == base                                  # plots, CLI, store, analyses: all reused
+
+    edit(root, "rfstudy.trackers.kalman")                      # one tracker: its runs and its importers'
+    after = keys(root)
+    changed = {m for m in METHODS if after[m] != base[m]}
+    assert changed == {m for m in METHODS if "rfstudy.trackers.kalman" in store.run_modules(m)}
+    assert "kf" in changed and "ddpm" not in changed and "ddpm_plus" not in changed
+
+    edit(root, "rfstudy.scene")                                # the simulator: every run
+    final = keys(root)
+    assert all(final[m] != after[m] for m in METHODS)

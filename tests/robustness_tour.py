@@ -2,9 +2,10 @@
 
 ``python tests/robustness_tour.py [--jobs 4] [--skip-cli-faults]``
 
-*Bad inputs*: each runs ``python -m rfstudy check|regenerate ...`` in a fresh process and is
-*handled* when it exits non-zero with exactly one stderr line ``error: ...`` that names the
-expected key, file or path, is under 400 characters, and shows no traceback.
+*Bad inputs*: each runs ``python -m rfstudy check|regenerate ...`` in a fresh process (some with
+a bad ``RFSTUDY_*`` environment variable) and is *handled* when it exits non-zero with exactly one
+stderr line ``error: ...`` that names the expected key, file, path, variable or notebook, is under
+400 characters, and shows no traceback.
 
 *Faults*: each damages or interrupts a run, then runs again; it *survived with nothing lost* when
 the rerun ends with tables identical to a clean run's (wall-clock ``time_*`` columns aside) and
@@ -89,6 +90,34 @@ def bad_inputs(tmp: Path) -> list[tuple[str, list[str], str]]:
         ("--set '{1: 2}'", ["check", "--profile", "ci", "--set", "{1: 2}"], "name must be text"),
         ("--set 'system.n_tx=[1'", ["check", "--profile", "ci", "--set", "system.n_tx=[1"], "system.n_tx"),
         ("--set noequals", ["check", "--profile", "ci", "--set", "noequals"], "key=value"),
+        # issue 19: YAML semantics
+        setting("seeds", "[0, 1, 0]", "values must be distinct"), setting("scene.q_values", "[3, 3]", "scene.q_values"),
+        setting("run.methods", "[kf, kf]", "run.methods"), setting("run.workers", "100000", "run.workers"),
+        setting("run.scheduler", "garbage", "run.scheduler"), setting("run.scheduler", "http://h:1", "run.scheduler"),
+        ("--set '{system.n_tx: 3, system.n_tx: 4}'", ["check", "--profile", "ci", "--set", "{system.n_tx: 3, system.n_tx: 4}"],
+         "key 'system.n_tx': written twice"),
+    ]
+    # issue 19: environment variables, checked before anything runs
+    for name, value in (("RFSTUDY_BLAS_THREADS", "abc"), ("RFSTUDY_EXECUTOR", "unknown"),
+                        ("RFSTUDY_MEMORY_BYTES", "1e999"), ("RFSTUDY_MEMORY_BYTES", "abc"),
+                        ("RFSTUDY_MEMORY_BYTES", "-1"), ("RFSTUDY_SCHEDULER", "garbage"),
+                        ("RFSTUDY_FORCE", "two words"), ("RFSTUDY_PROGRESS", "loud"), ("RFSTUDY_ARITHMETIC", "fast")):
+        cases.append((f"{name}={value}", ["check", "--profile", "ci"], name, {name: value}))
+    cases.append(("RFSTUDY_BLAS_THREADS=abc regenerate", ["regenerate", "--profile", "ci", "--out", str(tmp / "o"),
+                                                          "--only", "01"], "RFSTUDY_BLAS_THREADS",
+                  {"RFSTUDY_BLAS_THREADS": "abc"}))
+    # issue 19: CLI selectors, checked before a cluster or a kernel starts
+    regen = ["regenerate", "--profile", "ci", "--out", str(tmp / "o")]
+    cases += [
+        ("--only 09", regen + ["--only", "09"], "--only '09': no such notebook"),
+        ("--only ''", regen + ["--only", ""], "--only '': empty"),
+        ("-p undeclared", regen + ["--only", "05", "-p", "no_such_param=3"], "notebook 05_evaluation does not declare"),
+        ("-p undeclared, all notebooks", regen + ["-p", "no_such_param=3"], "no selected notebook declares it"),
+        ("-p smooth_blocks=abc", regen + ["--only", "05", "-p", "smooth_blocks=abc"],
+         "-p smooth_blocks: notebook 05_evaluation takes an integer"),
+        ("-p seed=-1", regen + ["--only", "01", "-p", "seed=-1"], "-p seed: notebook 01_system_model takes"),
+        ("-p sample_sizes=[0]", regen + ["--only", "03", "-p", "sample_sizes=[0]"], "notebook 03_ddpm"),
+        ("--scheduler garbage", regen + ["--scheduler", "garbage"], "--scheduler 'garbage'"),
     ]
     files = {
         "binary file": (b"\x89PNG\r\n\x1a\n\x00\xff\xfe", "not a UTF-8 text file"),
@@ -111,6 +140,12 @@ def bad_inputs(tmp: Path) -> list[tuple[str, list[str], str]]:
         "unknown nested key": ("inherit: ci\nsystem:\n  n_txx: 3\n", "system.n_txx"),
         "nan in a file": ("inherit: ci\nsystem:\n  tx_power_dbm: .nan\n", "system.tx_power_dbm"),
         "stem not a plain name": ("inherit: ci\n", "profile"),
+        # issue 19
+        "a leaf written twice": ("inherit: ci\nsystem:\n  n_tx: 8\n  n_tx: 9\n", "key 'system.n_tx': written twice"),
+        "a section written twice": ("inherit: ci\nsystem:\n  n_tx: 8\nscene:\n  n_targets: 3\nsystem:\n  n_rx: 9\n",
+                                    "key 'system': written twice"),
+        "a 10^5-entry list": ("inherit: ci\nseeds: [" + ", ".join(map(str, range(100_000))) + "]\n",
+                              "key 'seeds': a list of 100000 entries"),
     }
     for name, (content, expect) in files.items():
         fname = "bad name!.yaml" if name == "stem not a plain name" else name.replace(" ", "_") + ".yaml"
@@ -139,9 +174,9 @@ def bad_inputs(tmp: Path) -> list[tuple[str, list[str], str]]:
 
 
 def try_bad_input(case) -> tuple[str, bool, str]:
-    name, args, expect = case
+    name, args, expect, *env = case       # env: variables set for this case only
     res = subprocess.run([sys.executable, "-m", "rfstudy", *args], cwd=REPO, capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=300, env=dict(os.environ, **env[0]) if env else None)
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     ok = (res.returncode != 0 and "Traceback" not in res.stderr and len(lines) == 1
           and lines[0].startswith("error: ") and len(lines[0]) < 400 and expect in lines[0])
@@ -300,6 +335,66 @@ class Faults:
         codes = [p.wait() for p in procs]
         return codes == [0, 0] and self.ok(root)
 
+    # issue 19: files that are self-consistent but wrong, a symlinked run folder ------------------
+    def rewritten_checkpoint(self, name, change) -> bool:
+        """A kf run killed at block 19 whose newest checkpoint is rewritten with ``change`` (its
+        checksum matches): the rerun sets it aside and equals the clean run."""
+        root, d = self.killed(name, 19)
+        key = store.run_key(self.p, "kf", 3, 0)
+        block, path = store.list_checkpoints(d)[0]
+        b, state, elapsed = store.load_checkpoint(path, key=key, with_elapsed=True)
+        change(state)
+        store.save_checkpoint(path, state, key=key, block=b, elapsed_s=elapsed)
+        return self.ok(root) and len(list(d.glob(f"{path.name}{store.BAD_SUFFIX}*"))) == 1
+
+    def checkpoint_wrong_shapes(self):
+        return self.rewritten_checkpoint("ckshape", lambda s: s["scene"].update(pos=s["scene"]["pos"][:2]))
+
+    def checkpoint_wrong_shape_seen_in_its_first_block(self):
+        return self.rewritten_checkpoint("ckfirst", lambda s: s["tracker"].update(x=s["tracker"]["x"][:2]))
+
+    def result_wrong_schema_matching_checksum(self):
+        root, d = self.fresh("schema")
+        wrong = pd.read_parquet(d / store.RESULT_NAME).drop(columns=["phase"])
+        meta = store.read_meta(d)
+        meta.update(result_sha256=store._write_result(d / store.RESULT_NAME, wrong), n_rows=len(wrong))
+        (d / store.META_NAME).write_text(json.dumps(meta))
+        table = runner.run_study(self.p, out=root, progress=False, executor="sequential")
+        return (same(table, self.clean) and not temps(root)
+                and len(list(d.glob(f"{store.RESULT_NAME}{store.BAD_SUFFIX}*"))) == 1)
+
+    def folder_instead_of(self, name: str) -> bool:
+        root, d = self.fresh(f"folder-{name}")
+        (d / name).unlink()
+        (d / name).mkdir()
+        return self.ok(root) and len(list(d.glob(f"{name}{store.BAD_SUFFIX}*"))) == 1
+
+    def meta_is_a_folder(self):
+        return self.folder_instead_of(store.META_NAME)
+
+    def lock_is_a_folder(self):
+        return self.folder_instead_of(store.LOCK_NAME)
+
+    def result_is_a_folder(self):
+        return self.folder_instead_of(store.RESULT_NAME)
+
+    def run_folder_is_a_symlink(self):
+        """Refused (one line naming the folder) and nothing written outside; once the link is
+        removed the run equals the clean one."""
+        root, outside = self.tmp / "symlink", self.tmp / "outside"
+        outside.mkdir()
+        d = store.run_dir(root, self.p, "kf", 3, 0)
+        d.parent.mkdir(parents=True)
+        d.symlink_to(outside, target_is_directory=True)
+        try:
+            self.run(root)
+            return False
+        except store.StoreError as exc:
+            if "\n" in str(exc) or str(d) not in str(exc) or list(outside.iterdir()):
+                return False
+        d.unlink()
+        return self.ok(root)
+
     # CLI faults ---------------------------------------------------------------------------------
     def regenerate(self, out, *extra) -> subprocess.Popen:
         return subprocess.Popen([sys.executable, "-m", "rfstudy", "regenerate", "--out", str(out), *SMALL, *extra],
@@ -335,6 +430,31 @@ class Faults:
     def cli_sigkill(self):
         return self.cli_signal(signal.SIGKILL)
 
+    def cli_sighup(self):
+        return self.cli_signal(signal.SIGHUP)
+
+    def cli_dead_kernel(self):
+        """The notebook kernel killed (SIGKILL) inside its runs: one line naming the notebook,
+        exit 1; the next call completes."""
+        out = self.tmp / "cli-dead-kernel"
+        proc = self.regenerate(out)
+        while not list((out / "runs").glob("*/run.log")) and proc.poll() is None:
+            time.sleep(0.05)
+        kernels = [pid for pid in _children(proc.pid) if b"ipykernel" in _cmdline(pid)]
+        if len(kernels) != 1:
+            proc.kill()
+            proc.wait()
+            return False
+        os.kill(kernels[0], signal.SIGKILL)
+        _, err = proc.communicate()
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        if (proc.returncode != 1 or len(lines) != 1
+                or not lines[0].startswith("error: notebook 05_evaluation: kernel died")):
+            return False
+        again = self.regenerate(out)
+        again.communicate()
+        return again.returncode == 0 and self.cli_tables_ok(out)
+
     def cli_sigterm_notebook_jobs(self):
         """SIGTERM to ``regenerate --notebook-jobs 2`` (05 and 01b in child processes): the children
         stop their kernels, nothing half-written is left, the next call completes."""
@@ -347,11 +467,34 @@ class Faults:
         return codes == [0, 0] and self.cli_tables_ok(out)
 
 
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 STORE_FAULTS = ["flipped_byte_readable", "truncated_result", "meta_deleted", "meta_garbage",
                 "result_swapped_with_another_run", "killed_then_truncated_checkpoint", "foreign_checkpoint",
                 "stale_temps_everywhere", "full_disk_during_result_write", "stale_lock_file",
-                "sigkill_worker_mid_run", "two_workers_one_run"]
-CLI_FAULTS = ["cli_sigint", "cli_sigterm", "cli_sigkill", "cli_two_at_once", "cli_sigterm_notebook_jobs"]
+                "sigkill_worker_mid_run", "two_workers_one_run",
+                "checkpoint_wrong_shapes", "checkpoint_wrong_shape_seen_in_its_first_block",
+                "result_wrong_schema_matching_checksum", "meta_is_a_folder", "lock_is_a_folder",
+                "result_is_a_folder", "run_folder_is_a_symlink"]
+CLI_FAULTS = ["cli_sigint", "cli_sigterm", "cli_sigkill", "cli_two_at_once", "cli_sigterm_notebook_jobs",
+              "cli_sighup", "cli_dead_kernel"]
 
 
 def main(argv=None) -> int:

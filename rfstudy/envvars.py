@@ -13,7 +13,7 @@ gets the same message instead of a traceback or a silently ignored value.
                           [0, 1024]; 0 leaves BLAS alone; unset: 1
 ``RFSTUDY_EXECUTOR``      overrides ``run.executor``: ``dask`` | ``sequential`` (empty: unset)
 ``RFSTUDY_SCHEDULER``     a Dask scheduler address (set by ``regenerate`` for its kernels): empty or
-                          the form ``run.scheduler`` takes (:func:`rfstudy.params.scheduler_problem`)
+                          the form ``run.scheduler`` takes (:func:`rfstudy.checks.scheduler_problem`)
 ``RFSTUDY_MEMORY_BYTES``  the machine's memory for the memory estimate (rfstudy.budget): a whole
                           number of bytes (``4294967296`` or ``4.5e9``) in [1 MiB, 1 EiB]
 ``RFSTUDY_FORCE``         recompute runs (rfstudy.store): ``0``/``false``/``no`` (off),
@@ -34,7 +34,7 @@ import os
 import re
 from typing import Callable, Mapping
 
-from rfstudy.params import ParamsError, scheduler_problem, short
+from rfstudy.checks import ParamsError, scheduler_problem, short
 
 BLAS_THREADS = "RFSTUDY_BLAS_THREADS"
 EXECUTOR = "RFSTUDY_EXECUTOR"

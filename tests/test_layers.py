@@ -11,16 +11,20 @@ import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "rfstudy"
 
-# types -> simulator -> estimators -> trackers -> loop -> evaluation (README, "Layout")
+# core -> simulator -> estimators -> trackers -> closed loop -> store -> executor -> study -> analyses
 LAYERS: dict[str, int] = {
     "rfstudy": 0, "rfstudy.types": 0, "rfstudy.seeds": 0, "rfstudy.params": 0, "rfstudy.runtime": 0,
+    "rfstudy.envvars": 0, "rfstudy.budget": 0, "rfstudy.safeio": 0, "rfstudy.checks": 0,
     "rfstudy.array": 1, "rfstudy.echo": 1, "rfstudy.scene": 1, "rfstudy.linkbudget": 1,
     "rfstudy.doa": 2, "rfstudy.beams": 2, "rfstudy.features": 2, "rfstudy.metrics": 2, "rfstudy.models": 2,
     "rfstudy.bounds": 2,
     "rfstudy.trackers": 3,
-    "rfstudy.loop": 4, "rfstudy.runner": 4, "rfstudy.store": 4, "rfstudy.progress": 4, "rfstudy.executor": 4,
-    "rfstudy.studies": 5, "rfstudy.diagnostics": 5, "rfstudy.sweep": 5, "rfstudy.plots": 5, "rfstudy.notebooks": 5,
-    "rfstudy.cli": 5, "rfstudy.__main__": 5, "rfstudy.bench": 5,
+    "rfstudy.loop": 4, "rfstudy.closed_loop": 4, "rfstudy.progress": 4,
+    "rfstudy.store": 5,
+    "rfstudy.executor": 6,
+    "rfstudy.runner": 7,
+    "rfstudy.studies": 8, "rfstudy.diagnostics": 8, "rfstudy.sweep": 8, "rfstudy.plots": 8, "rfstudy.notebooks": 8,
+    "rfstudy.cli": 9, "rfstudy.__main__": 9, "rfstudy.bench": 9,
 }
 
 
@@ -71,3 +75,27 @@ def test_import_has_no_side_effects():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
                          cwd=PKG.parent)
     assert out.stdout.strip() == "1"
+
+
+def test_the_import_graph_has_no_circle():
+    """Every import, lazy ones included: a circle (even inside one layer) fails."""
+    graph = {name: {m for m in _imports(path) if m != name} for name, path in _modules()}
+    known = set(graph)
+    graph = {n: {m if m in known else m.rsplit(".", 1)[0] for m in deps} & known for n, deps in graph.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n):
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph[n]):
+            if state.get(m) == 1:
+                raise AssertionError("import circle: " + " -> ".join(stack[stack.index(m):] + [m]))
+            if m not in state:
+                visit(m)
+        stack.pop()
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n)

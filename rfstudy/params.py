@@ -219,10 +219,6 @@ def dbm_to_w(dbm: float) -> float:
     return 10.0 ** ((dbm - 30.0) / 10.0)
 
 
-def w_to_dbm(w: float) -> float:
-    return 10.0 * math.log10(w) + 30.0
-
-
 # Loading ---------------------------------------------------------------------------------------
 def _resolve(source: str | Path) -> Path:
     s = str(source)

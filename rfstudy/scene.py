@@ -46,7 +46,6 @@ from rfstudy import echo as _echo
 from rfstudy.array import codebook as _codebook, codebook_angles, steering
 from rfstudy import seeds
 from rfstudy.params import dbm_to_w
-from rfstudy.seeds import block_generators  # noqa: F401  (public here since the first release)
 from rfstudy.types import Observation, TargetState
 
 TYPES = ("pedestrian", "car", "drone")

@@ -346,12 +346,6 @@ def run_dir(root, params, method: str, n_targets: int, seed: int) -> Path:
 
 
 # Atomic writes ----------------------------------------------------------------------------------
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "wb") -> None:
-    """``write(f)`` into a temp file unique to this writer next to ``path``, fsync, then
-    ``os.replace`` (:func:`rfstudy.safeio.atomic_write`)."""
-    safeio.atomic_write(path, write, mode)
-
-
 # Checkpoints ------------------------------------------------------------------------------------
 def checkpoint_path(directory: Path, block: int) -> Path:
     return Path(directory) / f"ckpt-{int(block)}.pt"
@@ -379,7 +373,7 @@ def save_checkpoint(path: Path, state: dict, *, key: str, block: int, elapsed_s:
     envelope = {"format": FORMAT, "key": key, "block": int(block), "elapsed_s": float(elapsed_s),
                 "sha256": hashlib.sha256(payload).hexdigest(),
                 "payload": torch.frombuffer(bytearray(payload), dtype=torch.uint8)}
-    _atomic_write(Path(path), lambda f: torch.save(envelope, f))
+    safeio.atomic_write(Path(path), lambda f: torch.save(envelope, f))
     return Path(path).stat().st_size
 
 
@@ -452,7 +446,7 @@ def read_meta(directory: Path) -> dict | None:
 
 def _write_meta(directory: Path, meta: dict) -> None:
     text = json.dumps(meta, indent=2, sort_keys=True, default=str)
-    _atomic_write(Path(directory) / META_NAME, lambda f: f.write(text), mode="w")
+    safeio.atomic_write(Path(directory) / META_NAME, lambda f: f.write(text), mode="w")
 
 
 # The driver -------------------------------------------------------------------------------------
@@ -477,7 +471,7 @@ def _write_result(path: Path, table: pd.DataFrame) -> str:
     buf = io.BytesIO()
     table.to_parquet(buf, index=False)
     data = buf.getvalue()
-    _atomic_write(path, lambda f: f.write(data))
+    safeio.atomic_write(path, lambda f: f.write(data))
     return hashlib.sha256(data).hexdigest()
 
 
@@ -754,12 +748,3 @@ def inventory(root) -> pd.DataFrame:
                      "bytes": sum(p.stat().st_size for p in d.iterdir() if p.is_file())})
     return pd.DataFrame(rows, columns=["run", "method", "Q", "seed", "key", "status",
                                        "newest_checkpoint", "compute_s", "bytes"])
-
-
-def __getattr__(name: str):
-    # SECTION_READERS / KNOWN_METHODS: the derived maps under their former constant names
-    if name == "SECTION_READERS":
-        return section_readers()
-    if name == "KNOWN_METHODS":
-        return known_methods()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -11,7 +11,8 @@ from rfstudy import params as P
 from rfstudy.beams import BeamSelector
 from rfstudy.echo import equal_powers, probing_symbols, transmit
 from rfstudy.runner import ClosedLoop, load_study, parse_list, run_study, summarise
-from rfstudy.scene import Scene, block_generators, initial_beams
+from rfstudy.scene import Scene, initial_beams
+from rfstudy.seeds import block_generators
 
 METRICS = ["rsse_angle_deg", "rsse_distance_m", "rsse_angle_deg_index", "rsse_distance_m_index",
            "rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa", "gospa_loc", "gospa_missed",

@@ -9,7 +9,8 @@ from rfstudy import echo as E
 from rfstudy.array import dft_codebook
 from rfstudy.linkbudget import clutter_to_noise_db, target_snr_db
 from rfstudy.params import load
-from rfstudy.scene import Scene, block_generators, initial_beams, simulate_fixed_beams, split_types
+from rfstudy.scene import Scene, initial_beams, simulate_fixed_beams, split_types
+from rfstudy.seeds import block_generators
 
 
 @pytest.fixture(scope="module")

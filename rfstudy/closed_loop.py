@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy import loop, runtime, seeds
-from rfstudy.array import steering
+from rfstudy.array import nearest_beam, steering
 from rfstudy.beams import POLICIES, BeamSelector
 from rfstudy.echo import equal_powers
 from rfstudy.metrics import SCORE_COLUMNS
@@ -207,7 +207,7 @@ class ClosedLoop:
         illumination sum_m (P_m/P_Tx)|a_t(theta_q)^H v_m|^2 of the true targets of block l."""
         a_h = steering(truth.angles, V.shape[1]).conj()                  # a_t(theta_q)^H: (Q, N_t)
         illum = (np.abs(a_h @ V.T) ** 2) @ (self.powers / self.params.tx_power_w)   # (Q,)
-        best = (np.abs(a_h @ self.selector.codebook.T) ** 2).argmax(axis=1)       # (Q,)
+        best = nearest_beam(truth.angles, self.selector.codebook.shape[0])        # (Q,)
         hit = np.isin(best, self.beams).mean()
         return {"hit": float(hit), "db": float(10 * np.log10(max(illum.mean(), 1e-300)))}
 

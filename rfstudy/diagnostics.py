@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy import metrics
-from rfstudy.array import codebook as beam_codebook, steering
+from rfstudy.array import nearest_beam
 from rfstudy.closed_loop import parse_list
 
 REFERENCES = ("train-mean", "grid")
@@ -87,7 +87,6 @@ def detection_by_illumination(table: pd.DataFrame, params, *, method: str = "mus
     uniformly over the sector, :math:`1-(1-2\\,\\mathrm{tol}/\\mathrm{width})^Q`.
     """
     sy = params.system
-    codebook = beam_codebook(sy.codebook_size, sy.n_tx)
     edges = (np.linspace(sy.r_min_m, sy.r_cell_m, 5) if distance_bins is None else np.asarray(distance_bins, float))
     rows = []
     for seed, g in table[table["method"] == method].groupby("seed", observed=True):
@@ -97,7 +96,7 @@ def detection_by_illumination(table: pd.DataFrame, params, *, method: str = "mus
         cur = g.iloc[1:]
         ea = parse_list(cur["est_angles_deg"])
         beams = [np.array([int(b) for b in s.split(",")]) for s in cur["beams"]]
-        best = (np.abs(steering(np.radians(ta), sy.n_tx).conj() @ codebook.T) ** 2).argmax(-1)   # (B, Q)
+        best = nearest_beam(np.radians(ta), sy.codebook_size)                     # (B, Q)
         lit = np.stack([np.isin(b_, bm) for b_, bm in zip(best, beams)])
         found = (np.abs(ta[:, :, None] - ea[:, None, :]) < tol_deg).any(-1)
         keep = (cur["phase"].astype(str) == phase).to_numpy() if phase != "all" else np.ones(len(cur), bool)

@@ -49,6 +49,7 @@ TEST_ONLY = ("RFSTUDY_CI_RESULTS", "RFSTUDY_SRC")   # read by the test suite, no
 BLAS_RANGE = (0, 1024)
 MEMORY_RANGE = (1 << 20, 1 << 60)
 PROGRESS_MODES = ("bar", "log", "off")
+ARITHMETIC_MODES = ("portable", "native")   # rfstudy.runtime.pin_arithmetic
 EXECUTORS = ("dask", "sequential")   # where closed-loop runs execute (rfstudy.executor, run.executor)
 FORCE_OFF, FORCE_ALWAYS = ("0", "false", "no"), ("1", "true", "yes")
 FORCE_TOKEN = re.compile(r"[A-Za-z0-9_.:+-]{1,128}")
@@ -139,15 +140,14 @@ def progress(environ: Mapping[str, str] | None = None) -> str:
 
 
 def arithmetic(environ: Mapping[str, str] | None = None) -> str:
-    """``RFSTUDY_ARITHMETIC`` as rfstudy.runtime reads it (``portable`` when unset)."""
-    from rfstudy import runtime
-
+    """``RFSTUDY_ARITHMETIC``: ``portable`` (also when unset or empty) or ``native`` (rfstudy.runtime)."""
     env = os.environ if environ is None else environ
-    try:
-        return runtime.arithmetic_mode(env)
-    except ValueError:
-        raise EnvironmentVariableError(ARITHMETIC, f"must be one of {', '.join(runtime.ARITHMETIC_MODES)} "
-                                                   f"(or empty), {_got(env.get(ARITHMETIC, ''))}") from None
+    raw = env.get(ARITHMETIC, "")
+    mode = raw.strip().lower() or "portable"
+    if mode not in ARITHMETIC_MODES:
+        raise EnvironmentVariableError(ARITHMETIC, f"must be one of {', '.join(ARITHMETIC_MODES)} "
+                                                   f"(or empty), {_got(raw)}")
+    return mode
 
 
 #: every variable the library reads, with its parser (each raises EnvironmentVariableError)

@@ -13,14 +13,20 @@ variable                       value                               library, why
 =============================  ==================================  ===============================
 ``ATEN_CPU_CAPABILITY``        ``avx2`` (``default`` without AVX2)  torch's own kernels: the AVX2
                                                                    build, not AVX-512's
-``MKL_CBWR``                   ``COMPATIBLE``                      torch's BLAS (oneMKL): the one
-                                                                   branch oneMKL keeps identical
-                                                                   on Intel and non-Intel CPUs
+``MKL_CBWR``                   ``AVX2``                            torch's BLAS (oneMKL): its
+                                                                   reproducible AVX2 branch,
+                                                                   identical on every Intel CPU
+                                                                   with AVX2 (AVX-512 ones too);
+                                                                   on other CPUs oneMKL runs its
+                                                                   reproducible AUTO branch
 ``ONEDNN_MAX_CPU_ISA``         ``AVX2``                            oneDNN (torch's Conv1d)
 ``NPY_DISABLE_CPU_FEATURES``   ``X86_V4 AVX512_ICL AVX512_SPR``    NumPy's own SIMD loops
 =============================  ==================================  ===============================
 
-plus one torch thread per process (``run.torch_threads: 1`` in every profile). A variable that
+plus one torch thread per process (``run.torch_threads: 1`` in every profile). ``MKL_CBWR=COMPATIBLE``
+would hold oneMKL to one path on every vendor's CPU too, but at half the matrix-multiply rate
+(measured on an AMD EPYC: 18.5 against 34 GFLOP/s single-threaded, and a paper-size C-DDPM block
+1.6x slower); the rounding difference it would remove is inside the measured spread below. A variable that
 is already set is left as it is (so the spread measurement, ``tests/arithmetic_spread.py``, can
 vary it). ``RFSTUDY_ARITHMETIC=native`` sets nothing: each library picks its fastest path, and
 the last digits of learned methods' numbers then depend on the CPU. NumPy's OpenBLAS picks its
@@ -32,8 +38,10 @@ from __future__ import annotations
 
 import os
 
-ARITHMETIC_ENV = "RFSTUDY_ARITHMETIC"
-ARITHMETIC_MODES = ("portable", "native")
+from rfstudy import envvars
+
+ARITHMETIC_ENV = envvars.ARITHMETIC
+ARITHMETIC_MODES = envvars.ARITHMETIC_MODES
 ARITHMETIC_VARIABLES = ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "NPY_DISABLE_CPU_FEATURES")
 
 
@@ -54,20 +62,16 @@ def portable_settings(flags: frozenset[str] | None = None) -> dict[str, str]:
     flags = cpu_flags() if flags is None else flags
     return {
         "ATEN_CPU_CAPABILITY": "avx2" if {"avx2", "fma"} <= flags else "default",
-        "MKL_CBWR": "COMPATIBLE",
+        "MKL_CBWR": "AVX2",   # COMPATIBLE (SSE2, identical on any vendor) halves the matmul rate: 18.5 vs 34 GFLOP/s
         "ONEDNN_MAX_CPU_ISA": "AVX2",
         "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
     }
 
 
 def arithmetic_mode(environ=None) -> str:
-    """``RFSTUDY_ARITHMETIC`` (``portable`` when unset); ValueError naming the variable otherwise."""
-    environ = os.environ if environ is None else environ
-    mode = environ.get(ARITHMETIC_ENV, "").strip().lower() or "portable"
-    if mode not in ARITHMETIC_MODES:
-        raise ValueError(f"{ARITHMETIC_ENV}={environ.get(ARITHMETIC_ENV)!r}: must be one of "
-                         f"{', '.join(ARITHMETIC_MODES)}")
-    return mode
+    """``RFSTUDY_ARITHMETIC`` (``portable`` when unset); a bad value raises
+    :class:`rfstudy.envvars.EnvironmentVariableError` (a ValueError) naming the variable."""
+    return envvars.arithmetic(environ)
 
 
 def pin_arithmetic(environ=None) -> dict[str, str]:
@@ -100,7 +104,7 @@ def limit_threads(blas_threads: int | None = None) -> int:
     ``run.torch_threads``. Returns the limit applied (0: none).
     """
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    n = int(os.environ.get("RFSTUDY_BLAS_THREADS", "1") if blas_threads is None else blas_threads)
+    n = envvars.blas_threads() if blas_threads is None else int(blas_threads)   # a bad value: one message
     if n > 0:
         from threadpoolctl import threadpool_limits
 

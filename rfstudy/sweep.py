@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy import bounds, diagnostics, runner
-from rfstudy.array import dft_codebook, steering
+from rfstudy.array import nearest_beam, steering
 from rfstudy.echo import equal_powers
 from rfstudy.runner import parse_list
 from rfstudy.scene import Scene, simulate_block
@@ -136,7 +136,6 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
     blocks = inf["block"].to_numpy(int)
     beams = [np.array([int(b) for b in s_.split(",")]) for s_ in inf["beams"]]
     data = _walk(params, q, seed, dict(zip(blocks.tolist(), beams)))
-    codebook = dft_codebook(sy.codebook_size)
     X, ang, gain, dop = data["X"], data["angles"], data["gains"], data["dopplers"]
     c_ang, c_pow, c_dop = data["c_ang"], data["c_pow"], data["c_dop"]
     kw = dict(n_rx=sy.n_rx, slot_duration=sy.slot_duration_s, noise_power=params.noise_power_w)
@@ -155,7 +154,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
         else:
             res["rx"][sl], res["full"][sl] = white["rx"], white["full"]
     a_t = steering(ang, sy.n_tx)                                                  # (B, Q, Nt)
-    best = (np.abs(a_t.conj() @ codebook.T) ** 2).argmax(-1)                      # nearest beam, (B, Q)
+    best = nearest_beam(ang, sy.codebook_size)                                    # (B, Q)
     lit = np.stack([np.isin(b_, bm) for b_, bm in zip(best, beams)])
     snr = np.abs(gain) ** 2 * np.sum(np.abs(a_t.conj() @ X) ** 2, axis=-1) / params.noise_power_w
     per_block = pd.DataFrame({"block": blocks, "n_lit": lit.sum(1)})

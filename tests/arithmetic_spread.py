@@ -8,8 +8,8 @@ reference setting (the portable arithmetic of rfstudy.runtime, as ``make test`` 
 
 * **arithmetic settings** change only how the same sums are rounded: torch's kernels at the
   ``default`` instruction level instead of AVX2, oneMKL's native dispatch instead of its
-  reproducible ``COMPATIBLE`` branch (``RFSTUDY_ARITHMETIC=native``), two torch threads instead of
-  one, oneDNN held to SSE4.1, NumPy's SIMD loops at the X86_V2 baseline, and NumPy's OpenBLAS on
+  reproducible AVX2 branch (``RFSTUDY_ARITHMETIC=native``), oneMKL's SSE2 ``COMPATIBLE`` branch,
+  two torch threads instead of one, oneDNN held to SSE4.1, NumPy's SIMD loops at the X86_V2 baseline, and NumPy's OpenBLAS on
   another CPU's kernel (``OPENBLAS_CORETYPE``; the kernels an AVX-512 machine would pick cannot run
   here, these stand in for them). A repeat of the reference shows what is exact on one machine.
 * **real changes** change the algorithm: one more DDPM/CNN/VAE epoch per block, another seed
@@ -44,6 +44,7 @@ ARITHMETIC: dict[str, tuple[dict[str, str], list[str]]] = {
     "portable-repeat": ({}, []),
     "aten-default": ({"ATEN_CPU_CAPABILITY": "default"}, []),
     "native": ({"RFSTUDY_ARITHMETIC": "native"}, []),
+    "mkl-compatible": ({"MKL_CBWR": "COMPATIBLE"}, []),
     "torch-2-threads": ({}, ["run.torch_threads=2"]),
     "onednn-sse41": ({"ONEDNN_MAX_CPU_ISA": "SSE41"}, []),
     "numpy-simd-v2": ({"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"}, []),

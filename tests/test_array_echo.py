@@ -83,3 +83,19 @@ def test_echo_noise_power_matches_within_its_spread():
     assert abs(np.mean(R.real ** 2) - sigma2 / 2) < 5 * sigma2 / np.sqrt(2 * p.size)
     with pytest.raises(ValueError):
         E.echo(np.ones((4, 4)), [0.0], [1.0], [0.0], n_rx=4, slot_duration=1e-3, noise_power=1.0, rng=None)
+
+
+def test_nearest_beam_is_the_argmax_of_the_beam_gains():
+    """array.nearest_beam (from sin(theta) alone) equals the argmax of |a_t^H v_k|^2 away from
+    ties, for codebooks of N_s >= N_t / 2 beams, wrap-around at the end of the sector included."""
+    from rfstudy.array import codebook, nearest_beam
+
+    rng = np.random.default_rng(4)
+    for n_beams, n_ant in ((32, 32), (16, 16), (64, 32), (16, 32)):
+        theta = rng.uniform(-np.pi / 2, np.pi / 2, 4000)
+        gains = np.abs(steering(theta, n_ant).conj() @ codebook(n_beams, n_ant).T) ** 2
+        top2 = np.sort(gains, axis=1)[:, -2:]
+        clear = top2[:, 1] - top2[:, 0] > 1e-9 * top2[:, 1]          # no tie within rounding
+        assert clear.mean() > 0.99
+        np.testing.assert_array_equal(nearest_beam(theta, n_beams)[clear], gains.argmax(1)[clear])
+    assert nearest_beam(np.arcsin(0.999), 32) == 0                 # sin = 1 wraps to beam 0 (sin = -1)

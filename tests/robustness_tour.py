@@ -37,6 +37,7 @@ import pandas as pd  # noqa: E402
 
 from rfstudy import runner, safeio, store  # noqa: E402
 from rfstudy.params import load  # noqa: E402
+from test_robustness import children  # noqa: E402  (the process tree, one home)
 from rfstudy.runner import ClosedLoop  # noqa: E402
 
 METHODS = ["kf", "music"]
@@ -440,7 +441,7 @@ class Faults:
         proc = self.regenerate(out)
         while not list((out / "runs").glob("*/run.log")) and proc.poll() is None:
             time.sleep(0.05)
-        kernels = [pid for pid in _children(proc.pid) if b"ipykernel" in _cmdline(pid)]
+        kernels = [pid for pid in children(proc.pid) if b"ipykernel" in _cmdline(pid)]
         if len(kernels) != 1:
             proc.kill()
             proc.wait()
@@ -465,18 +466,6 @@ class Faults:
         procs = [self.regenerate(out), self.regenerate(out)]
         codes = [p.wait() for p in procs]
         return codes == [0, 0] and self.cli_tables_ok(out)
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
 
 
 def _cmdline(pid: int) -> bytes:

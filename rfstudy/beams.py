@@ -66,12 +66,21 @@ def beam_scores(angles, distances, codebook, *, weight: str = "d4") -> np.ndarra
     return np.einsum("kq,kqs->s", rho, gain) / angles.shape[0]  # sum over q, mean over k
 
 
+TIE_RTOL = 1e-9   # scores closer than this fraction of the largest score are a tie
+
+
 def top_beams(scores, n_beams: int) -> np.ndarray:
-    """Indices of the ``n_beams`` highest scores, best first (ties broken by the lower index)."""
+    """Indices of the ``n_beams`` highest scores, best first; scores that agree to ``TIE_RTOL`` of
+    the largest are a tie, broken by the lower index. Without that tolerance a tie that holds
+    exactly in real numbers (two beams symmetric about an echo-free prediction) was broken by the
+    last bit of a matrix product, so the beams, and the whole closed loop after them, depended on
+    the BLAS kernel of the CPU (tests/arithmetic_spread.py)."""
     scores = np.asarray(scores, dtype=float)
     if not 1 <= n_beams <= scores.shape[-1]:
         raise ValueError(f"cannot pick {n_beams} beams out of {scores.shape[-1]}")
-    return np.argsort(-scores, kind="stable")[:n_beams]
+    scale = float(np.max(np.abs(scores))) if scores.size else 0.0
+    key = np.rint(scores / (scale * TIE_RTOL)) if np.isfinite(scale) and scale > 0 else scores
+    return np.argsort(-key, kind="stable")[:n_beams]
 
 
 @dataclass(frozen=True)

@@ -104,3 +104,12 @@ def test_next_beams_follows_each_policy(ci_params):
     assert len(set(r.tolist())) == sel.n_beams
     with pytest.raises(ValueError, match="unknown beam policy"):
         sel.next_beams("nope", pred, truth, fixed=[0], rng=None)
+
+
+def test_a_tie_within_rounding_goes_to_the_lower_index():
+    """Scores equal up to the last bits of a product are a tie (beams.TIE_RTOL), broken by index,
+    so the beams do not depend on a BLAS kernel's rounding; a real difference still ranks."""
+    s = np.array([0.2, 1.0 - 3e-16, 0.5, 1.0, 0.5 + 1e-15])
+    assert top_beams(s, 3).tolist() == [1, 3, 2]
+    assert top_beams(s[::-1], 3).tolist() == [1, 3, 0]
+    assert top_beams(np.array([1.0, 1.0 + 1e-6, 0.0]), 1).tolist() == [1]

@@ -27,10 +27,9 @@ def nearest_beam(theta, n_beams: int) -> np.ndarray:
     on the circle of period 2 (the array's phase :math:`\pi\sin\theta` wraps), since the gain is
     the array's Dirichlet kernel of :math:`\sin\theta-\sin\theta_k` and beams are 2/n apart.
 
-    Computed from :math:`\sin\theta` alone rather than as an argmax over matrix products, so the
-    choice does not depend on a BLAS kernel's rounding (a target midway between two beams was
-    'lit' on one CPU and not on another); it equals that argmax away from exact ties, for codebooks
-    of at least half as many beams as antennas.
+    Computed from :math:`\sin\theta` alone rather than as an argmax over matrix products, so a
+    target midway between two beams does not get its beam from a BLAS kernel's rounding; it equals
+    that argmax away from exact ties, for codebooks of at least half as many beams as antennas.
     """
     u = (np.sin(np.asarray(theta, dtype=float)) + 1.0) * (n_beams / 2.0)   # position on the beam grid
     return np.rint(u).astype(int) % int(n_beams)

@@ -71,10 +71,8 @@ TIE_RTOL = 1e-9   # scores closer than this fraction of the largest score are a 
 
 def top_beams(scores, n_beams: int) -> np.ndarray:
     """Indices of the ``n_beams`` highest scores, best first; scores that agree to ``TIE_RTOL`` of
-    the largest are a tie, broken by the lower index. Without that tolerance a tie that holds
-    exactly in real numbers (two beams symmetric about an echo-free prediction) was broken by the
-    last bit of a matrix product, so the beams, and the whole closed loop after them, depended on
-    the BLAS kernel of the CPU (tests/arithmetic_spread.py)."""
+    the largest are a tie, broken by the lower index, so that a tie that holds in real numbers is
+    not broken by the last bit of a matrix product (and so by the CPU's BLAS kernel)."""
     scores = np.asarray(scores, dtype=float)
     if not 1 <= n_beams <= scores.shape[-1]:
         raise ValueError(f"cannot pick {n_beams} beams out of {scores.shape[-1]}")

@@ -17,7 +17,7 @@ from pathlib import Path
 # the package under test: RFSTUDY_SRC (a frozen copy, see tests/test_resume.py) or this checkout
 sys.path.insert(0, os.environ.get("RFSTUDY_SRC") or str(Path(__file__).resolve().parent.parent))
 
-from rfstudy import store  # noqa: E402
+from rfstudy import runtime, store  # noqa: E402
 from rfstudy.params import load, parse_overrides  # noqa: E402
 from rfstudy.runner import ClosedLoop  # noqa: E402
 
@@ -33,6 +33,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[])
     a = ap.parse_args(argv)
     params = load(a.profile, **parse_overrides("; ".join(a.set)))
+    runtime.pin_arithmetic()             # as every study process: the arithmetic and the torch
+    runtime.apply_torch_threads(params)  # threads of run.torch_threads (the reference's too)
 
     def make_loop(params, method, n_targets, seed):
         loop = ClosedLoop(params, method, n_targets, seed)

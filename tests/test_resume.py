@@ -19,7 +19,7 @@ import pandas as pd
 import pandas.testing as pdt
 import pytest
 
-from rfstudy import store
+from rfstudy import runtime, store
 from rfstudy.params import load
 from rfstudy.runner import ClosedLoop
 
@@ -46,6 +46,7 @@ def reference(params, tmp_path_factory):
     cache: dict[str, pd.DataFrame] = {}
 
     def get(method: str) -> pd.DataFrame:
+        runtime.apply_torch_threads(params)   # run.torch_threads, as the worker process computes
         if method not in cache:
             cache[method] = store.execute(ClosedLoop, params=params, method=method, n_targets=3,
                                           seed=0, root=root, progress=False)

@@ -27,16 +27,12 @@ wall-clock measurements, the only columns that are not bit-reproducible.
 """
 from __future__ import annotations
 
-import json
-import platform
-import time
-from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 import pandas as pd
 
-from rfstudy import loop, runtime, seeds
+from rfstudy import loop, seeds
 from rfstudy.array import nearest_beam, steering
 from rfstudy.beams import POLICIES, BeamSelector
 from rfstudy.echo import equal_powers

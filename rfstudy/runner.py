@@ -8,7 +8,6 @@ import json
 import platform
 import time
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd

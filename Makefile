@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 PROFILE ?= quick
-# NumPy's OpenBLAS threads only slow the study's small per-block matrices down (see rfstudy/runtime.py).
+# NumPy's OpenBLAS threads only slow the study's small per-block matrices down (see rfstudy/core/runtime.py).
 export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: figures test env bench clean

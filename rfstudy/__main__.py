@@ -1,9 +1,9 @@
 """``python -m rfstudy ...``: see :mod:`rfstudy.cli`."""
 import sys
 
-from rfstudy import runtime
+from rfstudy.core import runtime
 
-# before NumPy and torch load: one arithmetic on every x86-64 machine (rfstudy.runtime)
+# before NumPy and torch load: one arithmetic on every x86-64 machine (rfstudy.core.runtime)
 try:
     runtime.pin_arithmetic()
 except ValueError as e:

@@ -1,17 +1,17 @@
 """Command line: ``python -m rfstudy regenerate | check``.
 
 ``regenerate --profile NAME [--params FILE] [--out DIR] [--set KEY=VALUE ...] [--scheduler ADDRESS] [--notebook-jobs N]``
-executes every notebook of :data:`rfstudy.notebooks.NOTEBOOKS` in order with papermill and writes
+executes every notebook of :data:`rfstudy.study.notebooks.NOTEBOOKS` in order with papermill and writes
 the executed notebooks, tables and figures under DIR (default ``results/NAME/``). With the Dask
 executor (``run.executor``, the default) it starts one LocalCluster (or uses ``--scheduler``) and
-hands its address to every notebook kernel in ``RFSTUDY_SCHEDULER`` (see rfstudy.executor). Bad parameters give a
+hands its address to every notebook kernel in ``RFSTUDY_SCHEDULER`` (see rfstudy.study.executor). Bad parameters give a
 one-line message and exit status 2, with no traceback; a failing notebook exits 1, and so does a
 file system error (a full disk, a folder that cannot be written: one line naming the path).
 
 ``--notebook-jobs N`` executes up to N notebooks at once, each in a child ``regenerate --only``
 process on the same cluster (the notebooks do not read each other's outputs). Each notebook
 submits all of its closed-loop runs before it waits for the first
-(:func:`rfstudy.runner.submit_studies`), so with N >= 4 every run of a profile can be in flight at
+(:func:`rfstudy.study.runner.submit_studies`), so with N >= 4 every run of a profile can be in flight at
 once and on a large cluster the wall time tends to the longest run's, not the sum of one longest
 run per notebook batch (``python -m rfstudy.bench study`` projects both).
 
@@ -23,10 +23,10 @@ checkpoints on the next call. A kernel that dies (killed, out of memory) ends th
 line naming the notebook and exit status 1.
 
 Before anything runs, the command checks every ``RFSTUDY_*`` environment variable
-(:mod:`rfstudy.envvars`), the profile, the ``--only`` selectors (a notebook's number or name:
+(:mod:`rfstudy.core.envvars`), the profile, the ``--only`` selectors (a notebook's number or name:
 ``--only 01`` is ``01_system_model`` only) and every ``-p`` parameter against the parameters cell
 of each selected notebook (a name no selected notebook declares, a value of another type or out
-of the range the cell states: :func:`rfstudy.notebooks.notebook_parameters`).
+of the range the cell states: :func:`rfstudy.study.notebooks.notebook_parameters`).
 
 Notebook kernels talk to this process over IPC sockets (Unix domain sockets in a private temporary
 folder), not TCP: nothing listens on the network, and ipykernel has no unencrypted TCP to warn
@@ -42,10 +42,10 @@ import sys
 import time
 from pathlib import Path
 
-from rfstudy import executor as ex
-from rfstudy import notebooks as nbs
-from rfstudy import safeio
-from rfstudy.params import ParamsError, load, parse_overrides, scheduler_problem, short
+from rfstudy.study import executor as ex
+from rfstudy.study import notebooks as nbs
+from rfstudy.core import safeio
+from rfstudy.core.params import ParamsError, load, parse_overrides, scheduler_problem, short
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -278,7 +278,7 @@ def regenerate(args) -> int:
         print(f"regenerate: runs on Dask at {address} ({n} worker(s), "
               f"{ex.study_threads(params)} torch thread(s) each)", flush=True)
     if args.force:
-        # read by rfstudy.store: each run is recomputed once per token, so the notebooks of one
+        # read by rfstudy.study.store: each run is recomputed once per token, so the notebooks of one
         # `regenerate --force` share the runs they recompute
         os.environ["RFSTUDY_FORCE"] = f"regenerate-{time.time_ns()}"
     handlers = {}
@@ -413,7 +413,7 @@ def _stop_children(children: list) -> None:
 
 def _notebook_values(items: list[str]) -> tuple[dict, dict]:
     """The ``-p`` items as ``(values, text as written)``: each item is ``NAME=VALUE`` (several
-    joined by ``;``) or a YAML mapping; values are parsed as YAML (rfstudy.params.parse_overrides),
+    joined by ``;``) or a YAML mapping; values are parsed as YAML (rfstudy.core.params.parse_overrides),
     the text is kept for the notebooks' text parameters."""
     values: dict = {}
     raw: dict = {}
@@ -431,18 +431,18 @@ def _notebook_values(items: list[str]) -> tuple[dict, dict]:
 
 
 def _warn_duration(params) -> None:
-    """Say up front when a profile is projected to take more than a day (rfstudy.budget)."""
-    from rfstudy import budget
+    """Say up front when a profile is projected to take more than a day (rfstudy.core.budget)."""
+    from rfstudy.core import budget
 
     seconds = budget.projected_seconds(params)
     if seconds > budget.DAY_S:
         print(f"warning: profile {params.profile} is projected to take about {budget.human(seconds)} of "
-              f"compute ({budget.describe(params)}; cost model: rfstudy.budget)", file=sys.stderr, flush=True)
+              f"compute ({budget.describe(params)}; cost model: rfstudy.core.budget)", file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rfstudy import envvars
-    from rfstudy.runtime import limit_threads
+    from rfstudy.core import envvars
+    from rfstudy.core.runtime import limit_threads
 
     args = _parser().parse_args(argv)
     try:   # every RFSTUDY_* variable, before it is read (BLAS threads just below)

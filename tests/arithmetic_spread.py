@@ -4,7 +4,7 @@
 
 Runs ``python -m rfstudy regenerate --profile ci`` once per *setting* below, each in its own
 results folder, and compares every notebook's summary numbers (``tables/*.summary.json``) with the
-reference setting (the portable arithmetic of rfstudy.runtime, as ``make test`` runs):
+reference setting (the portable arithmetic of rfstudy.core.runtime, as ``make test`` runs):
 
 * **arithmetic settings** change only how the same sums are rounded: torch's kernels at the
   ``default`` instruction level instead of AVX2, oneMKL's native dispatch instead of its
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
 
 
 def _cpu() -> str:
-    from rfstudy.runtime import cpu_flags
+    from rfstudy.core.runtime import cpu_flags
 
     model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "?")
     isa = "AVX-512" if "avx512f" in cpu_flags() else "AVX2" if "avx2" in cpu_flags() else "SSE"

@@ -7,15 +7,15 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from rfstudy.runtime import limit_threads, pin_arithmetic  # noqa: E402
+from rfstudy.core.runtime import limit_threads, pin_arithmetic  # noqa: E402
 
-pin_arithmetic()  # before NumPy and torch load: the arithmetic the README names (rfstudy.runtime)
-limit_threads()  # small matrices: BLAS threading only costs (see rfstudy.runtime)
+pin_arithmetic()  # before NumPy and torch load: the arithmetic the README names (rfstudy.core.runtime)
+limit_threads()  # small matrices: BLAS threading only costs (see rfstudy.core.runtime)
 
 
 @pytest.fixture(scope="session")
 def ci_params():
-    from rfstudy.params import load
+    from rfstudy.core.params import load
 
     return load("ci")
 
@@ -25,7 +25,7 @@ def session_results(tmp_path_factory):
     """One results folder shared by every notebook test, as `regenerate` shares results/<profile>/,
     and, as `regenerate` does, one Dask LocalCluster whose address the notebook kernels inherit
     (RFSTUDY_SCHEDULER), so their closed-loop runs take the default (Dask) path."""
-    from rfstudy import executor as ex
+    from rfstudy.study import executor as ex
 
     cluster = ex.start_local_cluster(2)
     saved = os.environ.get(ex.SCHEDULER_ENV)

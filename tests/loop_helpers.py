@@ -7,7 +7,7 @@ class Killed(Exception):
 
 
 def dying_loops(loop_cls, after: int):
-    """A ``make_loop(params, method, n_targets, seed)`` for rfstudy.store.execute whose loop
+    """A ``make_loop(params, method, n_targets, seed)`` for rfstudy.study.store.execute whose loop
     raises :class:`Killed` once ``after`` blocks are done."""
     def make(params, method, n_targets, seed):
         loop = loop_cls(params, method, n_targets, seed)

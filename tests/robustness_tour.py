@@ -35,10 +35,12 @@ sys.path.insert(0, str(REPO / "tests"))
 
 import pandas as pd  # noqa: E402
 
-from rfstudy import runner, safeio, store  # noqa: E402
-from rfstudy.params import load  # noqa: E402
+from rfstudy.study import runner, store
+
+from rfstudy.core import safeio  # noqa: E402
+from rfstudy.core.params import load  # noqa: E402
 from test_robustness import children  # noqa: E402  (the process tree, one home)
-from rfstudy.runner import ClosedLoop  # noqa: E402
+from rfstudy.study.runner import ClosedLoop  # noqa: E402
 
 METHODS = ["kf", "music"]
 SMALL = ["--profile", "ci", "--only", "05", "--set", f"run.methods=[{', '.join(METHODS)}]",

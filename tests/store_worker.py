@@ -1,4 +1,4 @@
-"""Helper process for tests/test_resume.py: one closed-loop run through rfstudy.store.execute.
+"""Helper process for tests/test_resume.py: one closed-loop run through rfstudy.study.store.execute.
 
 ``python tests/store_worker.py ROOT METHOD [--profile ci] [--q 3] [--seed 0] [--delay S]
 [--set KEY=VALUE ...]``
@@ -17,9 +17,11 @@ from pathlib import Path
 # the package under test: RFSTUDY_SRC (a frozen copy, see tests/test_resume.py) or this checkout
 sys.path.insert(0, os.environ.get("RFSTUDY_SRC") or str(Path(__file__).resolve().parent.parent))
 
-from rfstudy import runtime, store  # noqa: E402
-from rfstudy.params import load, parse_overrides  # noqa: E402
-from rfstudy.runner import ClosedLoop  # noqa: E402
+from rfstudy.core import runtime
+
+from rfstudy.study import store  # noqa: E402
+from rfstudy.core.params import load, parse_overrides  # noqa: E402
+from rfstudy.study.runner import ClosedLoop  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from rfstudy import echo as E
-from rfstudy.array import beampattern, codebook_angles, dft_codebook, steering
-from rfstudy.params import load
+from rfstudy.sim import echo as E
+from rfstudy.sim.array import beampattern, codebook_angles, dft_codebook, steering
+from rfstudy.core.params import load
 
 
 @pytest.mark.parametrize("n", [2, 16, 32])
@@ -88,7 +88,7 @@ def test_echo_noise_power_matches_within_its_spread():
 def test_nearest_beam_is_the_argmax_of_the_beam_gains():
     """array.nearest_beam (from sin(theta) alone) equals the argmax of |a_t^H v_k|^2 away from
     ties, for codebooks of N_s >= N_t / 2 beams, wrap-around at the end of the sector included."""
-    from rfstudy.array import codebook, nearest_beam
+    from rfstudy.sim.array import codebook, nearest_beam
 
     rng = np.random.default_rng(4)
     for n_beams, n_ant in ((32, 32), (16, 16), (64, 32), (16, 32)):

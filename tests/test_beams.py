@@ -1,11 +1,11 @@
-"""Beam selection: eq:beam-score, top-M_s, equal power (rfstudy.beams)."""
+"""Beam selection: eq:beam-score, top-M_s, equal power (rfstudy.estimators.beams)."""
 import numpy as np
 import pytest
 
-from rfstudy import params as P
-from rfstudy.array import codebook_angles, dft_codebook, steering
-from rfstudy.beams import BeamSelector, beam_scores, path_loss_weight, random_beams, top_beams
-from rfstudy.echo import equal_powers
+from rfstudy.core import params as P
+from rfstudy.sim.array import codebook_angles, dft_codebook, steering
+from rfstudy.estimators.beams import BeamSelector, beam_scores, path_loss_weight, random_beams, top_beams
+from rfstudy.sim.echo import equal_powers
 
 
 def test_score_equals_hand_computation():
@@ -90,7 +90,7 @@ def test_codebook_of_other_size_steers_with_the_array():
 
 
 def test_next_beams_follows_each_policy(ci_params):
-    from rfstudy.types import Prediction, TargetState
+    from rfstudy.core.types import Prediction, TargetState
     sel = BeamSelector(ci_params)
     pred = Prediction(np.array([[-0.3, 0.2, 0.5]]), np.array([[10.0, 20.0, 30.0]]))
     truth = TargetState(np.array([0.6, -0.5, 0.0]), np.array([15.0, 25.0, 35.0]))

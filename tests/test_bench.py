@@ -7,7 +7,7 @@ from torch import nn
 from rfstudy.bench.cost import fill_buffers, replay_buffers
 from rfstudy.bench.floor import training_macs_per_row
 from rfstudy.bench.study import lpt_makespan, paper_batches
-from rfstudy.runner import ClosedLoop
+from rfstudy.study.runner import ClosedLoop
 
 
 def test_fill_buffers_copies_real_rows(ci_params):

@@ -1,11 +1,11 @@
-"""Cramér-Rao bounds (rfstudy.bounds): closed form, dense brute force, ordering, and MUSIC/ESPRIT
+"""Cramér-Rao bounds (rfstudy.estimators.bounds): closed form, dense brute force, ordering, and MUSIC/ESPRIT
 Monte Carlo against the receive-only bound."""
 import numpy as np
 import pytest
 
-from rfstudy import bounds, doa
-from rfstudy.array import steering
-from rfstudy.echo import echo
+from rfstudy.estimators import bounds, doa
+from rfstudy.sim.array import steering
+from rfstudy.sim.echo import echo
 
 TS = 1e-3
 

@@ -1,4 +1,4 @@
-"""A run's key fingerprints the code that run computes with (rfstudy.store.run_code_version): an
+"""A run's key fingerprints the code that run computes with (rfstudy.study.store.run_code_version): an
 edit elsewhere reuses its cached result, an edit of the simulator or the loop recomputes every run.
 
 The edits are real: a copy of the package is edited and the keys are computed in fresh processes
@@ -11,14 +11,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from rfstudy import store
+from rfstudy.study import store
 
 REPO = Path(__file__).resolve().parent.parent
 METHODS = ["kf", "music", "ddpm", "ddpm_plus", "stonesoup_gnn"]
 KEYS = f"""
 import json
-from rfstudy import store
-from rfstudy.params import load
+from rfstudy.study import store
+from rfstudy.core.params import load
 p = load("ci")
 print(json.dumps({{m: store.run_key(p, m, 3, 0) for m in {METHODS!r}}}))
 """
@@ -39,11 +39,11 @@ def edit(root: Path, module: str) -> None:
 def test_what_a_run_computes_with():
     for m in METHODS:
         mods = set(store.run_modules(m))
-        assert {"rfstudy.closed_loop", "rfstudy.scene", "rfstudy.echo", "rfstudy.loop", "rfstudy.beams",
-                "rfstudy.metrics"} <= mods, m
+        assert {"rfstudy.study.closed_loop", "rfstudy.sim.scene", "rfstudy.sim.echo", "rfstudy.study.loop", "rfstudy.estimators.beams",
+                "rfstudy.estimators.metrics"} <= mods, m
         assert not {mod for mod in mods if mod.startswith(("rfstudy.plots", "rfstudy.bench"))}, m
-        assert not mods & {"rfstudy.cli", "rfstudy.notebooks", "rfstudy.sweep", "rfstudy.runner",
-                           "rfstudy.store", "rfstudy.executor", "rfstudy.diagnostics"}, m
+        assert not mods & {"rfstudy.cli", "rfstudy.study.notebooks", "rfstudy.study.sweep", "rfstudy.study.runner",
+                           "rfstudy.study.store", "rfstudy.study.executor", "rfstudy.study.diagnostics"}, m
     assert "rfstudy.trackers.learned" not in store.run_modules("kf")
     assert "rfstudy.trackers.kalman" not in store.run_modules("ddpm")
     # an unregistered method keys on every tracker module
@@ -58,7 +58,7 @@ def test_an_edit_recomputes_exactly_the_runs_that_compute_with_it(tmp_path):
     base = keys(root)
     assert len(set(base.values())) == len(METHODS)
 
-    for module in ("rfstudy.plots.evaluation", "rfstudy.cli", "rfstudy.store", "rfstudy.sweep", "rfstudy.notebooks"):
+    for module in ("rfstudy.plots.evaluation", "rfstudy.cli", "rfstudy.study.store", "rfstudy.study.sweep", "rfstudy.study.notebooks"):
         edit(root, module)
     assert keys(root) == base                                  # plots, CLI, store, analyses: all reused
 
@@ -68,6 +68,6 @@ def test_an_edit_recomputes_exactly_the_runs_that_compute_with_it(tmp_path):
     assert changed == {m for m in METHODS if "rfstudy.trackers.kalman" in store.run_modules(m)}
     assert "kf" in changed and "ddpm" not in changed and "ddpm_plus" not in changed
 
-    edit(root, "rfstudy.scene")                                # the simulator: every run
+    edit(root, "rfstudy.sim.scene")                                # the simulator: every run
     final = keys(root)
     assert all(final[m] != after[m] for m in METHODS)

@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from rfstudy.notebooks import NOTEBOOKS
+from rfstudy.study.notebooks import NOTEBOOKS
 
 REPO = Path(__file__).resolve().parent.parent
 

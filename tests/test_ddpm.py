@@ -144,7 +144,7 @@ def test_ddim_steps_and_sampler_options(ci_params):
     import torch
 
     from rfstudy.models.ddpm import Denoiser, Schedule, ddim_steps, sample
-    from rfstudy.params import ParamsError, load
+    from rfstudy.core.params import ParamsError, load
     from rfstudy.trackers.learned import DDPMTracker
 
     assert ddim_steps(50, 10) == [50, 45, 39, 34, 28, 23, 17, 12, 6, 1]

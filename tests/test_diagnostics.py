@@ -1,11 +1,13 @@
-"""rfstudy.diagnostics on a tiny closed-loop table (ci profile, MUSIC only)."""
+"""rfstudy.study.diagnostics on a tiny closed-loop table (ci profile, MUSIC only)."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from rfstudy import diagnostics, params, runner
+from rfstudy.study import diagnostics, runner
+
+from rfstudy.core import params
 
 
 @pytest.fixture(scope="module")

@@ -1,13 +1,13 @@
-"""MUSIC, ESPRIT, LS amplitudes and distance from amplitude (rfstudy.doa)."""
+"""MUSIC, ESPRIT, LS amplitudes and distance from amplitude (rfstudy.estimators.doa)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rfstudy import doa
-from rfstudy.array import dft_codebook
-from rfstudy.echo import echo, probing_symbols, transmit
-from rfstudy.params import load
+from rfstudy.estimators import doa
+from rfstudy.sim.array import dft_codebook
+from rfstudy.sim.echo import echo, probing_symbols, transmit
+from rfstudy.core.params import load
 
 T_S = 1e-3
 
@@ -58,7 +58,7 @@ def test_music_resolves_two_targets_closer_than_the_beamwidth():
     assert np.max(np.abs(np.degrees(est - angles))) < 0.1
     # ... which a beamformer cannot: the conventional spectrum has one peak between them
     grid, _ = doa.music_spectrum(R, 2)
-    from rfstudy.array import steering
+    from rfstudy.sim.array import steering
 
     bf = np.sum(np.abs(steering(grid, n).conj() @ R) ** 2, axis=1)
     peaks = np.flatnonzero((bf > np.roll(bf, 1)) & (bf >= np.roll(bf, -1)) & (bf > 0.5 * bf.max()))

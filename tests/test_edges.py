@@ -18,8 +18,12 @@ import pandas as pd
 import pandas.testing as pdt
 import pytest
 
-from rfstudy import budget, cli, envvars, executor, notebooks as nbs
-from rfstudy.params import ParamsError, load, parse_overrides, scheduler_problem
+from rfstudy.core import budget, envvars
+
+from rfstudy import cli
+
+from rfstudy.study import executor, notebooks as nbs
+from rfstudy.core.params import ParamsError, load, parse_overrides, scheduler_problem
 
 from test_robustness import cli_main, one_line_error, small_reference  # noqa: F401 (a fixture)
 
@@ -60,7 +64,7 @@ def test_every_variable_the_library_reads_is_checked_in_one_place():
     for path in (REPO / "rfstudy").rglob("*.py"):
         read |= set(re.findall(r"RFSTUDY_[A-Z_]+", path.read_text()))
     unchecked = read - set(envvars.VARIABLES) - set(envvars.TEST_ONLY)
-    assert not unchecked, f"RFSTUDY_* variables without a check in rfstudy.envvars: {sorted(unchecked)}"
+    assert not unchecked, f"RFSTUDY_* variables without a check in rfstudy.core.envvars: {sorted(unchecked)}"
     good = {"RFSTUDY_BLAS_THREADS": "0", "RFSTUDY_EXECUTOR": "dask", "RFSTUDY_SCHEDULER": "tls://[::1]:8786",
             "RFSTUDY_MEMORY_BYTES": "4.5e9", "RFSTUDY_FORCE": "regenerate-17", "RFSTUDY_PROGRESS": " LOG ",
             "RFSTUDY_ARITHMETIC": "native"}
@@ -155,8 +159,8 @@ def test_a_very_long_list_is_refused_by_its_length_not_by_aliases(tmp_path, caps
 
 
 # 4. Self-consistent but wrong files --------------------------------------------------------------
-from rfstudy import runner, store  # noqa: E402
-from rfstudy.runner import ClosedLoop  # noqa: E402
+from rfstudy.study import runner, store  # noqa: E402
+from rfstudy.study.runner import ClosedLoop  # noqa: E402
 
 from loop_helpers import Killed, dying_loops  # noqa: E402
 from test_robustness import numbers  # noqa: E402

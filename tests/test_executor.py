@@ -1,4 +1,4 @@
-"""The Dask executor (rfstudy.executor): same tables as the sequential path, runs deduplicated and
+"""The Dask executor (rfstudy.study.executor): same tables as the sequential path, runs deduplicated and
 reused through the store's run keys, one progress line per finished run, bad settings rejected."""
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import io
 import pandas as pd
 import pytest
 
-from rfstudy import executor as ex
-from rfstudy import runner
-from rfstudy.params import ParamsError, load
+from rfstudy.study import executor as ex
+from rfstudy.study import runner
+from rfstudy.core.params import ParamsError, load
 
 
 def _numbers(table: pd.DataFrame) -> pd.DataFrame:
@@ -102,7 +102,7 @@ def test_executor_settings(ci_params, monkeypatch):
 
 
 def test_executor_keys_do_not_change_run_keys(ci_params):
-    from rfstudy import store
+    from rfstudy.study import store
 
     other = ci_params.with_overrides(**{"run.executor": "sequential", "run.workers": 7,
                                         "run.scheduler": "tcp://h:1"})

@@ -1,15 +1,15 @@
-"""Echo features, state packing and EMA normalisers (rfstudy.features)."""
+"""Echo features, state packing and EMA normalisers (rfstudy.estimators.features)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rfstudy.array import steering
-from rfstudy.echo import probing_symbols, transmit
-from rfstudy.features import (EMANormaliser, distance_to_rho, echo_energy_db, pack_state, raw_conditioner,
+from rfstudy.sim.array import steering
+from rfstudy.sim.echo import probing_symbols, transmit
+from rfstudy.estimators.features import (EMANormaliser, distance_to_rho, echo_energy_db, pack_state, raw_conditioner,
                               real_two_channel, rms_normalise, rms_normalise_two_channel, unpack_state,
                               vae_input, vae_input_shape)
-from rfstudy.params import ParamsError, load
+from rfstudy.core.params import ParamsError, load
 
 
 def complex_normal(rng, shape):
@@ -57,7 +57,7 @@ def test_vae_input_shapes_and_raw_is_the_paper():
 def test_beamspace_input_is_free_of_the_doppler_phase():
     """One target alone in its receive beam: |F^H R| is the same at any Doppler (raw echo and the
     zero-Doppler matched filter R X^H / N are not; the latter loses > 10 dB at 1.5 m/s)."""
-    from rfstudy.echo import echo
+    from rfstudy.sim.echo import echo
     rng = np.random.default_rng(4)
     n_rx, n_tx, n, ts = 8, 16, 64, 1e-3
     V = steering(np.radians([-10.0, 0.0, 12.0]), n_tx)

@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import chi2
 
-from rfstudy.array import dft_codebook
-from rfstudy.echo import echo, probing_symbols, transmit
-from rfstudy.params import load
+from rfstudy.sim.array import dft_codebook
+from rfstudy.sim.echo import echo, probing_symbols, transmit
+from rfstudy.core.params import load
 from rfstudy.trackers import make_tracker
-from rfstudy import loop
+from rfstudy.study import loop
 from rfstudy.trackers.base import Observation, TargetState
 from rfstudy.trackers.kalman import ConstantVelocityKF, KalmanTracker
 

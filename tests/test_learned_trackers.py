@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from rfstudy.params import load
-from rfstudy.scene import simulate_fixed_beams
+from rfstudy.core.params import load
+from rfstudy.sim.scene import simulate_fixed_beams
 from rfstudy.trackers import make_tracker
 from rfstudy.trackers.base import Prediction
-from rfstudy import loop
-from rfstudy.studies import drive, observations
+from rfstudy.study import loop
+from rfstudy.study.studies import drive, observations
 from rfstudy.trackers.learned import CNNTracker, DDPMTracker
 
 

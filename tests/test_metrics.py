@@ -1,4 +1,4 @@
-"""RSSE by index and by assignment, and GOSPA (rfstudy.metrics)."""
+"""RSSE by index and by assignment, and GOSPA (rfstudy.estimators.metrics)."""
 from __future__ import annotations
 
 import itertools
@@ -6,8 +6,8 @@ import itertools
 import numpy as np
 import pytest
 
-from rfstudy import metrics
-from rfstudy.params import load
+from rfstudy.estimators import metrics
+from rfstudy.core.params import load
 
 DEG = 180 / np.pi
 

@@ -34,7 +34,7 @@ def listening(pid: int) -> set[tuple[int, str, int]]:
 
 
 def test_the_local_cluster_listens_on_loopback_only():
-    from rfstudy import executor as ex
+    from rfstudy.study import executor as ex
 
     cluster = ex.start_local_cluster(1)
     try:

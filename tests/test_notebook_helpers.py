@@ -1,4 +1,4 @@
-"""rfstudy.notebooks.record_summary and the bit-identity comparison (python -m rfstudy.bench compare)."""
+"""rfstudy.study.notebooks.record_summary and the bit-identity comparison (python -m rfstudy.bench compare)."""
 from __future__ import annotations
 
 import json
@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy.bench import compare
-from rfstudy.notebooks import read_summary, record_summary
+from rfstudy.study.notebooks import read_summary, record_summary
 
 
 def test_record_summary_writes_json_atomically(tmp_path):

@@ -1,10 +1,10 @@
 """The notebooks' numbers: each notebook records a few summary values with
-``rfstudy.notebooks.record_summary`` (``<results>/tables/<notebook>.summary.json``).
+``rfstudy.study.notebooks.record_summary`` (``<results>/tables/<notebook>.summary.json``).
 
 Two kinds of checks:
 
 * **Regression** (ci profile): the values measured on the ci profile (``EXPECTED``), under the
-  portable arithmetic that tests/conftest.py and ``python -m rfstudy`` pin (rfstudy.runtime), with
+  portable arithmetic that tests/conftest.py and ``python -m rfstudy`` pin (rfstudy.core.runtime), with
   a relative tolerance per notebook set from the *measured* spread of its numbers over every
   arithmetic setting that can differ between machines (tests/ci_spread.json, written by
   ``python tests/arithmetic_spread.py --write tests/ci_spread.json``): ``SAFETY`` times the
@@ -32,8 +32,8 @@ import pandas as pd
 import papermill as pm
 import pytest
 
-from rfstudy.notebooks import NOTEBOOKS, read_summary
-from rfstudy.params import load
+from rfstudy.study.notebooks import NOTEBOOKS, read_summary
+from rfstudy.core.params import load
 
 NAMES = [nb.name for nb in NOTEBOOKS]
 SPREAD_FILE = Path(__file__).with_name("ci_spread.json")
@@ -426,10 +426,10 @@ def test_lit_targets_are_found_more_often_than_chance(summaries):
 def test_music_finds_a_lit_strong_clutter_free_target(profile):
     """One target, no clutter, reflectivity raised 60 dB, a beam pointed at it: MUSIC's estimate is
     within 2 deg (on the paper's link budget the same target is 21 dB under the noise at 10 m)."""
-    from rfstudy import doa
-    from rfstudy.array import codebook_angles
-    from rfstudy.echo import equal_powers
-    from rfstudy.scene import Scene, simulate_block
+    from rfstudy.estimators import doa
+    from rfstudy.sim.array import codebook_angles
+    from rfstudy.sim.echo import equal_powers
+    from rfstudy.sim.scene import Scene, simulate_block
 
     P = load(profile, **{"clutter.n_patches": 0, "system.reflectivity_offset_db": 60.0})
     scene = Scene(P, 1, seed=3)
@@ -443,7 +443,7 @@ def test_music_finds_a_lit_strong_clutter_free_target(profile):
 def test_paper_link_budget():
     """The paper's literal numbers: a perfectly illuminated target at 10 m is -20.8 dB after
     coherent integration, -48.7 dB at 50 m; the clutter is 35 dB above the noise."""
-    from rfstudy import linkbudget
+    from rfstudy.sim import linkbudget
 
     P = load("paper")
     np.testing.assert_allclose(linkbudget.target_snr_db(P, [10.0, 50.0]), [-20.751, -48.710], atol=1e-3)
@@ -454,7 +454,7 @@ def test_paper_link_budget():
 def test_06_sensing_regimes_numbers(summaries):
     """The sensing-regime map on ci: the bounds' ordering on every block, the references' and the
     first-offset keys, and the subspace methods reading a strong, clutter-free echo."""
-    from rfstudy import sweep
+    from rfstudy.study import sweep
 
     P = load("ci")
     s = summaries["06_sensing_regimes"]

@@ -11,13 +11,13 @@ import json
 import papermill as pm
 import pytest
 
-from rfstudy.notebooks import NOTEBOOKS
+from rfstudy.study.notebooks import NOTEBOOKS
 
 
 @pytest.mark.notebooks
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=[nb.name for nb in NOTEBOOKS])
 def test_notebook_runs_on_ci(nb, session_results):
-    assert nb.path.exists(), f"{nb.path} is in rfstudy.notebooks.NOTEBOOKS but missing"
+    assert nb.path.exists(), f"{nb.path} is in rfstudy.study.notebooks.NOTEBOOKS but missing"
     out_nb = session_results / "notebooks" / f"{nb.name}.ipynb"
     out_nb.parent.mkdir(parents=True, exist_ok=True)
     pm.execute_notebook(str(nb.path), str(out_nb), kernel_name="python3", cwd=str(nb.path.parent),

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rfstudy.params import PARAMS_DIR, ParamsError, load, parse_overrides
+from rfstudy.core.params import PARAMS_DIR, ParamsError, load, parse_overrides
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -45,7 +45,7 @@ def test_override_files_do_not_copy_paper():
     """quick.yaml and ci.yaml are overrides, not copies: each key they set differs from paper's."""
     import yaml
 
-    from rfstudy.params import leaves
+    from rfstudy.core.params import leaves
 
     paper = yaml.safe_load((PARAMS_DIR / "paper.yaml").read_text())
     flat = dict(leaves(paper))
@@ -126,10 +126,10 @@ def test_cli_one_line_error_no_traceback(tmp_path, args):
     assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in res.stderr
 
 
-@pytest.mark.parametrize("key", sorted(__import__("rfstudy.params").params.CHOICES))
+@pytest.mark.parametrize("key", sorted(__import__("rfstudy.core.params").core.params.CHOICES))
 def test_every_option_is_checked_against_its_modules_values(key):
-    """Each option's allowed values come from the module that uses them (rfstudy.params.CHOICES)."""
-    from rfstudy.params import allowed
+    """Each option's allowed values come from the module that uses them (rfstudy.core.params.CHOICES)."""
+    from rfstudy.core.params import allowed
 
     known = allowed(key)
     assert known and all(isinstance(v, str) for v in known)

@@ -10,8 +10,8 @@ import torch
 
 from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
-from rfstudy.params import ParamsError, load
-from rfstudy.runner import ClosedLoop
+from rfstudy.core.params import ParamsError, load
+from rfstudy.study.runner import ClosedLoop
 from rfstudy.trackers import plus as plus_module
 from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
                                    rank_prior, recurrent_features, rollout_rows, simulate_rows, snapshot_features,
@@ -172,8 +172,8 @@ def test_rehearsal_fills_the_buffer_with_the_same_pretraining_rows_for_every_see
 
 
 def test_rank_prior_is_the_mean_sorted_truth_of_its_own_scenes(params):
-    from rfstudy.features import distance_to_rho, state_bounds
-    from rfstudy.scene import Scene
+    from rfstudy.estimators.features import distance_to_rho, state_bounds
+    from rfstudy.sim.scene import Scene
 
     p = params.with_overrides(**{"ddpm_plus.prior_scenes": 2})
     got = rank_prior(p, "ddpm_plus", 3)

@@ -1,9 +1,9 @@
 """Long runs survive: SIGKILL and resume, a damaged checkpoint, and reuse, on the real ClosedLoop.
 
 A helper process (tests/store_worker.py) runs one ci-profile closed loop through
-rfstudy.store.execute; the test SIGKILLs it once a checkpoint is on disk, starts it again and
+rfstudy.study.store.execute; the test SIGKILLs it once a checkpoint is on disk, starts it again and
 compares its final table with an uninterrupted run's, exactly. Only the ``time_*`` columns
-(wall-clock measurements, rfstudy.runner) are left out of the comparison.
+(wall-clock measurements, rfstudy.study.runner) are left out of the comparison.
 """
 from __future__ import annotations
 
@@ -19,9 +19,11 @@ import pandas as pd
 import pandas.testing as pdt
 import pytest
 
-from rfstudy import runtime, store
-from rfstudy.params import load
-from rfstudy.runner import ClosedLoop
+from rfstudy.core import runtime
+
+from rfstudy.study import store
+from rfstudy.core.params import load
+from rfstudy.study.runner import ClosedLoop
 
 from loop_helpers import Killed, dying_loops
 

@@ -24,9 +24,13 @@ import pandas as pd
 import pandas.testing as pdt
 import pytest
 
-from rfstudy import budget, cli, runner, safeio, store
-from rfstudy.params import PARAMS_DIR, ParamsError, _schema, leaves, load, parse_overrides
-from rfstudy.runner import ClosedLoop
+from rfstudy.core import budget, safeio
+
+from rfstudy import cli
+
+from rfstudy.study import runner, store
+from rfstudy.core.params import PARAMS_DIR, ParamsError, _schema, leaves, load, parse_overrides
+from rfstudy.study.runner import ClosedLoop
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = Path(__file__).resolve().parent / "store_worker.py"
@@ -157,7 +161,7 @@ def test_temp_names_are_unique_and_only_dead_writers_temps_are_removed(tmp_path)
 
 def test_tables_and_figures_are_written_atomically_and_killed_writers_temps_go(tmp_path):
     import pandas as pd
-    import rfstudy.params
+    import rfstudy.core.params
     import rfstudy.plots
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True).stdout.strip()
@@ -166,7 +170,7 @@ def test_tables_and_figures_are_written_atomically_and_killed_writers_temps_go(t
         (tmp_path / sub / f".tmp-{dead}-0000abcd-x.csv").write_text("killed mid-write")
     live = tmp_path / "tables" / safeio.temp_path("y.csv").name
     live.write_text("this process is still writing it")
-    out = rfstudy.plots.output_dir(tmp_path, rfstudy.params.load("ci"))   # a notebook's first step
+    out = rfstudy.plots.output_dir(tmp_path, rfstudy.core.params.load("ci"))   # a notebook's first step
     assert sorted(p.name for p in (out / "tables").iterdir()) == [live.name]
     assert not list((out / "figures").iterdir())
     path = rfstudy.plots.save_table(pd.DataFrame({"a": [1, 2]}), out, "t.csv")
@@ -174,13 +178,13 @@ def test_tables_and_figures_are_written_atomically_and_killed_writers_temps_go(t
 
 
 def test_run_study_removes_killed_writers_temps_from_tables(tmp_path):
-    from rfstudy import runner
-    import rfstudy.params
+    from rfstudy.study import runner
+    import rfstudy.core.params
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True).stdout.strip()
     (tmp_path / "tables").mkdir()
     (tmp_path / "tables" / f".tmp-{dead}-0000abcd-closed_loop.parquet").write_bytes(b"half")
-    runner.run_study(rfstudy.params.load("ci"), out=tmp_path, methods=["kf"], q_values=[3], seeds=[0],
+    runner.run_study(rfstudy.core.params.load("ci"), out=tmp_path, methods=["kf"], q_values=[3], seeds=[0],
                      progress=False, executor="sequential")
     assert sorted(p.name for p in (tmp_path / "tables").iterdir()) == ["closed_loop.meta.json", "closed_loop.parquet"]
 

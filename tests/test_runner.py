@@ -1,4 +1,4 @@
-"""The closed loop of Algorithm 1 (rfstudy.runner) with the real trackers on the ci profile."""
+"""The closed loop of Algorithm 1 (rfstudy.study.runner) with the real trackers on the ci profile."""
 import io
 import json
 
@@ -7,12 +7,12 @@ import pandas as pd
 import pytest
 import torch
 
-from rfstudy import params as P
-from rfstudy.beams import BeamSelector
-from rfstudy.echo import equal_powers, probing_symbols, transmit
-from rfstudy.runner import ClosedLoop, load_study, parse_list, run_study, summarise
-from rfstudy.scene import Scene, initial_beams
-from rfstudy.seeds import block_generators
+from rfstudy.core import params as P
+from rfstudy.estimators.beams import BeamSelector
+from rfstudy.sim.echo import equal_powers, probing_symbols, transmit
+from rfstudy.study.runner import ClosedLoop, load_study, parse_list, run_study, summarise
+from rfstudy.sim.scene import Scene, initial_beams
+from rfstudy.core.seeds import block_generators
 
 METRICS = ["rsse_angle_deg", "rsse_distance_m", "rsse_angle_deg_index", "rsse_distance_m_index",
            "rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa", "gospa_loc", "gospa_missed",

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import torch
 
-from rfstudy import echo as E
-from rfstudy.array import dft_codebook
-from rfstudy.linkbudget import clutter_to_noise_db, target_snr_db
-from rfstudy.params import load
-from rfstudy.scene import Scene, initial_beams, simulate_fixed_beams, split_types
-from rfstudy.seeds import block_generators
+from rfstudy.sim import echo as E
+from rfstudy.sim.array import dft_codebook
+from rfstudy.sim.linkbudget import clutter_to_noise_db, target_snr_db
+from rfstudy.core.params import load
+from rfstudy.sim.scene import Scene, initial_beams, simulate_fixed_beams, split_types
+from rfstudy.core.seeds import block_generators
 
 
 @pytest.fixture(scope="module")
@@ -182,10 +182,10 @@ def test_initial_beams_and_unknown_options(paper):
 
 def test_simulate_block_is_transmit_then_echo_with_the_named_streams():
     """One block: symbols from [seed, 1, l], X = sum_m sqrt(P_m) v_m e_m, R from [seed, 2, l]."""
-    from rfstudy import seeds
-    from rfstudy.array import codebook
-    from rfstudy.echo import equal_powers, probing_symbols, transmit
-    from rfstudy.scene import simulate_block
+    from rfstudy.core import seeds
+    from rfstudy.sim.array import codebook
+    from rfstudy.sim.echo import equal_powers, probing_symbols, transmit
+    from rfstudy.sim.scene import simulate_block
 
     P = load("ci")
     scene = Scene(P, seed=5)

@@ -18,9 +18,9 @@ import pandas.testing as pdt
 import pytest
 import torch
 
-from rfstudy import metrics
-from rfstudy.params import ParamsError, load
-from rfstudy.runner import ClosedLoop
+from rfstudy.estimators import metrics
+from rfstudy.core.params import ParamsError, load
+from rfstudy.study.runner import ClosedLoop
 from rfstudy.trackers import make_tracker
 from rfstudy.trackers.base import Observation, TargetState
 

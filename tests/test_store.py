@@ -1,8 +1,8 @@
-"""Unit tests of rfstudy.store and rfstudy.progress on a tiny stand-in loop.
+"""Unit tests of rfstudy.study.store and rfstudy.core.progress on a tiny stand-in loop.
 
 The stand-in (``ToyLoop``) has the ClosedLoop interface and random state in a numpy generator
 and a torch generator, so an inexact resume changes its table. Tests of the store against the
-real rfstudy.runner.ClosedLoop live in tests/test_resume.py.
+real rfstudy.study.runner.ClosedLoop live in tests/test_resume.py.
 """
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import pandas.testing as pdt
 import pytest
 import torch
 
-from rfstudy import store
-from rfstudy.params import load
-from rfstudy.progress import RunProgress, resolve_mode
+from rfstudy.study import store
+from rfstudy.core.params import load
+from rfstudy.core.progress import RunProgress, resolve_mode
 
 from loop_helpers import Killed, dying_loops
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rfstudy import metrics
-from rfstudy.array import dft_codebook
-from rfstudy.echo import echo, probing_symbols, transmit
-from rfstudy.params import load
+from rfstudy.estimators import metrics
+from rfstudy.sim.array import dft_codebook
+from rfstudy.sim.echo import echo, probing_symbols, transmit
+from rfstudy.core.params import load
 from rfstudy.trackers import METHODS, make_tracker
 from rfstudy.trackers.base import Observation, TargetState
 from rfstudy.trackers.subspace import EspritTracker, MusicTracker

@@ -1,12 +1,13 @@
-"""The sensing-regime sweep (rfstudy.sweep): regimes, reuse through the store, one tidy table with
+"""The sensing-regime sweep (rfstudy.study.sweep): regimes, reuse through the store, one tidy table with
 references and CRBs, and the block reconstruction it shares with the runner."""
 import numpy as np
 import pandas as pd
 import pytest
 
-import rfstudy.params
-from rfstudy import bounds, runner, sweep
-from rfstudy.params import ParamsError
+import rfstudy.core.params
+from rfstudy.estimators import bounds
+from rfstudy.study import runner, sweep
+from rfstudy.core.params import ParamsError
 
 SMALL = {"system.n_blocks": 10, "system.n_train_blocks": 5, "run.methods": ["music", "kf"], "run.extra_methods": [],
          "run.beyond_methods": [],
@@ -16,7 +17,7 @@ SMALL = {"system.n_blocks": 10, "system.n_train_blocks": 5, "run.methods": ["mus
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    P = rfstudy.params.load("ci", **SMALL)
+    P = rfstudy.core.params.load("ci", **SMALL)
     out = tmp_path_factory.mktemp("sweep")
     # notebook 05's second study first: the sweep's (100 dB, -55 dBm) regime must reuse its runs
     runner.run_study(sweep.regime_params(P, 100.0, -55.0), out=out, methods=["music", "kf"], q_values=[3],
@@ -26,7 +27,7 @@ def small(tmp_path_factory):
 
 
 def test_regimes_fine_and_coarse_methods():
-    P = rfstudy.params.load("ci", **SMALL)
+    P = rfstudy.core.params.load("ci", **SMALL)
     regs = sweep.regimes(P)
     got = {(r["offset_db"], r["clutter_dbm"]): r["methods"] for r in regs}
     assert got == {(0.0, -55.0): ["music"], (100.0, -55.0): ["music", "kf"],
@@ -43,7 +44,7 @@ def test_regimes_fine_and_coarse_methods():
                                         ("run.extra_methods", ["nope"])])
 def test_bad_sweep_parameters_name_the_key(key, value):
     with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
-        rfstudy.params.load("ci", **{key: value})
+        rfstudy.core.params.load("ci", **{key: value})
 
 
 def test_one_tidy_table_with_references_and_bounds(small):
@@ -95,7 +96,7 @@ def test_rebuilt_blocks_are_the_runners(small):
     for l, obs in enumerate(seen):
         np.testing.assert_array_equal(data["X"][l], obs.transmit)
         np.testing.assert_array_equal(data["gains"][l], scatter[l][1])
-    # and the table's per-block bound is the root-sum over lit targets of rfstudy.bounds on that block
+    # and the table's per-block bound is the root-sum over lit targets of rfstudy.estimators.bounds on that block
     kf = table[(table["method"] == "kf") & (table["offset_db"] == 100.0) & (table["clutter_dbm"] == -55.0)]
     row = kf[kf["phase"] == "inference"].iloc[0]
     l = int(row["block"])

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from rfstudy.features import rms_normalise
+from rfstudy.estimators.features import rms_normalise
 from rfstudy.models.vae import OnlineVAE
-from rfstudy.params import load
-from rfstudy.scene import simulate_fixed_beams
+from rfstudy.core.params import load
+from rfstudy.sim.scene import simulate_fixed_beams
 
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")

@@ -49,7 +49,7 @@ def run(name: str, argv: list[str] | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rfstudy.runtime import limit_threads
+    from rfstudy.core.runtime import limit_threads
 
     limit_threads()
     argv = list(sys.argv[1:] if argv is None else argv)

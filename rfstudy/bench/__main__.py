@@ -1,9 +1,9 @@
 """``python -m rfstudy.bench NAME [args]``."""
 import sys
 
-from rfstudy import runtime
+from rfstudy.core import runtime
 
-# before NumPy and torch load: the study's arithmetic (rfstudy.runtime), so a benchmark measures
+# before NumPy and torch load: the study's arithmetic (rfstudy.core.runtime), so a benchmark measures
 # the kernels the study computes with
 try:
     runtime.pin_arithmetic()

@@ -1,5 +1,5 @@
 """Beam-selection benchmark: eq:beam-score over the codebook for K samples of Q targets at the
-paper's sizes (K = 128, Q = 9, N_s = N_t = 32), vectorised (rfstudy.beams.beam_scores) against a
+paper's sizes (K = 128, Q = 9, N_s = N_t = 32), vectorised (rfstudy.estimators.beams.beam_scores) against a
 plain Python loop over beams, samples and targets, in the same run; prints both and the ratio.
 
 ``python -m rfstudy.bench beams [--k 128] [--q 9] [--n 32] [--repeat 20]``
@@ -11,8 +11,8 @@ import argparse
 import numpy as np
 
 from rfstudy.bench import wall_times
-from rfstudy.array import dft_codebook
-from rfstudy.beams import beam_scores
+from rfstudy.sim.array import dft_codebook
+from rfstudy.estimators.beams import beam_scores
 
 
 def reference_scores(angles, distances, codebook) -> np.ndarray:

@@ -3,7 +3,7 @@
 ``python -m rfstudy.bench cost [--profile paper] [--methods ddpm,kf] [--q 9] [--train 3]
 [--late 2] [--infer 3] [--set KEY=VALUE ...]``
 
-For each method it builds one :class:`rfstudy.closed_loop.ClosedLoop` with the profile's parameters,
+For each method it builds one :class:`rfstudy.study.closed_loop.ClosedLoop` with the profile's parameters,
 changing only ``system.n_train_blocks`` (to ``--train + --late``) and ``system.n_blocks``
 (to ``--train + --late + --infer``) so that it reaches inference after a few blocks; every size that sets the
 cost of a block (N_t, N_r, N, K, T_d, U-Net width, epochs per block, batch and buffer sizes) is
@@ -20,7 +20,7 @@ training costs (training cost grows about linearly with the buffer fill over the
 blocks). All runs are assumed to cost what Q = ``--q`` costs (default scene.n_targets = 9, the
 middle of the paper's Q values).
 
-It also writes one checkpoint of each loop with :func:`rfstudy.store.save_checkpoint` and prints
+It also writes one checkpoint of each loop with :func:`rfstudy.study.store.save_checkpoint` and prints
 its size (and its growth per block, from the result rows and buffers), the disk one run needs.
 """
 from __future__ import annotations
@@ -108,8 +108,8 @@ def measure(params, method: str, n_targets: int, *, seed: int = 0, n_train: int 
     Returns the per-block times (lists, seconds), the medians and the checkpoint size in bytes
     after the first and the last block (and its growth per block: the result rows).
     """
-    from rfstudy import store
-    from rfstudy.closed_loop import ClosedLoop
+    from rfstudy.study import store
+    from rfstudy.study.closed_loop import ClosedLoop
 
     n_train_total = int(n_train) + int(n_late)
     p = params.with_overrides(**{"system.n_train_blocks": n_train_total,
@@ -168,8 +168,8 @@ def m_blocks(m: dict) -> int:
 
 
 def main(argv=None) -> int:
-    from rfstudy import runtime
-    from rfstudy.params import load, parse_overrides
+    from rfstudy.core import runtime
+    from rfstudy.core.params import load, parse_overrides
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench cost", description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="paper", help="profile whose sizes are measured (default paper)")

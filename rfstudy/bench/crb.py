@@ -1,4 +1,4 @@
-"""Angle CRBs (rfstudy.bounds): statistical efficiency of MUSIC / ESPRIT against the receive-only
+"""Angle CRBs (rfstudy.estimators.bounds): statistical efficiency of MUSIC / ESPRIT against the receive-only
 bound, the full bound's gain, and the cost per block against a dense reference, in one run.
 
 ``python -m rfstudy.bench crb [--trials 2000] [--blocks 8]``
@@ -8,9 +8,9 @@ bound, the full bound's gain, and the cost per block against a dense reference, 
    over ``--trials`` blocks against the mean receive-only CRB, and the mean receive-only over the
    mean full CRB. The sampling error of a variance ratio is about sqrt(2 / trials).
 2. Paper sizes (32 x 32 antennas, 64 slots, Q = 9 targets, 100 clutter patches, 8 DFT beams): the
-   per-block time of :func:`rfstudy.bounds.angle_crbs` (both bounds, clutter as interference,
+   per-block time of :func:`rfstudy.estimators.bounds.angle_crbs` (both bounds, clutter as interference,
    batched) against a dense full-CRB reference that forms the 2048 x 2048 covariance, the
-   Jacobian by central differences of :func:`rfstudy.echo.echo` and solves; both give the same
+   Jacobian by central differences of :func:`rfstudy.sim.echo.echo` and solves; both give the same
    bound (the largest relative difference is printed).
 """
 from __future__ import annotations
@@ -19,10 +19,10 @@ import argparse
 
 import numpy as np
 
-from rfstudy import bounds, doa
-from rfstudy.array import dft_codebook, steering
+from rfstudy.estimators import bounds, doa
+from rfstudy.sim.array import dft_codebook, steering
 from rfstudy.bench import wall_times
-from rfstudy.echo import echo, probing_symbols, transmit
+from rfstudy.sim.echo import echo, probing_symbols, transmit
 
 TS = 1e-3
 
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
     t_ref = np.median(wall_times(lambda: dense_full_crb(Xs[0], *args[0][:3], *args[0][3], n, 1e-12), 1))
     diff = max(float(np.max(np.abs(got["full"][i] / ref[i] - 1))) for i in range(n_ref))
     print(f"paper sizes (32 x 32, 64 slots, Q = {q}, {p} clutter patches):")
-    print(f"  rfstudy.bounds.angle_crbs (both bounds, batched): {t_fast * 1e3:8.2f} ms/block")
+    print(f"  rfstudy.estimators.bounds.angle_crbs (both bounds, batched): {t_fast * 1e3:8.2f} ms/block")
     print(f"  dense full-CRB reference (2048 x 2048 C)        : {t_ref * 1e3:8.2f} ms/block")
     print(f"  speed-up {t_ref / t_fast:.0f}x; largest relative difference of the full bound {diff:.1e}")
     return 0 if diff < 1e-3 and abs(eff["music"] - 1) < 4 * tol else 1

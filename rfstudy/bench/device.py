@@ -38,7 +38,7 @@ def _rel(a, b) -> float:
 
 
 def _loop(params, method: str, q: int, device: str):
-    from rfstudy.closed_loop import ClosedLoop
+    from rfstudy.study.closed_loop import ClosedLoop
 
     p = params.with_overrides(**{"ddpm.device": device, "cnn.device": device, "system.n_train_blocks": 1,
                                  "system.n_blocks": 2})
@@ -49,8 +49,8 @@ def _forward_checks(cpu_loop, dev_loop, method: str) -> dict[str, float]:
     """Deterministic forward passes of the untrained models on identical inputs."""
     import torch
 
-    from rfstudy.features import rms_normalise_two_channel, vae_input
-    from rfstudy.scene import simulate_block
+    from rfstudy.estimators.features import rms_normalise_two_channel, vae_input
+    from rfstudy.sim.scene import simulate_block
 
     tc, td = cpu_loop.tracker, dev_loop.tracker
     blk = simulate_block(cpu_loop.scene.__class__(cpu_loop.params, cpu_loop.n_targets, seed=0),
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     import torch
 
     from rfstudy.models import resolve_device
-    from rfstudy.params import load, parse_overrides
+    from rfstudy.core.params import load, parse_overrides
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench device", description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])

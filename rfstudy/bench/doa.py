@@ -16,10 +16,10 @@ import time
 import numpy as np
 
 from rfstudy.bench import wall_times
-from rfstudy import doa, metrics
-from rfstudy.array import dft_codebook, steering
-from rfstudy.echo import echo, probing_symbols, transmit
-from rfstudy.params import load
+from rfstudy.estimators import doa, metrics
+from rfstudy.sim.array import dft_codebook, steering
+from rfstudy.sim.echo import echo, probing_symbols, transmit
+from rfstudy.core.params import load
 
 
 def music_loop(R, n_sources, grid=2048):
@@ -85,8 +85,8 @@ def main(argv=None):
         return float(np.degrees(np.sqrt(np.mean((est - truth[: len(est)]) ** 2))))
 
     print(f"Nr={a.nr} N={a.slots} Q={a.q} grid={a.grid} blocks={a.blocks} (full-rank transmit, 30 dB/element)")
-    print(f"rfstudy.doa.music  : {t_music * 1e3:8.3f} ms/block  angle RMSE {rmse(est_music):.4f} deg")
-    print(f"rfstudy.doa.esprit : {t_esprit * 1e3:8.3f} ms/block  angle RMSE {rmse(est_esprit):.4f} deg")
+    print(f"rfstudy.estimators.doa.music  : {t_music * 1e3:8.3f} ms/block  angle RMSE {rmse(est_music):.4f} deg")
+    print(f"rfstudy.estimators.doa.esprit : {t_esprit * 1e3:8.3f} ms/block  angle RMSE {rmse(est_esprit):.4f} deg")
     print(f"reference loop MUSIC (grid only): {t_ref * 1e3:8.3f} ms/block  angle RMSE {rmse(est_ref):.4f} deg")
     print(f"speed-up reference / music  : {t_ref / t_music:8.1f}x")
     print(f"speed-up reference / esprit : {t_ref / t_esprit:8.1f}x")

@@ -1,4 +1,4 @@
-"""Echo synthesis time per block: the vectorised :func:`rfstudy.echo.echo` against a plain Python
+"""Echo synthesis time per block: the vectorised :func:`rfstudy.sim.echo.echo` against a plain Python
 loop over slots and scatterers, measured in the same run.
 
 ``python -m rfstudy.bench echo [--profile paper] [--repeats 50] [--loop-repeats 3]``
@@ -16,12 +16,12 @@ import os
 import numpy as np
 
 from rfstudy.bench import wall_times
-from rfstudy.array import steering
-from rfstudy.echo import echo, equal_powers
-from rfstudy.params import load
-from rfstudy.runtime import limit_threads
-from rfstudy.scene import Scene, initial_beams, simulate_block
-from rfstudy.seeds import block_generators
+from rfstudy.sim.array import steering
+from rfstudy.sim.echo import echo, equal_powers
+from rfstudy.core.params import load
+from rfstudy.core.runtime import limit_threads
+from rfstudy.sim.scene import Scene, initial_beams, simulate_block
+from rfstudy.core.seeds import block_generators
 
 
 def echo_loop(X, angles, gains, dopplers, *, n_rx, slot_duration, noise):
@@ -69,7 +69,7 @@ def main(argv=None):
     loop_best, loop_med = _best(lambda: echo_loop(X, ang, gain, dop, noise=noise, **kw), a.loop_repeats)
     print(f"profile {P.profile}: Nt={sy.n_tx} Nr={sy.n_rx} N={sy.n_slots} "
           f"scatterers={ang.size} (Q={scene.n_targets} targets + N_c={P.clutter.n_patches} clutter)")
-    print(f"vectorised rfstudy.echo.echo : {vec_best * 1e3:8.3f} ms/block (best of {a.repeats}; median {vec_med * 1e3:.3f})")
+    print(f"vectorised rfstudy.sim.echo.echo : {vec_best * 1e3:8.3f} ms/block (best of {a.repeats}; median {vec_med * 1e3:.3f})")
     print(f"Scene.echo (incl. scaling)   : {scene_best * 1e3:8.3f} ms/block (best of {a.repeats})")
     print(f"python loop (slots x scat.)  : {loop_best * 1e3:8.3f} ms/block (best of {a.loop_repeats}; median {loop_med * 1e3:.3f})")
     print(f"speed-up loop / vectorised   : {loop_best / vec_best:8.1f}x  (required >= 50x)")

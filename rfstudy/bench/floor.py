@@ -64,7 +64,7 @@ def block_flops(tracker, *, vae_rows: int, ddpm_rows: int, training: bool) -> di
 def main(argv=None) -> int:
     import torch
 
-    from rfstudy.params import load, parse_overrides
+    from rfstudy.core.params import load, parse_overrides
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench floor", description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="paper")

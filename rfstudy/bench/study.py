@@ -22,7 +22,7 @@ projected wall time on P cores.
    single-threaded workers (LPT list scheduling; no batch finishes before its longest run), and
    the wall time is the sum over batches, printed for P = 1, 2, 16 and 64; next to it the wall
    time of ``regenerate --notebook-jobs 4``, where the notebooks run side by side and each
-   submits all of its studies first (:func:`rfstudy.runner.submit_studies`): one LPT pool of all
+   submits all of its studies first (:func:`rfstudy.study.runner.submit_studies`): one LPT pool of all
    runs, bounded below by the longest run instead of one longest run per batch.
 """
 from __future__ import annotations
@@ -58,7 +58,7 @@ def paper_batches(params) -> list[list[tuple[str, int, int, str]]]:
     notebook 04 (its tracked study of ddpm and kf at Q = scene.n_targets, then the fixed, random
     and oracle policies on the first seed), notebook 05 (every method of run.methods +
     run.extra_methods x Q x seed, then the second study at Q = scene.n_targets). A run already in an earlier batch is not repeated."""
-    from rfstudy.runner import study_q_values
+    from rfstudy.study.runner import study_q_values
 
     q, seeds = int(params.scene.n_targets), [int(s) for s in params.seeds]
     methods = list(params.run.methods) + list(params.run.extra_methods)   # notebook 05 draws both
@@ -81,8 +81,8 @@ def throughput(params, *, workers: int, stream=None) -> dict:
     """Wall time of the closed-loop study on the sequential path and on a fresh LocalCluster."""
     import pandas as pd
 
-    from rfstudy import executor as ex
-    from rfstudy import runner
+    from rfstudy.study import executor as ex
+    from rfstudy.study import runner
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -150,8 +150,8 @@ def projection(params, *, q: int | None = None, methods=None) -> dict:
 
 
 def main(argv=None) -> int:
-    from rfstudy import executor as ex
-    from rfstudy.params import load, parse_overrides
+    from rfstudy.study import executor as ex
+    from rfstudy.core.params import load, parse_overrides
 
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench study", description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="quick", help="profile of the throughput measurement (default quick)")
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
 
 
 def runner_q(params):
-    from rfstudy.runner import study_q_values
+    from rfstudy.study.runner import study_q_values
 
     return study_q_values(params)
 

@@ -5,7 +5,7 @@ Architecture (study decision; the paper gives only the sizes d_z = 128 and hidde
 encoder ``2 N_r N -> hidden -> hidden -> (mu, log sigma^2) in R^{2 d_z}`` and a mirrored MLP
 decoder, SiLU activations, over the flattened RMS-normalised echo R~ (eq:vae_rms_norm). With
 ``features.echo_input`` beamspace or covariance (study decision beyond the paper) the input is the
-RMS-normalised |F_r^H R| / sqrt(N) (N_r N) or R R^H / N (2 N_r N_r) instead (rfstudy.features.vae_input). The decoder
+RMS-normalised |F_r^H R| / sqrt(N) (N_r N) or R R^H / N (2 N_r N_r) instead (rfstudy.estimators.features.vae_input). The decoder
 is Gaussian with unit variance, p_theta(r | z) = N(r; D_theta(z), I), since R~ has unit mean
 square per entry (study decision).
 """
@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from rfstudy.features import vae_input_shape
+from rfstudy.estimators.features import vae_input_shape
 from rfstudy.models import ReplayBuffer, adam, generator, init_parameters_, train_epochs
 
 
@@ -56,7 +56,7 @@ class VAE(nn.Module):
 
 def build_vae(params, n_rx: int | None = None, n_slots: int | None = None, n_tx: int | None = None) -> VAE:
     """The VAE for the echo input ``features.echo_input``: input size 2 N_r N (raw), N_r N
-    (beamspace) or 2 N_r N_r (covariance); see rfstudy.features.vae_input."""
+    (beamspace) or 2 N_r N_r (covariance); see rfstudy.estimators.features.vae_input."""
     s, v = params.system, params.vae
     n_rx = s.n_rx if n_rx is None else n_rx
     n_slots = s.n_slots if n_slots is None else n_slots
@@ -173,7 +173,7 @@ def latents_by_beams(vae: OnlineVAE, sims: dict) -> "pd.DataFrame":
     projected jointly on their two principal axes: columns beams, block, pc1, pc2, angle0_deg."""
     import pandas as pd
 
-    from rfstudy.features import rms_normalise_two_channel, vae_input
+    from rfstudy.estimators.features import rms_normalise_two_channel, vae_input
 
     kind = vae.echo_input
     zs = {name: vae.encode(rms_normalise_two_channel(vae_input(sim["echoes"], sim.get("transmit"), kind)))

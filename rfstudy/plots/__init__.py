@@ -12,7 +12,7 @@ if not os.environ.get("DISPLAY") and "inline" not in matplotlib.get_backend():
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from rfstudy import safeio  # noqa: E402
+from rfstudy.core import safeio  # noqa: E402
 
 METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit": "C4",
                  "stonesoup_gnn": "C5", "stonesoup_jpda": "C6", "ddpm_plus": "C8", "cnn_plus": "C9"}

@@ -1,14 +1,14 @@
 """Figures of notebook 04 (beam selection, eq:beam-score): functions of beam scores and of the
-tidy closed-loop table of :func:`rfstudy.runner.run_study`."""
+tidy closed-loop table of :func:`rfstudy.study.runner.run_study`."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 import matplotlib.pyplot as plt
 
-from rfstudy.array import codebook_angles
+from rfstudy.sim.array import codebook_angles
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
-from rfstudy.closed_loop import parse_list
+from rfstudy.study.closed_loop import parse_list
 
 POLICY_COLORS = {"predicted": "C3", "fixed": "C7", "random": "C8", "oracle": "C9"}
 

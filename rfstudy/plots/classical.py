@@ -1,11 +1,11 @@
 """Figures of notebook 01b (what a classical estimator sees in one block), as functions of the tidy
-tables of :func:`rfstudy.studies.block_snapshot`."""
+tables of :func:`rfstudy.study.studies.block_snapshot`."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
-from rfstudy.array import beampattern, dft_codebook
+from rfstudy.sim.array import beampattern, dft_codebook
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS, TYPE_COLORS, plt
 
 

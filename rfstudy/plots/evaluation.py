@@ -1,5 +1,5 @@
 """Figures of notebook 05 (Section IV, Figs. 2-3): functions of the tidy closed-loop table of
-:func:`rfstudy.runner.run_study`."""
+:func:`rfstudy.study.runner.run_study`."""
 from __future__ import annotations
 
 import numpy as np
@@ -75,7 +75,7 @@ def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distanc
 def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m"), methods=None,
              logy: bool = True, title: str | None = None):
     """Average inference metric against Q, one panel per metric, error bars = 95 % over seeds
-    (Fig. 3 of the paper). ``summary`` is :func:`rfstudy.runner.summarise`'s table."""
+    (Fig. 3 of the paper). ``summary`` is :func:`rfstudy.study.runner.summarise`'s table."""
     fig, axes = plt.subplots(len(metrics), 1, figsize=(6.5, 3.0 * len(metrics)), sharex=True, squeeze=False)
     for ax, metric in zip(axes[:, 0], metrics):
         for m in _methods(summary, methods):

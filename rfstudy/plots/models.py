@@ -152,7 +152,7 @@ def guidance_effect(sweep: pd.DataFrame, *, k_fixed: int, w_fixed: float):
 
 
 def sampler_tradeoff(sweep: pd.DataFrame):
-    """Few-step DDIM against the full sampler (``rfstudy.studies.sampler_sweep``): left, the error
+    """Few-step DDIM against the full sampler (``rfstudy.study.studies.sampler_sweep``): left, the error
     of the sample mean against the full sampler's (angle, and distance on a twin axis) versus the
     cost of a sampling call; right, the spread of the samples relative to the full sampler's and
     the RSSE against the truth, versus the number of steps S. One colour per scenario."""

@@ -1,4 +1,4 @@
-"""Figures of notebook 06 (the sensing-regime map): functions of the tables of :mod:`rfstudy.sweep`."""
+"""Figures of notebook 06 (the sensing-regime map): functions of the tables of :mod:`rfstudy.study.sweep`."""
 from __future__ import annotations
 
 import numpy as np
@@ -31,7 +31,7 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
     references as horizontal bands, and on the angle panels the CRBs (root-sum over the lit
     targets, mean over every method's inference blocks).
 
-    ``summary`` is :func:`rfstudy.sweep.summarise`'s table; ``clutter_labels`` maps each
+    ``summary`` is :func:`rfstudy.study.sweep.summarise`'s table; ``clutter_labels`` maps each
     ``clutter_dbm`` to its panel title.
     """
     clutters = sorted(summary["clutter_dbm"].unique(), reverse=True)
@@ -90,7 +90,7 @@ def detection_vs_snr(curve: pd.DataFrame, *, clutter_labels: dict, tol_deg: floa
     """Detection probability (an estimate within ``tol_deg`` of the target) against the per-target
     post-integration SNR, one panel per clutter power, one colour per method, lit targets solid
     and unlit dashed, with the chance level of random angles. ``curve`` is
-    :func:`rfstudy.sweep.detection_curve`'s table."""
+    :func:`rfstudy.study.sweep.detection_curve`'s table."""
     clutters = sorted(curve["clutter_dbm"].unique(), reverse=True)
     fig, axes = plt.subplots(1, len(clutters), figsize=(5.6 * len(clutters), 3.6), sharey=True, squeeze=False)
     methods = _methods(curve)

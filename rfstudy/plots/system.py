@@ -5,8 +5,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from rfstudy.array import beampattern, dft_codebook
-from rfstudy.echo import equal_powers
+from rfstudy.sim.array import beampattern, dft_codebook
+from rfstudy.sim.echo import equal_powers
 from rfstudy.plots import TYPE_COLORS
 
 
@@ -77,7 +77,7 @@ def reflectivity(table: pd.DataFrame):
 
 
 def echo_magnitude(views: dict, params):
-    """|R|^2 in dBm over receive antennas x slots for each echo of ``rfstudy.studies.echo_views``."""
+    """|R|^2 in dBm over receive antennas x slots for each echo of ``rfstudy.study.studies.echo_views``."""
     echoes = views["echoes"]
     n = len(echoes)
     fig, ax = plt.subplots(1, n, figsize=(3.3 * n + 1, 3.4), sharey=True)
@@ -97,8 +97,8 @@ def echo_magnitude(views: dict, params):
 
 
 def angle_doppler(views: dict, params, *, names=None, floor_db: float = -10.0):
-    """Matched-filter SNR over angle x Doppler (:func:`rfstudy.echo.angle_doppler_map`) of chosen
-    echoes of ``rfstudy.studies.echo_views``; circles: the true targets (aliased Doppler)."""
+    """Matched-filter SNR over angle x Doppler (:func:`rfstudy.sim.echo.angle_doppler_map`) of chosen
+    echoes of ``rfstudy.study.studies.echo_views``; circles: the true targets (aliased Doppler)."""
     sy = params.system
     names = list(names or [k for k in views["echoes"] if views["boosted"] in k])
     fig, ax = plt.subplots(1, len(names), figsize=(6 * len(names), 3.8), squeeze=False)
@@ -116,8 +116,8 @@ def angle_doppler(views: dict, params, *, names=None, floor_db: float = -10.0):
 
 
 def echo_map(R, X, params):
-    """Angle-Doppler SNR map of one echo over the sector (see :func:`rfstudy.echo.angle_doppler_map`)."""
-    from rfstudy.echo import angle_doppler_map
+    """Angle-Doppler SNR map of one echo over the sector (see :func:`rfstudy.sim.echo.angle_doppler_map`)."""
+    from rfstudy.sim.echo import angle_doppler_map
     return angle_doppler_map(R, X, noise_power=params.noise_power_w, slot_duration=params.system.slot_duration_s,
                              n_angles=121, sector=params.sector_half_width)
 

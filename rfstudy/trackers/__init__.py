@@ -1,4 +1,4 @@
-"""Trackers: one module per method, all driven by the one closed-loop runner (rfstudy.runner).
+"""Trackers: one module per method, all driven by the one closed-loop runner (rfstudy.study.runner).
 
 Adding a method is one new module with a :class:`~rfstudy.trackers.base.Tracker` subclass and
 one line in :data:`METHODS`.

@@ -5,7 +5,7 @@ In block l of Algorithm 1 the runner
 1. transmits with the tracker's beams and synthesises the echo R_l,
 2. calls ``tracker.observe(obs)`` with R_l (and, in training blocks only, the true state of block l),
 3. calls ``tracker.predict()`` for the next block's state (K samples; K = 1 for point estimators),
-   which chooses the next beams (rfstudy.beams) and is scored against the truth of block l+1,
+   which chooses the next beams (rfstudy.estimators.beams) and is scored against the truth of block l+1,
 4. advances the scene and, in training blocks only, calls ``tracker.learn(truth_{l+1})``.
 
 Every piece of state (models, optimisers, buffers, normalisers, generators) is returned by
@@ -18,8 +18,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
-# the shared types live at the bottom layer (rfstudy.types); re-exported for trackers
-from rfstudy.types import Observation, Prediction, TargetState
+# the shared types live at the bottom layer (rfstudy.core.types); re-exported for trackers
+from rfstudy.core.types import Observation, Prediction, TargetState
 
 __all__ = ["Observation", "Prediction", "TargetState", "Tracker"]
 
@@ -35,7 +35,7 @@ class Tracker(ABC):
     keeps_identity: ClassVar[bool]
     # The method-specific parameter sections (or dotted keys) this tracker reads, beyond the
     # sections every method reads (system, scene, clutter, beams, doa, metrics, ...). The store
-    # derives from these which parameter changes re-key which runs (rfstudy.store.section_readers).
+    # derives from these which parameter changes re-key which runs (rfstudy.study.store.section_readers).
     sections: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(self, params, n_targets: int, *, seed: int):

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from rfstudy import doa
+from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -116,7 +116,7 @@ class KalmanTracker(Tracker):
     * Training blocks: corrected with the true state of block l (measurement std
       ``kf.truth_meas_std_*``), so the filter learns each target's rates.
     * Inference blocks, ``kf.mode == "correct"``: corrected with the block's MUSIC angles and LS
-      distances (:func:`rfstudy.doa.estimate_targets`), matched to the predicted tracks by the
+      distances (:func:`rfstudy.estimators.doa.estimate_targets`), matched to the predicted tracks by the
       optimal assignment (scipy ``linear_sum_assignment``) under eq:per-target-loss-split with
       ``metrics.eta``; measurement std ``kf.meas_std_*``.
     * ``kf.gate_prob`` > 0 (beyond the paper; default 0 = no gate): in inference a matched estimate

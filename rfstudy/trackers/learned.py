@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from rfstudy.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner,
+from rfstudy.estimators.features import (EMANormaliser, echo_energy_db, pack_state, raw_conditioner,
                               rms_normalise_two_channel, state_bounds, unpack_state, vae_input)
 from rfstudy.models import ReplayBuffer, adam, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import build_cnn, cnn_loss

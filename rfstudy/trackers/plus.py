@@ -8,7 +8,7 @@ reads that conditioner. The trackers here change five things, each a named param
 
 1. **A stable conditioner** built from deterministic functions of the echo (nothing learned, so a
    replay buffer never holds stale codes): the block's subspace estimate (``subspace``: ESPRIT or
-   MUSIC angles with LS distances, :func:`rfstudy.doa.estimate_targets`) and the transmit
+   MUSIC angles with LS distances, :func:`rfstudy.estimators.doa.estimate_targets`) and the transmit
    illumination :math:`\sum_m (P_m/P_{Tx})|\mathbf a_t(\theta)^H\mathbf v_m|^2` of the direction
    concerned (which beams were lit). Norm_c and Norm_x are computed on the pre-training set (or
    on the online training blocks when there is none) and frozen afterwards.
@@ -79,21 +79,21 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from rfstudy import doa
-from rfstudy.array import steering
-from rfstudy.beams import BeamSelector
-from rfstudy.echo import equal_powers
-from rfstudy.features import distance_to_rho, rho_to_distance, state_bounds
+from rfstudy.estimators import doa
+from rfstudy.sim.array import steering
+from rfstudy.estimators.beams import BeamSelector
+from rfstudy.sim.echo import equal_powers
+from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_bounds
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.trackers.base import Tracker
 from rfstudy.trackers.learned import learned_state, load_learned_state
-from rfstudy.types import Observation, Prediction, TargetState
+from rfstudy.core.types import Observation, Prediction, TargetState
 
 SUBSPACES = ("esprit", "music")
 #: beams of the pre-training rows (``pretrain_beams``): ``policy`` = ``beams.policy`` on the noisy
-#: truth; or one policy of rfstudy.beams for those rows only (``random``: beams that say nothing
+#: truth; or one policy of rfstudy.estimators.beams for those rows only (``random``: beams that say nothing
 #: about where the targets are)
 PRETRAIN_BEAMS = ("policy", "predicted", "oracle", "random", "fixed")
 #: feature names of one row, recurrent and not (the conditioner's coordinates, in order)
@@ -154,7 +154,7 @@ def snapshot_features(meas_angles, meas_rho, illum) -> np.ndarray:
     (the sorted matching is optimal for |delta theta|). Where the estimate carries nothing (the
     paper's link budget) the best a row can do is the mean q-th order statistic of the targets'
     angles, which the rank lets the model learn, the echo-free ``grid`` reference of
-    :mod:`rfstudy.diagnostics`; where the estimate is good the model follows it."""
+    :mod:`rfstudy.study.diagnostics`; where the estimate is good the model follows it."""
     q = np.shape(meas_angles)[-1]
     rank = (np.arange(q) + 0.5) / q
     return np.stack([np.sin(meas_angles), meas_rho, illum, rank], axis=-1)
@@ -198,7 +198,7 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
     Each scene runs ``system.n_blocks`` blocks (``<section>.pretrain_blocks`` when positive); the
     beams of block l follow ``beams.policy`` on the noisy truth of block l (the loop's beams come
     from the tracker's own prediction of block l)."""
-    from rfstudy.scene import Scene, initial_beams, simulate_block
+    from rfstudy.sim.scene import Scene, initial_beams, simulate_block
 
     m = params[section]
     sy = params.system
@@ -262,9 +262,9 @@ def rank_prior(params, section: str, n_targets: int) -> np.ndarray:
     block of ``<section>.prior_scenes`` simulated scenes (seeds ``pretrain_seed + i``, disjoint
     from the evaluation seeds; trajectories only, no echo, ``system.n_blocks`` blocks each) of the
     q-th target in angle order (sin, cos and rho(d) averaged). For targets spread uniformly over
-    the sector this is the ``grid`` reference of rfstudy.diagnostics, with the distances the scene
+    the sector this is the ``grid`` reference of rfstudy.study.diagnostics, with the distances the scene
     model implies; cached per process."""
-    from rfstudy.scene import Scene
+    from rfstudy.sim.scene import Scene
 
     m = params[section]
     tree = json.loads(_section_key(params, section, n_targets))
@@ -352,7 +352,7 @@ def rollout_rows(tracker: "PlusTracker", seeds) -> tuple[np.ndarray, np.ndarray,
     row q of block l is its conditioner of that block with the label of the true target of block
     l+1 assigned (on angle) to its base row q. So the model learns from the priors it produces
     itself (errors that grow, tracks that are lost), not only from truth plus random error."""
-    from rfstudy.scene import Scene, initial_beams, simulate_block
+    from rfstudy.sim.scene import Scene, initial_beams, simulate_block
 
     params, m = tracker.params, tracker.m
     bounds = state_bounds(params)

@@ -2,7 +2,7 @@ r"""Detect-then-track baselines on Stone Soup: GNN (2-D assignment) and JPDA (be
 
 What a radar engineer would run on the study's echoes: per block, the subspace estimator's Q
 detections (``stonesoup.detector``: MUSIC or ESPRIT angles with LS distances,
-:func:`rfstudy.doa.estimate_targets`), associated to the tracks with gating, tentative tracks
+:func:`rfstudy.estimators.doa.estimate_targets`), associated to the tracks with gating, tentative tracks
 confirmed M-of-N, tracks deleted when they go unupdated. Every piece is a Stone Soup component:
 
 * motion: ``CombinedLinearGaussianTransitionModel`` of two ``ConstantVelocity`` models, in
@@ -59,7 +59,7 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from rfstudy import doa
+from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 COORDINATES = ("polar", "cartesian")

@@ -1,6 +1,6 @@
 """Benchmarks (i) MUSIC and (ii) ESPRIT as trackers: per-block set estimators with LS distances.
 
-Each block's echo gives Q angles (:func:`rfstudy.doa.music` / :func:`rfstudy.doa.esprit`, sorted,
+Each block's echo gives Q angles (:func:`rfstudy.estimators.doa.music` / :func:`rfstudy.estimators.doa.esprit`, sorted,
 searched inside the sector when ``doa.restrict_to_sector``) and Q distances from the
 least-squares amplitudes (docs/decisions.md, decision 7). There is no motion model: the block-l estimate
 is the prediction of block l+1. Outputs carry no target identity (``keeps_identity = False``),
@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rfstudy import doa
+from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 

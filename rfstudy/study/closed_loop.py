@@ -1,28 +1,28 @@
-"""The closed loop of Algorithm 1 for any tracker (the study over (method, Q, seed) is rfstudy.runner).
+"""The closed loop of Algorithm 1 for any tracker (the study over (method, Q, seed) is rfstudy.study.runner).
 
 One :class:`ClosedLoop` drives one tracker (DDPM, CNN, KF, MUSIC, ESPRIT, or any
 :class:`~rfstudy.trackers.base.Tracker` registered in :data:`rfstudy.trackers.METHODS`) through
 the blocks of Algorithm 1. Per block l:
 
-1. simulate the block (:func:`rfstudy.scene.simulate_block`): X_l from the current beams and
+1. simulate the block (:func:`rfstudy.sim.scene.simulate_block`): X_l from the current beams and
    powers (Algorithm 1 line 5; symbols from the stream ``[seed, 1, l]``) and the echo R_l
    (eq:vector-echo-mono-dopp; noise from ``[seed, 2, l]``),
 2. advance the scene to block l+1 (its evolution never depends on the beams),
-3. the driver loop (:func:`rfstudy.loop.step`): ``tracker.observe`` (R_l; the true state of block
+3. the driver loop (:func:`rfstudy.study.loop.step`): ``tracker.observe`` (R_l; the true state of block
    l only in training blocks l < L_train), ``tracker.predict`` the state of block l+1 (K samples)
    and, in training blocks, ``tracker.learn(truth_{l+1})``,
 4. select the beams of block l+1 (eq:beam-score averaged over the K samples, top-M_s, equal power
    P_Tx/M_s; Algorithm 1 lines 15-16) under ``params.beams.policy``,
-5. score the prediction against truth_{l+1} (rfstudy.metrics) and append the result row.
+5. score the prediction against truth_{l+1} (rfstudy.estimators.metrics) and append the result row.
 
-Common random numbers (:mod:`rfstudy.seeds`): the scene's evolution draws only from its own
+Common random numbers (:mod:`rfstudy.core.seeds`): the scene's evolution draws only from its own
 generators built from the seed, and the symbols and noise come from per-block streams keyed by
 (seed, l); so every method sees the same trajectories, reflectivities, clutter and noise draws,
 and two methods' echoes differ only through their beams.
 
 What a run computes depends on this module's imports and its tracker's, and on nothing above
 (no store, no executor): a run's key fingerprints exactly these modules
-(:func:`rfstudy.store.run_code_version`). Result rows are tidy (one per block): see :data:`COLUMNS`. Columns starting with ``time_`` are
+(:func:`rfstudy.study.store.run_code_version`). Result rows are tidy (one per block): see :data:`COLUMNS`. Columns starting with ``time_`` are
 wall-clock measurements, the only columns that are not bit-reproducible.
 """
 from __future__ import annotations
@@ -32,14 +32,16 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
-from rfstudy import loop, seeds
-from rfstudy.array import nearest_beam, steering
-from rfstudy.beams import POLICIES, BeamSelector
-from rfstudy.echo import equal_powers
-from rfstudy.metrics import SCORE_COLUMNS
-from rfstudy.scene import Scene, initial_beams, simulate_block
+from rfstudy.study import loop
+
+from rfstudy.core import seeds
+from rfstudy.sim.array import nearest_beam, steering
+from rfstudy.estimators.beams import POLICIES, BeamSelector
+from rfstudy.sim.echo import equal_powers
+from rfstudy.estimators.metrics import SCORE_COLUMNS
+from rfstudy.sim.scene import Scene, initial_beams, simulate_block
 from rfstudy.trackers import make_tracker
-from rfstudy.types import TargetState
+from rfstudy.core.types import TargetState
 
 # Documented columns of a result row (tracker diagnostics follow as ``diag_<name>``).
 COLUMNS: dict[str, str] = {
@@ -95,11 +97,11 @@ class ClosedLoop:
 
     Parameters
     ----------
-    params : rfstudy.params.Params.
+    params : rfstudy.core.params.Params.
     method : a name of :data:`rfstudy.trackers.METHODS`.
     n_targets : Q.
     seed : the scene seed; the tracker is built with the same seed, and the symbols and noise of
-        block l come from the streams ``[seed, 1, l]`` and ``[seed, 2, l]`` (:mod:`rfstudy.seeds`).
+        block l come from the streams ``[seed, 1, l]`` and ``[seed, 2, l]`` (:mod:`rfstudy.core.seeds`).
 
     Attributes
     ----------
@@ -209,9 +211,9 @@ class ClosedLoop:
 
     def _score(self, truth: TargetState, est: TargetState) -> dict[str, float]:
         """RSSE by index and by assignment, and GOSPA with its parts, of one block
-        (:func:`rfstudy.metrics.score`); ``rsse_*`` follow the method's own scoring rule
+        (:func:`rfstudy.estimators.metrics.score`); ``rsse_*`` follow the method's own scoring rule
         (docs/decisions.md, scoring: by index if it keeps identities, else by assignment)."""
-        from rfstudy import metrics
+        from rfstudy.estimators import metrics
 
         sc = metrics.score(truth.angles, est.angles, truth.distances, est.distances, self.params)
         out = {k: float(np.asarray(sc[k]).ravel()[0]) for k in SCORE_COLUMNS}

@@ -5,7 +5,7 @@ A :class:`Scene` owns two generators built from its seed, one for the targets an
 clutter, and never draws from anything else: its trajectories, reflectivities and clutter are the
 same whatever beams are transmitted (common random numbers, decision 6). Probing symbols and
 noise of block l come from the per-block streams ``[seed, 1, l]`` and ``[seed, 2, l]``
-(:mod:`rfstudy.seeds`), drawn in :func:`simulate_block`, the one place a block is simulated.
+(:mod:`rfstudy.core.seeds`), drawn in :func:`simulate_block`, the one place a block is simulated.
 
 Mobility (study decision 4), per block of duration :math:`T_\mathrm{blk} = N T_s`:
 
@@ -42,11 +42,11 @@ import numpy as np
 import pandas as pd
 import torch
 
-from rfstudy import echo as _echo
-from rfstudy.array import codebook as _codebook, codebook_angles, steering
-from rfstudy import seeds
-from rfstudy.params import dbm_to_w
-from rfstudy.types import Observation, TargetState
+from rfstudy.sim import echo as _echo
+from rfstudy.sim.array import codebook as _codebook, codebook_angles, steering
+from rfstudy.core import seeds
+from rfstudy.core.params import dbm_to_w
+from rfstudy.core.types import Observation, TargetState
 
 TYPES = ("pedestrian", "car", "drone")
 _TYPE_KEYS = ("speed_mps", "turn_prob", "turn_std_deg", "log_amp_std_db", "glint_prob", "glint_db",
@@ -103,7 +103,7 @@ class Scene:
 
     Parameters
     ----------
-    params : rfstudy.params.Params
+    params : rfstudy.core.params.Params
     n_targets : Q; defaults to ``params.scene.n_targets``.
     seed : builds the scene's own generators (targets ``[seed, 0, 0]``, clutter ``[seed, 0, 1]``).
 
@@ -209,7 +209,7 @@ class Scene:
 
     @cached_property
     def codebook(self) -> np.ndarray:
-        """The DFT codebook C_s of ``system.codebook_size`` beams, ``(N_s, N_t)`` (rfstudy.array.codebook)."""
+        """The DFT codebook C_s of ``system.codebook_size`` beams, ``(N_s, N_t)`` (rfstudy.sim.array.codebook)."""
         return _codebook(self.params.system.codebook_size, self.params.system.n_tx)
 
     def truth(self) -> TargetState:
@@ -252,7 +252,7 @@ class Scene:
     def clutter_powers(self, X=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r"""Angles [rad], coefficient variances :math:`E|\gamma_p|^2 = (c k_p)^2` (E|alpha_p|^2 = 1) and
         Dopplers [Hz] of the patches under X: the clutter as known-covariance interference
-        (:mod:`rfstudy.bounds`)."""
+        (:mod:`rfstudy.estimators.bounds`)."""
         return self._c_angle.copy(), (self.clutter_scale(X) * self._c_k) ** 2, self._c_doppler.copy()
 
     def echo(self, X, *, rng: np.random.Generator | None, targets: bool = True, clutter: bool = True,
@@ -382,7 +382,7 @@ class Block:
     target_echo: np.ndarray | None  # the target part of R_l alone (no clutter, no noise), if asked
 
     def observation(self, training: bool) -> Observation:
-        """The :class:`~rfstudy.types.Observation` a tracker gets (the truth in training blocks only)."""
+        """The :class:`~rfstudy.core.types.Observation` a tracker gets (the truth in training blocks only)."""
         return Observation(block=self.block, echo=self.echo, transmit=self.transmit, beams=self.beams.copy(),
                            powers=self.powers.copy(), training=bool(training),
                            truth=self.truth if training else None)
@@ -393,11 +393,11 @@ def simulate_block(scene: Scene, beams, powers, *, seed: int | None = None, bloc
     """Simulate block l of ``scene`` under ``beams`` (codebook indices) with ``powers`` [W].
 
     1. probing symbols e_m[n] (``system.symbols``) from the stream ``[seed, 1, l]``;
-    2. X_l = sum_m sqrt(P_m) v_m e_m[n] (Algorithm 1 line 5, :func:`rfstudy.echo.transmit`);
+    2. X_l = sum_m sqrt(P_m) v_m e_m[n] (Algorithm 1 line 5, :func:`rfstudy.sim.echo.transmit`);
     3. R_l = :meth:`Scene.echo` (eq:vector-echo-mono-dopp) with noise from ``[seed, 2, l]``.
 
     ``seed`` and ``block`` default to the scene's seed and current block (the common random
-    numbers of :mod:`rfstudy.seeds`). The scene is not advanced. ``target_echo`` also returns
+    numbers of :mod:`rfstudy.core.seeds`). The scene is not advanced. ``target_echo`` also returns
     the noiseless, clutter-free target part of the echo.
     """
     sy = scene.params.system

@@ -1,6 +1,6 @@
 """The notebooks' studies: helpers that run the library's algorithms on small, fixed set-ups and
 return tidy tables for the figures. Nothing here is part of Algorithm 1; the algorithms live in
-the modules below (rfstudy.scene, rfstudy.doa, rfstudy.trackers, rfstudy.loop).
+the modules below (rfstudy.sim.scene, rfstudy.estimators.doa, rfstudy.trackers, rfstudy.study.loop).
 
 * :func:`echo_views` (notebook 01): one block's echo with and without targets and clutter.
 * :func:`block_snapshot` (notebook 01b): MUSIC / ESPRIT on one block under several offsets.
@@ -15,12 +15,16 @@ import numpy as np
 import pandas as pd
 import torch
 
-from rfstudy import loop, metrics, seeds
-from rfstudy.array import codebook_angles, steering
-from rfstudy.doa import estimate_targets, music_spectrum
-from rfstudy.echo import equal_powers
-from rfstudy.scene import Scene, initial_beams, simulate_block
-from rfstudy.types import Observation, Prediction, TargetState
+from rfstudy.study import loop
+
+from rfstudy.estimators import metrics
+
+from rfstudy.core import seeds
+from rfstudy.sim.array import codebook_angles, steering
+from rfstudy.estimators.doa import estimate_targets, music_spectrum
+from rfstudy.sim.echo import equal_powers
+from rfstudy.sim.scene import Scene, initial_beams, simulate_block
+from rfstudy.core.types import Observation, Prediction, TargetState
 
 
 def _block0_beams(params, seed: int) -> np.ndarray:
@@ -63,7 +67,7 @@ def block_snapshot(params, *, seed: int, block: int = 0, extra_offsets_db=(0.0, 
     """MUSIC pseudo-spectrum and MUSIC/ESPRIT estimates of one block under several reflectivity offsets.
 
     For each extra offset Delta (added to ``system.reflectivity_offset_db``) the same scene (seed),
-    initial beams, probing symbols and noise draws (:func:`rfstudy.scene.simulate_block`) are used,
+    initial beams, probing symbols and noise draws (:func:`rfstudy.sim.scene.simulate_block`) are used,
     so the views differ only by the target strength. Returns a dict of tidy DataFrames:
 
     * ``spectrum``: case, offset_db, theta_deg, music_db (pseudo-spectrum, dB over its median);
@@ -130,7 +134,7 @@ def block_snapshot(params, *, seed: int, block: int = 0, extra_offsets_db=(0.0, 
 # Driving a tracker over simulated blocks with fixed beams (notebooks 02-03) ----------------------
 def observations(sim: dict, params, *, n_train: int):
     """Yield (Observation of block l, true state of block l+1) for l = 0..L-2 of a simulation
-    ``sim`` from ``rfstudy.scene.simulate_fixed_beams`` (fixed beams at equal power P_Tx / M_s)."""
+    ``sim`` from ``rfstudy.sim.scene.simulate_fixed_beams`` (fixed beams at equal power P_Tx / M_s)."""
     echoes = np.asarray(sim["echoes"])
     n_blocks = echoes.shape[0]
     beams = np.asarray(sim["beams"])
@@ -146,7 +150,7 @@ def observations(sim: dict, params, *, n_train: int):
 
 
 def drive(tracker, sim: dict, params, *, n_train: int, predict_training: bool = True) -> dict:
-    """Run ``tracker`` over the blocks of ``sim`` with the driver loop (:func:`rfstudy.loop.run_blocks`:
+    """Run ``tracker`` over the blocks of ``sim`` with the driver loop (:func:`rfstudy.study.loop.run_blocks`:
     observe -> predict -> learn in training blocks), with the simulation's fixed beams.
 
     Returns ``{"table": DataFrame (one row per block: block, phase, diagnostics, point-estimate
@@ -166,7 +170,7 @@ def drive(tracker, sim: dict, params, *, n_train: int, predict_training: bool = 
 
 
 def _scores(pred: Prediction, truth: TargetState) -> dict[str, float]:
-    """RSSE by index of the point estimate (rfstudy.metrics) and the sample spread (per-target
+    """RSSE by index of the point estimate (rfstudy.estimators.metrics) and the sample spread (per-target
     standard deviation, root-summed over targets) of a K-sample prediction."""
     point = pred.point()
     r = metrics.rsse_by_index(truth.angles, point.angles, truth.distances, point.distances)

@@ -1,7 +1,7 @@
 """The ``RFSTUDY_*`` environment variables the library reads, checked in one place.
 
 :func:`check` validates every variable of :data:`VARIABLES` that is set and raises
-:class:`EnvironmentVariableError` (a :class:`rfstudy.params.ParamsError`, so the command line
+:class:`EnvironmentVariableError` (a :class:`rfstudy.core.params.ParamsError`, so the command line
 prints it as the one line ``error: environment: variable 'NAME': ...`` and exits 2, as it does for
 a bad profile key) on the first bad one. ``python -m rfstudy`` calls it before anything else runs
 (before BLAS is limited, a profile is loaded or a cluster starts); the library's own readers of
@@ -9,18 +9,18 @@ a variable parse it with the same functions, so a notebook kernel or a test that
 gets the same message instead of a traceback or a silently ignored value.
 
 ========================  ========================================================================
-``RFSTUDY_BLAS_THREADS``  BLAS threads of every study process (rfstudy.runtime): an integer in
+``RFSTUDY_BLAS_THREADS``  BLAS threads of every study process (rfstudy.core.runtime): an integer in
                           [0, 1024]; 0 leaves BLAS alone; unset: 1
 ``RFSTUDY_EXECUTOR``      overrides ``run.executor``: ``dask`` | ``sequential`` (empty: unset)
 ``RFSTUDY_SCHEDULER``     a Dask scheduler address (set by ``regenerate`` for its kernels): empty or
-                          the form ``run.scheduler`` takes (:func:`rfstudy.checks.scheduler_problem`)
-``RFSTUDY_MEMORY_BYTES``  the machine's memory for the memory estimate (rfstudy.budget): a whole
+                          the form ``run.scheduler`` takes (:func:`rfstudy.core.checks.scheduler_problem`)
+``RFSTUDY_MEMORY_BYTES``  the machine's memory for the memory estimate (rfstudy.core.budget): a whole
                           number of bytes (``4294967296`` or ``4.5e9``) in [1 MiB, 1 EiB]
-``RFSTUDY_FORCE``         recompute runs (rfstudy.store): ``0``/``false``/``no`` (off),
+``RFSTUDY_FORCE``         recompute runs (rfstudy.study.store): ``0``/``false``/``no`` (off),
                           ``1``/``true``/``yes`` (always) or a token of up to 128 letters, digits
                           and ``_ . : + -`` (once per token, set by ``regenerate --force``)
-``RFSTUDY_PROGRESS``      progress display (rfstudy.progress): ``bar`` | ``log`` | ``off``
-``RFSTUDY_ARITHMETIC``    ``portable`` | ``native`` (rfstudy.runtime.arithmetic_mode, which
+``RFSTUDY_PROGRESS``      progress display (rfstudy.core.progress): ``bar`` | ``log`` | ``off``
+``RFSTUDY_ARITHMETIC``    ``portable`` | ``native`` (rfstudy.core.runtime.arithmetic_mode, which
                           ``python -m rfstudy`` also applies before NumPy loads)
 ========================  ========================================================================
 
@@ -34,7 +34,7 @@ import os
 import re
 from typing import Callable, Mapping
 
-from rfstudy.checks import ParamsError, scheduler_problem, short
+from rfstudy.core.checks import ParamsError, scheduler_problem, short
 
 BLAS_THREADS = "RFSTUDY_BLAS_THREADS"
 EXECUTOR = "RFSTUDY_EXECUTOR"
@@ -49,8 +49,8 @@ TEST_ONLY = ("RFSTUDY_CI_RESULTS", "RFSTUDY_SRC")   # read by the test suite, no
 BLAS_RANGE = (0, 1024)
 MEMORY_RANGE = (1 << 20, 1 << 60)
 PROGRESS_MODES = ("bar", "log", "off")
-ARITHMETIC_MODES = ("portable", "native")   # rfstudy.runtime.pin_arithmetic
-EXECUTORS = ("dask", "sequential")   # where closed-loop runs execute (rfstudy.executor, run.executor)
+ARITHMETIC_MODES = ("portable", "native")   # rfstudy.core.runtime.pin_arithmetic
+EXECUTORS = ("dask", "sequential")   # where closed-loop runs execute (rfstudy.study.executor, run.executor)
 FORCE_OFF, FORCE_ALWAYS = ("0", "false", "no"), ("1", "true", "yes")
 FORCE_TOKEN = re.compile(r"[A-Za-z0-9_.:+-]{1,128}")
 
@@ -140,7 +140,7 @@ def progress(environ: Mapping[str, str] | None = None) -> str:
 
 
 def arithmetic(environ: Mapping[str, str] | None = None) -> str:
-    """``RFSTUDY_ARITHMETIC``: ``portable`` (also when unset or empty) or ``native`` (rfstudy.runtime)."""
+    """``RFSTUDY_ARITHMETIC``: ``portable`` (also when unset or empty) or ``native`` (rfstudy.core.runtime)."""
     env = os.environ if environ is None else environ
     raw = env.get(ARITHMETIC, "")
     mode = raw.strip().lower() or "portable"

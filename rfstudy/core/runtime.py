@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import os
 
-from rfstudy import envvars
+from rfstudy.core import envvars
 
 ARITHMETIC_ENV = envvars.ARITHMETIC
 ARITHMETIC_MODES = envvars.ARITHMETIC_MODES
@@ -70,7 +70,7 @@ def portable_settings(flags: frozenset[str] | None = None) -> dict[str, str]:
 
 def arithmetic_mode(environ=None) -> str:
     """``RFSTUDY_ARITHMETIC`` (``portable`` when unset); a bad value raises
-    :class:`rfstudy.envvars.EnvironmentVariableError` (a ValueError) naming the variable."""
+    :class:`rfstudy.core.envvars.EnvironmentVariableError` (a ValueError) naming the variable."""
     return envvars.arithmetic(environ)
 
 

@@ -8,8 +8,8 @@ echoes differ only through their beams. The values are fixed: changing one chang
 =============  =====================  ==================================================
 tag            stream                 drawn by
 =============  =====================  ==================================================
-SCENE = 0      ``[seed, 0, 0]``       target evolution (rfstudy.scene.Scene)
-               ``[seed, 0, 1]``       clutter evolution (rfstudy.scene.Scene)
+SCENE = 0      ``[seed, 0, 0]``       target evolution (rfstudy.sim.scene.Scene)
+               ``[seed, 0, 1]``       clutter evolution (rfstudy.sim.scene.Scene)
 SYMBOLS = 1    ``[seed, 1, l]``       probing symbols e_m[n] of block l
 NOISE = 2      ``[seed, 2, l]``       receiver noise z[n] of block l
 RANDOM_BEAMS   ``[seed, 3]``          the random initial beam set (system.initial_beams = random)

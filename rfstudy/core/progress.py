@@ -34,7 +34,7 @@ def resolve_mode(mode: str = "auto", stream: TextIO | None = None) -> str:
     if mode not in _MODES:
         raise ValueError(f"unknown progress mode {mode!r}; known: {_MODES}")
     if mode == "auto":
-        from rfstudy import envvars   # a bad RFSTUDY_PROGRESS: one message naming it
+        from rfstudy.core import envvars  # a bad RFSTUDY_PROGRESS: one message naming it
 
         env = envvars.progress()
         if env:
@@ -65,7 +65,7 @@ class RunProgress:
     stream : text stream, keyword-only
         Where to write; default ``sys.stderr``.
     unit : str, keyword-only
-        What is counted: ``block`` (a run's blocks) or ``run`` (a study's runs, rfstudy.executor).
+        What is counted: ``block`` (a run's blocks) or ``run`` (a study's runs, rfstudy.study.executor).
     """
 
     def __init__(self, total: int, label: str, *, initial: int = 0, mode: str = "auto",

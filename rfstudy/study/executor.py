@@ -1,14 +1,14 @@
 """Where the study's runs execute: one after the other in this process, or as tasks on Dask.
 
 A *run* is one closed loop of Algorithm 1 for a (parameters, method, Q, seed): independent of
-every other run, computed and kept on disk by :func:`rfstudy.store.execute`. A study is a list of
+every other run, computed and kept on disk by :func:`rfstudy.study.store.execute`. A study is a list of
 runs (:class:`RunSpec`); :func:`execute_runs` executes them and returns their result tables in
 the order given, whatever the executor, so the tables gathered from them are the same.
 
-Executors (``run.executor``, or the ``executor=`` argument of :func:`rfstudy.runner.run_study`):
+Executors (``run.executor``, or the ``executor=`` argument of :func:`rfstudy.study.runner.run_study`):
 
 ``sequential``
-    :func:`rfstudy.store.execute` for each run in turn, in this process.
+    :func:`rfstudy.study.store.execute` for each run in turn, in this process.
 ``dask``
     Each run a task on ``dask.distributed``. The cluster is, in this order of precedence:
     the scheduler address given (``scheduler=`` / ``run.scheduler`` / ``regenerate --scheduler``),
@@ -29,7 +29,7 @@ store's run key), so a run submitted twice to one cluster (two studies sharing i
 is one task computed once; the store reuses a finished run and resumes a partial one from its
 newest checkpoint, so an interrupted study continues where it stopped.
 
-*Progress.* One bar for the study, finished/total runs (``rfstudy.progress.RunProgress`` with
+*Progress.* One bar for the study, finished/total runs (``rfstudy.core.progress.RunProgress`` with
 ``unit="run"``): a tqdm bar on a terminal, a log line per finished run otherwise (papermill, logs).
 The per-block progress of each run goes to its ``run.log`` only.
 """
@@ -45,7 +45,7 @@ from typing import Any, Sequence, TextIO
 
 import pandas as pd
 
-from rfstudy import envvars
+from rfstudy.core import envvars
 
 EXECUTORS = envvars.EXECUTORS   # "dask" | "sequential"
 SCHEDULER_ENV = "RFSTUDY_SCHEDULER"      # set by `regenerate` for the notebooks' kernels
@@ -72,7 +72,7 @@ class RunSpec:
 
     def run_name(self, root) -> str:
         """The store's run folder name, ``<method>-Q<q>-s<seed>-<key>``: the run's identity."""
-        from rfstudy import store
+        from rfstudy.study import store
 
         return store.run_dir(root, self.params, self.method, self.n_targets, self.seed).name
 
@@ -90,10 +90,10 @@ def cores() -> int:
 
 def limit_threads(torch_threads: int = 1) -> None:
     """torch intra-op threads of this process set to ``torch_threads``; NumPy/SciPy's BLAS as
-    every other study process sets it (:func:`rfstudy.runtime.limit_threads`)."""
+    every other study process sets it (:func:`rfstudy.core.runtime.limit_threads`)."""
     import torch
 
-    from rfstudy.runtime import limit_threads as limit_blas
+    from rfstudy.core.runtime import limit_threads as limit_blas
 
     if torch.get_num_threads() != torch_threads:
         torch.set_num_threads(int(torch_threads))
@@ -193,8 +193,8 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
     """Run ``spec`` through the store (in a worker: ``threads`` > 0 torch threads, BLAS one;
     in this process: ``threads`` = 0); returns the table and its store attributes (status,
     run_dir, key, resumed_from)."""
-    from rfstudy import store
-    from rfstudy.closed_loop import COLUMNS, ClosedLoop
+    from rfstudy.study import store
+    from rfstudy.study.closed_loop import COLUMNS, ClosedLoop
 
     limit = threads > 0
     if limit:
@@ -206,7 +206,7 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
         def make_loop():
             return ClosedLoop(spec.params, spec.method, spec.n_targets, spec.seed)
 
-        # a finished result is reused only with every documented column (rfstudy.store.result_problem)
+        # a finished result is reused only with every documented column (rfstudy.study.store.result_problem)
         if limit:   # a worker: the run's per-block progress goes to its run.log only
             with open(os.devnull, "w") as sink:
                 table = store.execute(make_loop, params=spec.params, method=spec.method,
@@ -247,10 +247,10 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
     the runs and returns at once: a later call with the same runs finds their tasks in flight (a
     task's key is its run's identity, so the scheduler shares it, also with another process's
     client) instead of queueing them behind a barrier. This is how a notebook puts all of its
-    studies on the cluster before it waits for the first (:func:`rfstudy.runner.submit_studies`).
+    studies on the cluster before it waits for the first (:func:`rfstudy.study.runner.submit_studies`).
     """
-    from rfstudy import store
-    from rfstudy.progress import RunProgress
+    from rfstudy.study import store
+    from rfstudy.core.progress import RunProgress
 
     specs = list(specs)
     if not specs:

@@ -1,7 +1,7 @@
 """What parameter files and environment variables share: the error that names the file (or
 variable) and the key, the short repr of a user's value in a message, and the form of a Dask
 scheduler address. The lowest module of the library (imports nothing of it), so that
-:mod:`rfstudy.params`, :mod:`rfstudy.envvars` and :mod:`rfstudy.budget` use them without a circle.
+:mod:`rfstudy.core.params`, :mod:`rfstudy.core.envvars` and :mod:`rfstudy.core.budget` use them without a circle.
 """
 from __future__ import annotations
 

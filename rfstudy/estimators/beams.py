@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rfstudy.array import codebook, steering
-from rfstudy.echo import equal_powers  # P_{m,l+1} = P_Tx / M_s (Algorithm 1, line 16)
+from rfstudy.sim.array import codebook, steering
+from rfstudy.sim.echo import equal_powers  # P_{m,l+1} = P_Tx / M_s (Algorithm 1, line 16)
 
 WEIGHTS = ("d4", "none")
-POLICIES = ("predicted", "fixed", "random", "oracle")   # params.beams.policy (used by rfstudy.runner)
+POLICIES = ("predicted", "fixed", "random", "oracle")   # params.beams.policy (used by rfstudy.study.runner)
 
 
 def random_beams(n_beams: int, codebook_size: int, rng: np.random.Generator) -> np.ndarray:
@@ -48,7 +48,7 @@ def beam_scores(angles, distances, codebook, *, weight: str = "d4") -> np.ndarra
     Parameters
     ----------
     angles, distances : (K, Q) or (Q,) predicted angles [rad] and distances [m] of block l+1.
-    codebook : (N_s, N_t) complex, row s is beam v_s (``rfstudy.array.codebook``).
+    codebook : (N_s, N_t) complex, row s is beam v_s (``rfstudy.sim.array.codebook``).
     weight : ``"d4"`` (varrho = d^4, the paper) or ``"none"``.
 
     Returns
@@ -95,7 +95,7 @@ class BeamSelector:
 
     Parameters
     ----------
-    params : rfstudy.params.Params (system.codebook_size N_s, n_tx N_t, n_beams M_s, tx_power_dbm,
+    params : rfstudy.core.params.Params (system.codebook_size N_s, n_tx N_t, n_beams M_s, tx_power_dbm,
         beams.weight).
     weight : ``"d4"`` (paper) or ``"none"``; default ``params.beams.weight``.
     """

@@ -1,23 +1,23 @@
 r"""The sensing-regime map of notebook 06: every method over (reflectivity offset x clutter), with
-the echo-free references and the angle CRBs of :mod:`rfstudy.bounds` on the same blocks.
+the echo-free references and the angle CRBs of :mod:`rfstudy.estimators.bounds` on the same blocks.
 
 A *regime* is one pair (``system.reflectivity_offset_db``, ``clutter.total_power_dbm``) from the
 profile's ``sweep`` section; every regime runs at Q = ``scene.n_targets`` over the profile's
 seeds. The methods are ``run.methods + run.extra_methods + run.beyond_methods``: those named in ``sweep.fine_methods``
 (the cheap ones) run at every offset of ``sweep.offsets_db``, every other method at the offsets
 of ``sweep.coarse_offsets_db`` (on the paper profile both grids are the same). Each regime is
-one :func:`rfstudy.runner.run_study` call with exactly these two overrides, so its runs are
-computed, resumed or reused by :mod:`rfstudy.store` like all others; where a regime coincides
+one :func:`rfstudy.study.runner.run_study` call with exactly these two overrides, so its runs are
+computed, resumed or reused by :mod:`rfstudy.study.store` like all others; where a regime coincides
 with one of notebook 05 (offset 0 or +100 dB with the paper's clutter) its runs are reused.
 
 On top of the runs, per regime, from the blocks' own data (no method is rerun):
 
-* the echo-free references of :func:`rfstudy.diagnostics.reference_predictors` (``train-mean``
+* the echo-free references of :func:`rfstudy.study.diagnostics.reference_predictors` (``train-mean``
   by index, ``grid`` by assignment) on the same true states;
 * per inference block of every method (every ``sweep.crb_every``-th one), the CRBs of the angles for the block's actual transmit
   matrix: the scene of the seed is re-simulated (its evolution never depends on the beams) and
   X_l rebuilt from the ``beams`` column by the runner's block simulator
-  (:func:`rfstudy.scene.simulate_block`: equal powers, symbols ``[seed, 1, l]``); then :func:`rfstudy.bounds.receive_only_crb` and :func:`rfstudy.bounds.full_crb`, with
+  (:func:`rfstudy.sim.scene.simulate_block`: equal powers, symbols ``[seed, 1, l]``); then :func:`rfstudy.estimators.bounds.receive_only_crb` and :func:`rfstudy.estimators.bounds.full_crb`, with
   the regime's clutter as known-covariance interference (``crb_rx_deg``, ``crb_full_deg``) and
   with noise only (``crb_rx_noise_deg``, ``crb_full_noise_deg``), each as the root-sum over the
   block's *lit* targets (those whose nearest codebook beam was probed), in degrees: the angle
@@ -41,11 +41,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rfstudy import bounds, diagnostics, runner
-from rfstudy.array import nearest_beam, steering
-from rfstudy.echo import equal_powers
-from rfstudy.runner import parse_list
-from rfstudy.scene import Scene, simulate_block
+from rfstudy.estimators import bounds
+
+from rfstudy.study import diagnostics, runner
+from rfstudy.sim.array import nearest_beam, steering
+from rfstudy.sim.echo import equal_powers
+from rfstudy.study.runner import parse_list
+from rfstudy.sim.scene import Scene, simulate_block
 
 TABLE_NAME = "sensing_regimes"
 REGIME_COLUMNS = ("offset_db", "clutter_dbm")
@@ -98,7 +100,7 @@ def regimes(params, method_list=None) -> list[dict]:
 def _walk(params, n_targets: int, seed: int, beams_of: dict[int, np.ndarray]) -> dict:
     """Re-simulate the scene of ``seed`` (its evolution never depends on the beams) with the
     runner's block simulator: in every block l of ``beams_of`` (block -> the codebook beams the run
-    probed there) :func:`rfstudy.scene.simulate_block` rebuilds X_l with equal powers and the
+    probed there) :func:`rfstudy.sim.scene.simulate_block` rebuilds X_l with equal powers and the
     symbols ``[seed, 1, l]``; returns per such block X_l, the targets' angles, coefficients,
     Dopplers and distances, and the clutter as interference (:meth:`Scene.clutter_powers`)."""
     scene = Scene(params, n_targets, seed=seed)
@@ -185,14 +187,14 @@ def _write(table: pd.DataFrame, path: Path) -> None:
 
 def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False, progress: bool | str = True,
               table_name: str = TABLE_NAME) -> pd.DataFrame:
-    """Run every regime of :func:`regimes` (one :func:`rfstudy.runner.run_study` per regime, at
+    """Run every regime of :func:`regimes` (one :func:`rfstudy.study.runner.run_study` per regime, at
     Q = ``scene.n_targets``; on Dask all regimes' runs are submitted first, so they run side by
     side while the bounds of finished regimes are computed here), add the references and the CRBs, and write the tables (module
     docstring). Returns the per-block table; :func:`load_sweep` reads both tables back.
 
     The per-regime combined tables of ``run_study`` go to ``tables/<table_name>_runs/``.
     """
-    from rfstudy import store
+    from rfstudy.study import store
 
     out = Path(out)
     q = int(params.scene.n_targets)

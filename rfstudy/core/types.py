@@ -1,8 +1,8 @@
 """The shared data types at the bottom of the layers (simulator -> estimators/trackers -> loop ->
 evaluation): what one block of Algorithm 1 hands to a tracker and what a tracker hands back.
 
-They import nothing from the library, so the simulator (``rfstudy.scene``), the estimators
-(``rfstudy.doa``), the trackers and the loop all depend on this module and never on each other
+They import nothing from the library, so the simulator (``rfstudy.sim.scene``), the estimators
+(``rfstudy.estimators.doa``), the trackers and the loop all depend on this module and never on each other
 upwards. ``rfstudy.trackers.base`` re-exports them for trackers.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The study over (method, Q, seed): every closed loop of :class:`rfstudy.closed_loop.ClosedLoop`
+"""The study over (method, Q, seed): every closed loop of :class:`rfstudy.study.closed_loop.ClosedLoop`
 (Algorithm 1 for one tracker) run through the store, on Dask or in this process, and the combined
 tables. ``ClosedLoop``, ``COLUMNS``, ``TABLE_NAME`` and ``parse_list`` are importable from here too.
 """
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rfstudy import runtime
-from rfstudy.closed_loop import COLUMNS, TABLE_NAME, ClosedLoop, parse_list  # noqa: F401  (public here too)
+from rfstudy.core import runtime
+from rfstudy.study.closed_loop import COLUMNS, TABLE_NAME, ClosedLoop, parse_list  # noqa: F401  (public here too)
 
 # The study over (method, Q, seed) ----------------------------------------------------------------
 def study_q_values(params) -> list[int]:
@@ -24,12 +24,12 @@ def study_q_values(params) -> list[int]:
 def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bool = False,
               progress: bool | str = True, table_name: str = TABLE_NAME, executor: str | None = None,
               scheduler: str | None = None) -> pd.DataFrame:
-    """Run every (method, Q, seed) closed loop through :func:`rfstudy.store.execute` and write the
+    """Run every (method, Q, seed) closed loop through :func:`rfstudy.study.store.execute` and write the
     combined table.
 
     Parameters
     ----------
-    params : rfstudy.params.Params.
+    params : rfstudy.core.params.Params.
     out : results folder (``rfstudy.plots.output_dir``); runs are kept under ``out/runs/`` by the
         store, the combined table goes to ``out/tables/<table_name>.parquet`` with
         ``<table_name>.meta.json`` next to it (profile, parameter hash, seeds, package versions,
@@ -41,7 +41,7 @@ def run_study(params, *, out, methods=None, q_values=None, seeds=None, force: bo
     progress : ``True``/``"auto"``, ``"bar"``, ``"log"``, ``False``: on the Dask path one bar (or
         one log line per finished run) for the study, on the sequential path the store's per-run progress.
     executor : ``dask`` | ``sequential``; default ``run.executor`` (or ``RFSTUDY_EXECUTOR``). See
-        :mod:`rfstudy.executor`: the table is bit-identical either way (``time_*`` columns aside).
+        :mod:`rfstudy.study.executor`: the table is bit-identical either way (``time_*`` columns aside).
     scheduler : address of a running Dask scheduler; default ``run.scheduler``, else
         ``RFSTUDY_SCHEDULER`` (set by ``regenerate``), else a LocalCluster of this process.
 
@@ -61,7 +61,7 @@ def run_studies(studies, *, out, force: bool = False, progress: bool | str = Tru
     as :func:`run_study` writes it. ``studies``: a list of dicts with ``params`` and optionally
     ``methods``, ``q_values``, ``seeds``, ``table_name`` (the keywords of :func:`run_study`).
     Returns the tables in the order of ``studies``."""
-    from rfstudy import executor as ex
+    from rfstudy.study import executor as ex
 
     plans = _plan(studies)
     if not plans:
@@ -93,12 +93,12 @@ def submit_studies(studies, *, out, executor: str | None = None, scheduler: str 
     """Put the runs of ``studies`` (as for :func:`run_studies`) on the Dask cluster and return at
     once, so that a notebook's later studies do not wait behind its first one: the
     :func:`run_study` / :func:`run_studies` calls that follow collect the same tasks (the run's
-    identity is the task's key; see :func:`rfstudy.executor.execute_runs`). With
+    identity is the task's key; see :func:`rfstudy.study.executor.execute_runs`). With
     ``regenerate --notebook-jobs N`` the notebooks also share one scheduler, so every run of a
     profile can be in flight at once and the wall time tends to the longest run's. Returns the
     number of runs submitted (0 on the sequential path, where this does nothing). Runs are
     recomputed only under ``regenerate --force``'s token (``RFSTUDY_FORCE``)."""
-    from rfstudy import executor as ex
+    from rfstudy.study import executor as ex
 
     plans = _plan(studies)
     if not plans:
@@ -113,7 +113,7 @@ def submit_studies(studies, *, out, executor: str | None = None, scheduler: str 
 
 def _plan(studies) -> list[tuple]:
     """``(params, methods, q_values, seeds, table_name, specs)`` of every study (defaults filled in)."""
-    from rfstudy import executor as ex
+    from rfstudy.study import executor as ex
     from rfstudy.trackers import METHODS
 
     plans = []
@@ -132,7 +132,8 @@ def _plan(studies) -> list[tuple]:
 
 def _write_study(params, out: Path, tables, runs, *, methods, q_values, seeds, table_name, wall_s,
                  executor) -> pd.DataFrame:
-    from rfstudy import safeio, store
+    from rfstudy.core import safeio
+    from rfstudy.study import store
 
     table = pd.concat(tables, ignore_index=True)
     table["phase"] = pd.Categorical(table["phase"].astype(str), categories=["training", "inference"])

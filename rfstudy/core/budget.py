@@ -17,7 +17,7 @@ holds next to it (every run executes in one notebook kernel):
 - ``*.batch_size`` / ``ddpm.n_samples``: activations of one training minibatch (kept for the
   backward pass) and of one guided sampling step (conditional and unconditional, 2K rows).
 - ``clutter.n_patches`` / ``system.n_slots``: one block's echo synthesis, complex128 arrays of
-  (targets + patches) x (N_t + N_r + 3 N) (rfstudy.echo.echo) and the block's echo and transmit.
+  (targets + patches) x (N_t + N_r + 3 N) (rfstudy.sim.echo.echo) and the block's echo and transmit.
 - ``system.n_blocks``: the result rows the loop carries (measured: about 1850 + 75 Q bytes per
   block in memory, 450 + 75 Q serialised) and the checkpoint being written (the state serialised
   twice: ``torch.save`` into memory, then the envelope's copy).
@@ -135,7 +135,7 @@ def cnn_macs(d: Mapping, q: int) -> tuple[int, int]:
 # Memory --------------------------------------------------------------------------------------------
 def machine_memory() -> int:
     """Bytes of memory this process may use: MemTotal, a cgroup limit, or RFSTUDY_MEMORY_BYTES."""
-    from rfstudy import envvars
+    from rfstudy.core import envvars
 
     env = envvars.memory_bytes()      # a bad value: EnvironmentVariableError naming the variable
     if env is not None:
@@ -241,7 +241,7 @@ def memory_refusal(params: Any) -> tuple[str, str] | None:
     what, (key, big) = max(terms.items(), key=lambda kv: kv[1][1])
     return key or "system.n_blocks", (
         f"the profile needs about {gib(total)} of memory, this machine has {gib(have)} (largest part: "
-        f"{what}, {gib(big)}); reduce it (memory model: rfstudy.budget; {MEMORY_ENV} overrides the "
+        f"{what}, {gib(big)}); reduce it (memory model: rfstudy.core.budget; {MEMORY_ENV} overrides the "
         f"machine's size)")
 
 

@@ -1,6 +1,6 @@
 """Diagnostics of closed-loop result tables: echo-free reference predictors and set-estimator detections.
 
-These work on a tidy table of :func:`rfstudy.runner.run_study` alone (no re-simulation), so a
+These work on a tidy table of :func:`rfstudy.study.runner.run_study` alone (no re-simulation), so a
 notebook can ask of any study whether a method beats a predictor that never looks at the echo,
 and whether a set estimator (MUSIC, ESPRIT) finds the targets its beams illuminate.
 
@@ -24,9 +24,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rfstudy import metrics
-from rfstudy.array import nearest_beam
-from rfstudy.closed_loop import parse_list
+from rfstudy.estimators import metrics
+from rfstudy.sim.array import nearest_beam
+from rfstudy.study.closed_loop import parse_list
 
 REFERENCES = ("train-mean", "grid")
 

@@ -8,7 +8,7 @@ In block l a tracker (:class:`rfstudy.trackers.base.Tracker`)
 
 :func:`step` runs one block and times each call; :func:`run_blocks` runs a sequence of blocks
 whose beams do not depend on the predictions (fixed beams, the notebooks' studies). The closed
-loop of Algorithm 1 (:class:`rfstudy.closed_loop.ClosedLoop`), whose next beams follow from the
+loop of Algorithm 1 (:class:`rfstudy.study.closed_loop.ClosedLoop`), whose next beams follow from the
 prediction, calls :func:`step` once per block.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
-from rfstudy.types import Observation, Prediction, TargetState
+from rfstudy.core.types import Observation, Prediction, TargetState
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ block by block and keeps it on disk under ``root/runs/<method>-Q<q>-s<seed>-<key
     meta.json           what ran: key, parameters, code version, packages, git commit, timings,
                         and the result's SHA-256 and row count
     run.log             every message execute wrote about this run (resumed, reused, skipped ...)
-    lock                flock'ed by the process working on the run (rfstudy.safeio.lock)
+    lock                flock'ed by the process working on the run (rfstudy.core.safeio.lock)
 
 *Key.* ``<key>`` is the hash of everything that can change the run's numbers: the effective
 parameters (minus presentation-only keys, :data:`PRESENTATION_KEYS`, and minus the sections only
@@ -21,7 +21,7 @@ run, a missing checksum) is reported by name and recomputed. ``force=True`` reco
 *Concurrency.* Two processes may share a results folder: a run is computed under an exclusive
 lock on its ``lock`` file, so a second process asking for the same run waits, then reuses the
 first one's result; every file is written under a temp name unique to its writer
-(:mod:`rfstudy.safeio`).
+(:mod:`rfstudy.core.safeio`).
 
 *Checkpoints.* Every ``params.run.checkpoint_every`` blocks the loop's ``state_dict()`` (models,
 optimisers, buffers, normalisers, generators, scene and partial table: tensors and Python
@@ -41,7 +41,7 @@ do not have this run's shapes and dtypes (against a fresh loop's ``state_dict``;
 first dimension is 0 there is a buffer that grows, so only that dimension may differ), or whose
 restored loop fails in its first block, is reported, set aside as ``ckpt-<block>.pt.bad-<UTC
 time>`` and the next older checkpoint tried. A ``result.parquet`` without the columns the caller
-requires (``required_columns``: :data:`rfstudy.runner.COLUMNS` for the study's runs), with rows of
+requires (``required_columns``: :data:`rfstudy.study.runner.COLUMNS` for the study's runs), with rows of
 another method, Q or seed, or blocks that are not ``0..n-1`` is not reused: set aside as
 ``result.parquet.bad-<UTC time>`` and the run recomputed. A folder (or a symbolic link, or any other
 non-file) where ``lock``, ``run.log``, ``meta.json``, ``result.parquet`` or a checkpoint should be is
@@ -78,19 +78,19 @@ import pandas as pd
 import torch
 
 import rfstudy
-from rfstudy import runtime, safeio
-from rfstudy.progress import RunProgress
+from rfstudy.core import runtime, safeio
+from rfstudy.core.progress import RunProgress
 
 FORMAT = 1                      # checkpoint envelope version; bump when the layout changes
 RESULT_NAME = "result.parquet"
 META_NAME = "meta.json"
 LOG_NAME = "run.log"
-LOCK_NAME = "lock"               # flock'ed while a process works on the run (rfstudy.safeio.lock)
+LOCK_NAME = "lock"               # flock'ed while a process works on the run (rfstudy.core.safeio.lock)
 FORCE_ENV = "RFSTUDY_FORCE"     # set by `python -m rfstudy regenerate --force` (see execute)
 
 # Keys that never change a run's numbers: which runs exist (seeds, Q values, methods), the
 # profile's name, how the store works (checkpoint cadence and retention) and where runs execute
-# (rfstudy.executor: a run computes the same numbers in any worker). scene.n_targets is
+# (rfstudy.study.executor: a run computes the same numbers in any worker). scene.n_targets is
 # replaced by the run's own Q.
 PRESENTATION_KEYS: tuple[str, ...] = (
     "profile", "seeds", "scene.q_values", "scene.n_targets",
@@ -222,7 +222,7 @@ def result_problem(table: pd.DataFrame, *, method: str, n_targets: int, seed: in
 
 # Keys -------------------------------------------------------------------------------------------
 _PKG = Path(rfstudy.__file__).resolve().parent
-LOOP_MODULE = "rfstudy.closed_loop"   # what every run computes with, besides its tracker
+LOOP_MODULE = "rfstudy.study.closed_loop"   # what every run computes with, besides its tracker
 
 
 @lru_cache(maxsize=1)
@@ -502,10 +502,10 @@ def execute(make_loop, *, params, method: str, n_targets: int, seed: int, root,
     ----------
     make_loop : callable
         Builds a fresh loop with ``step() -> dict``, ``block``, ``done``, ``table()``,
-        ``state_dict()`` and ``load_state_dict(state)`` (:class:`rfstudy.closed_loop.ClosedLoop`).
+        ``state_dict()`` and ``load_state_dict(state)`` (:class:`rfstudy.study.closed_loop.ClosedLoop`).
         Called as ``make_loop()`` when it takes no arguments, else as
         ``make_loop(params, method, n_targets, seed)``.
-    params : rfstudy.params.Params
+    params : rfstudy.core.params.Params
         The effective parameters; ``run.checkpoint_every`` and ``run.keep_checkpoints`` steer
         the checkpoints, ``system.n_blocks`` (L) the progress total.
     method, n_targets, seed
@@ -577,7 +577,7 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
                      required_columns=()) -> pd.DataFrame:
     """:func:`execute` with the run's lock held."""
     mode = {True: "auto", False: "off"}.get(progress, progress)
-    from rfstudy import envvars
+    from rfstudy.core import envvars
 
     token = envvars.force()       # "" when unset or 0/false/no; a bad value: one message naming it
     stream = stream if stream is not None else sys.stderr

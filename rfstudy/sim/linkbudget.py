@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rfstudy.params import dbm_to_w
-from rfstudy.scene import two_way_attenuation
+from rfstudy.core.params import dbm_to_w
+from rfstudy.sim.scene import two_way_attenuation
 
 _ILLUMINATION = ("beam", "full")
 

@@ -87,14 +87,22 @@ def test_cfg_batching_equals_two_separate_passes(sigma):
     np.testing.assert_allclose(fast.numpy(), ref.numpy(), rtol=1e-4, atol=1e-5)
 
 
-def test_w0_equals_conditional_sampler():
+def test_w0_is_the_conditional_sampler():
+    """One convention: w = 0 runs the conditional pass only (eq:ddpm_score at w = 0 by hand)."""
+    from rfstudy.models.sampling import guide
+
     m, s = small_model(), Schedule(12, tau_start=1e-3, tau_end=0.2)
     c = torch.randn(4, generator=generator(2))
-    guided = sample(m, s, c, n_samples=9, guidance_weight=0.0, generator=generator(7))
-    cond = sample(m, s, c, n_samples=9, guidance_weight=None, generator=generator(7))
-    np.testing.assert_allclose(guided.numpy(), cond.numpy(), rtol=1e-5, atol=1e-6)
+    cond = sample(m, s, c, n_samples=9, guidance_weight=0.0, generator=generator(7))
+    ref = reference_guided(m, s, c, 9, 0.0, generator(7), "beta")
+    np.testing.assert_allclose(cond.numpy(), ref.numpy(), rtol=1e-5, atol=1e-6)
     other = sample(m, s, c, n_samples=9, guidance_weight=2.0, generator=generator(7))
     assert not torch.allclose(other, cond, atol=1e-3)
+    e, u = torch.randn(5, 3, generator=generator(1)), torch.randn(5, 3, generator=generator(2))
+    torch.testing.assert_close(guide(e, u, 2.0), 3.0 * e - 2.0 * u)
+    assert guide(e, None, 0.0) is e
+    with pytest.raises(ValueError, match="unconditional"):
+        guide(e, None, 1.0)
     assert sampler_flops(m, n_steps=12, n_samples=9, guided=True) > sampler_flops(m, n_steps=12, n_samples=9, guided=False)
 
 
@@ -126,7 +134,8 @@ def test_ddim_with_eta_one_over_all_steps_is_the_posterior_ddpm_step():
     posterior variance tilde tau_t; the coefficients agree to float32 rounding."""
     import numpy as np
 
-    from rfstudy.models.ddpm import Schedule, ddim_steps
+    from rfstudy.models.ddpm import Schedule
+    from rfstudy.models.sampling import ddim_steps
 
     sch = Schedule(50, tau_start=1e-4, tau_end=1e-2)
     steps = ddim_steps(50, 0)
@@ -143,7 +152,8 @@ def test_ddim_steps_and_sampler_options(ci_params):
     import pytest
     import torch
 
-    from rfstudy.models.ddpm import Denoiser, Schedule, ddim_steps, sample
+    from rfstudy.models.ddpm import Denoiser, Schedule, sample
+    from rfstudy.models.sampling import ddim_steps
     from rfstudy.core.params import ParamsError, load
     from rfstudy.trackers.learned import DDPMTracker
 

@@ -13,7 +13,7 @@ from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.core.params import ParamsError, load
 from rfstudy.study.runner import ClosedLoop
 from rfstudy.trackers import plus as plus_module
-from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, guided_sample, pack_rows,
+from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, per_target_sample, pack_rows,
                                    rank_prior, recurrent_features, rollout_rows, simulate_rows, snapshot_features,
                                    sorted_label_rows, unpack_rows, validation_rsse_deg)
 
@@ -42,21 +42,21 @@ def test_sample_mean_follows_an_informative_conditioner(trained):
     model, sched = trained
     conds = torch.tensor([[-0.8], [0.0], [0.7]])
     with torch.inference_mode():
-        x = guided_sample(model, sched, conds, n_samples=256, guidance_weight=0.0, generator=generator(3))
+        x = per_target_sample(model, sched, conds, n_samples=256, guidance_weight=0.0, generator=generator(3))
     mean = x.mean(0).numpy()                                      # (3 conditioners, 3)
     np.testing.assert_allclose(mean, 2.0 * conds.numpy().repeat(3, 1), atol=0.25)
     assert np.all(np.diff(mean[:, 0]) > 0.8)                      # ordered as the conditioner
 
 
 def test_guidance_is_eq_ddpm_score(trained):
-    """guided_sample with weight w equals the reverse chain run by hand with
+    """per_target_sample with weight w equals the reverse chain run by hand with
     eps = (1 + w) eps(x, t, c) - w eps(x, t) on the same noise; and w > 0 moves the sample mean
     away from the unconditional one, along the conditional-minus-unconditional direction."""
     model, sched = trained
     c = torch.tensor([[0.9]])
     w = 2.0
     with torch.inference_mode():
-        got = guided_sample(model, sched, c, n_samples=16, guidance_weight=w, generator=generator(5))
+        got = per_target_sample(model, sched, c, n_samples=16, guidance_weight=w, generator=generator(5))
         g = generator(5)
         x = torch.randn((16, 3), generator=g)
         z = torch.randn((sched.n_steps, 16, 3), generator=g)
@@ -66,9 +66,9 @@ def test_guidance_is_eq_ddpm_score(trained):
             eps = (1 + w) * model(x, tt, c.repeat(16, 1)) - w * model(x, tt, None)
             x = a[t - 1] * (x - b[t - 1] * eps) + (s[t - 1] * z[t - 1] if t > 1 else 0)
         torch.testing.assert_close(got[:, 0], x)
-        m0 = guided_sample(model, sched, c, n_samples=512, guidance_weight=0.0, generator=generator(6)).mean((0, 1))
-        mw = guided_sample(model, sched, c, n_samples=512, guidance_weight=w, generator=generator(6)).mean((0, 1))
-        mu = guided_sample(model, sched, c, n_samples=512, guidance_weight=-1.0, generator=generator(6)).mean((0, 1))
+        m0 = per_target_sample(model, sched, c, n_samples=512, guidance_weight=0.0, generator=generator(6)).mean((0, 1))
+        mw = per_target_sample(model, sched, c, n_samples=512, guidance_weight=w, generator=generator(6)).mean((0, 1))
+        mu = per_target_sample(model, sched, c, n_samples=512, guidance_weight=-1.0, generator=generator(6)).mean((0, 1))
     # w = -1 is the unconditional model (eps = eps_u): its mean is the data mean, about 0
     assert abs(float(mu.mean())) < 0.5
     assert float((mw - mu).mean()) > float((m0 - mu).mean()) > 0.5

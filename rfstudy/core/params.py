@@ -385,7 +385,7 @@ CHOICES: dict[str, str] = {
     "run.methods": "rfstudy.trackers:METHODS",
     "run.executor": "rfstudy.study.executor:EXECUTORS",
     "optim.adam": "rfstudy.models:ADAM_KINDS",
-    "ddpm.sampler": "rfstudy.models.ddpm:SAMPLERS",
+    "ddpm.sampler": "rfstudy.models.sampling:SAMPLERS",
     "run.extra_methods": "rfstudy.trackers:METHODS",
     "sweep.fine_methods": "rfstudy.trackers:METHODS",
     "run.beyond_methods": "rfstudy.trackers:METHODS",

@@ -6,10 +6,10 @@ r"""The conditional DDPM with classifier-free guidance of Section II-A / III (Al
 - :class:`Denoiser`: the U-Net-style MLP eps_psi(x_t, t, c) for a state of size 3Q.
 - :func:`ddpm_loss`: L_simple of eq:ddpm_loss_cf with the conditioner dropped (replaced by a
   learned null conditioner) with probability p_drop.
-- :func:`sample`: the guided sampler (the one place model and schedule meet, as in a diffusers
-  pipeline): the network's fast path :meth:`Denoiser.forward_planned` (all K samples, the
-  conditional and unconditional passes in one batched forward), eq:ddpm_score, and the reverse
-  step eq:reverese_DDPM, :meth:`Schedule.step`.
+- :func:`sample`: the paper's guided sampler: the network's fast path
+  :meth:`Denoiser.forward_planned` (all K samples, the conditional and unconditional passes in one
+  batched forward) inside the one sampling loop of :mod:`rfstudy.models.sampling` (its schedulers
+  and eq:ddpm_score).
 
 Steps are numbered t = 1..T_d as in the paper; tensors indexed by step store step t at t - 1.
 """
@@ -23,8 +23,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from rfstudy.models.sampling import SAMPLERS, guided_sample, make_scheduler, needs_unconditional  # noqa: F401
+
 SIGMAS = ("beta", "posterior")
-SAMPLERS = ("ddpm", "ddim")   # ddpm.sampler: the paper's reverse process | DDIM (beyond the paper)
 
 
 # 1. Schedule ------------------------------------------------------------------------------------
@@ -119,15 +120,6 @@ class Schedule:
         a_eps = np.sqrt(np.maximum(1.0 - ab_n - sig ** 2, 0.0)) - np.sqrt(ab_n) * np.sqrt(1.0 - ab_t) / np.sqrt(ab_t)
         as32 = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
         return as32(a_x), as32(a_eps), as32(sig)
-
-
-def ddim_steps(n_steps: int, sample_steps: int = 0) -> list[int]:
-    """The S = ``sample_steps`` DDIM steps (0: all T_d), evenly spaced in T_d..1, descending, with
-    T_d and 1 always included (so S >= 2 unless T_d = 1)."""
-    n = int(n_steps)
-    s = n if not sample_steps else max(1, min(int(sample_steps), n))
-    ts = np.unique(np.round(np.linspace(1, n, s)).astype(int))
-    return [int(t) for t in ts[::-1]]
 
 
 # 2. Denoiser ------------------------------------------------------------------------------------
@@ -283,89 +275,45 @@ def ddpm_loss(model: Denoiser, schedule: Schedule, x0: torch.Tensor, c: torch.Te
 
 
 # 4. Guided sampler ------------------------------------------------------------------------------
-@torch.inference_mode()
-def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int, guidance_weight: float | None,
+def sample(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int, guidance_weight: float,
            generator: torch.Generator, sigma: str = "beta", sampler: str = "ddpm", sample_steps: int = 0,
            eta: float = 0.0) -> torch.Tensor:
-    r"""Draw K = ``n_samples`` states x_0 ~ p_psi(x_0 | c) by the guided reverse process.
+    r"""Draw K = ``n_samples`` states x_0 ~ p_psi(x_0 | c) by the guided reverse process
+    (:func:`rfstudy.models.sampling.guided_sample`), for t = T_d..1 (Algorithm 1 lines 9-13):
 
-    For t = T_d..1 (Algorithm 1 lines 9-13), with the same x_t for both passes:
-
-    1. one batched forward of 2K rows: eps_psi(x_t, t, c) for rows 0..K-1 and the unconditional
-       eps_psi(x_t, t) (null conditioner) for rows K..2K-1;
+    1. one batched forward of 2K rows on the same x_t (:meth:`Denoiser.forward_planned`):
+       eps_psi(x_t, t, c) for rows 0..K-1 and the unconditional eps_psi(x_t, t) (null
+       conditioner) for rows K..2K-1; K rows only when w = 0;
     2. guided score, eq:ddpm_score: eps~ = (1 + w) eps_psi(x_t, t, c) - w eps_psi(x_t, t);
     3. reverse step, eq:reverese_DDPM:
        x_{t-1} = (x_t - tau_t / sqrt(1 - alpha_bar_t) eps~) / sqrt(alpha_t) + sigma_t z,
        z ~ N(0, I) for t > 1 and z = 0 at t = 1 (Ho et al., Algorithm 2).
 
-    ``guidance_weight=None`` runs the purely conditional sampler (K rows, no unconditional pass).
-    Noise is drawn from ``generator`` in a fixed order (x_T, then every z), so for a given
-    generator state the guided sampler with w = 0 equals the conditional one.
+    Noise is drawn from ``generator`` in a fixed order (x_T, then every z).
 
     Parameters
     ----------
     c : normalised conditioner c_l ``(d_c,)``.
+    guidance_weight : w >= 0; 0 is the conditional sampler (no unconditional pass).
     sigma : ``beta`` (sigma_t^2 = tau_t) or ``posterior`` (tilde tau_t).
-    sampler : ``ddpm`` (the above, the paper's) or ``ddim`` (beyond the paper: :func:`sample_ddim`
-        on the same denoiser with ``sample_steps`` and ``eta``; ``sigma`` is not used).
+    sampler : ``ddpm`` (the above, the paper's) or ``ddim`` (beyond the paper: DDIM on the same
+        denoiser with ``sample_steps`` and ``eta``; ``sigma`` is not used).
 
     Returns ``(K, 3Q)`` float32 on the model's device.
     """
-    if sampler not in SAMPLERS:
-        raise ValueError(f"unknown sampler {sampler!r}; known: {SAMPLERS}")
-    if sampler == "ddim":
-        return sample_ddim(model, schedule, c, n_samples=n_samples, guidance_weight=guidance_weight,
-                           generator=generator, sample_steps=sample_steps, eta=eta)
-    schedule.reverse_coefficients(sigma)                                             # validates sigma
-    k, dim, dev = int(n_samples), model.state_dim, c.device
-    guided = guidance_weight is not None
-    w = float(guidance_weight) if guided else 0.0
-    x = torch.randn((k, dim), generator=generator, device=dev)                     # x_T ~ N(0, I)
-    z = torch.randn((schedule.n_steps, k, dim), generator=generator, device=dev)   # z for every step
+    scheduler = make_scheduler(schedule, sampler, sigma=sigma, sample_steps=sample_steps, eta=eta)
+    k = int(n_samples)
+    guided = needs_unconditional(guidance_weight)
     conds = torch.stack([c, model.null_cond]) if guided else c[None]
-    plan = model.sampling_plan(schedule.n_steps, conds)
-    for t in range(schedule.n_steps, 0, -1):
-        # 1. batched forward: eps_psi(x_t, t, c) (rows 0..K-1) and eps_psi(x_t, t) (rows K..2K-1)
+    with torch.inference_mode():
+        plan = model.sampling_plan(schedule.n_steps, conds)
+
+    def denoise(x, t, unconditional):
         eps = model.forward_planned(x, t, plan)
-        # 2. eq:ddpm_score: eps~ = (1 + w) eps_psi(x_t, t, c) - w eps_psi(x_t, t)
-        if guided:
-            eps_c, eps_u = eps[:k], eps[k:]
-            eps = eps_c.mul(1.0 + w).sub_(eps_u, alpha=w)
-        # 3. eq:reverese_DDPM
-        x = schedule.step(eps, t, x, z[t - 1], sigma=sigma)
-    return x
+        return (eps[:k], eps[k:]) if unconditional else (eps, None)
 
-
-@torch.inference_mode()
-def sample_ddim(model: Denoiser, schedule: Schedule, c: torch.Tensor, *, n_samples: int,
-                guidance_weight: float | None, generator: torch.Generator, sample_steps: int = 0,
-                eta: float = 0.0) -> torch.Tensor:
-    r"""K samples by DDIM (Song et al. 2021) over S = ``sample_steps`` of the T_d steps
-    (:func:`ddim_steps`) with the same trained denoiser and guided score (eq:ddpm_score) as
-    :func:`sample`: an option beyond the paper, S forward passes instead of T_d.
-
-    Noise: x_T ~ N(0, I) is drawn first from ``generator``, as in :func:`sample` (so both samplers
-    start from the same x_T for the same generator state); with ``eta`` > 0, one z per step after it.
-    Returns ``(K, 3Q)`` float32.
-    """
-    k, dim, dev = int(n_samples), model.state_dim, c.device
-    guided = guidance_weight is not None
-    w = float(guidance_weight) if guided else 0.0
-    steps = ddim_steps(schedule.n_steps, sample_steps)
-    a_x, a_eps, sig = schedule.ddim_coefficients(steps, eta)
-    x = torch.randn((k, dim), generator=generator, device=dev)                     # x_T ~ N(0, I)
-    z = torch.randn((len(steps), k, dim), generator=generator, device=dev) if eta > 0 else None
-    conds = torch.stack([c, model.null_cond]) if guided else c[None]
-    plan = model.sampling_plan(schedule.n_steps, conds)
-    for j, t in enumerate(steps):
-        eps = model.forward_planned(x, t, plan)
-        if guided:                                                                   # eq:ddpm_score
-            eps_c, eps_u = eps[:k], eps[k:]
-            eps = eps_c.mul(1.0 + w).sub_(eps_u, alpha=w)
-        x = x.mul(a_x[j]).add_(eps, alpha=float(a_eps[j]))
-        if z is not None:
-            x = x.add_(z[j] * sig[j])
-    return x
+    return guided_sample(denoise, scheduler, (k, model.state_dim), guidance_weight=guidance_weight,
+                         generator=generator, device=c.device)
 
 
 def sampler_flops(model: Denoiser, *, n_steps: int, n_samples: int, guided: bool = True,

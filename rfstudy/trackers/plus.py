@@ -87,6 +87,7 @@ from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
+from rfstudy.models.sampling import DDPMScheduler, guided_sample
 from rfstudy.trackers.base import Tracker
 from rfstudy.trackers.learned import learned_state, load_learned_state
 from rfstudy.core.types import Observation, Prediction, TargetState
@@ -772,29 +773,25 @@ class DDPMPlusTracker(PlusTracker):
     def _draw(self, c, gen, *, n_samples: int | None = None, guidance_weight: float | None = None):
         k = int(self.m.n_samples if n_samples is None else n_samples)
         w = float(self.m.guidance_weight if guidance_weight is None else guidance_weight)
-        return guided_sample(self.model, self.schedule, c, n_samples=k, guidance_weight=w, generator=gen,
+        return per_target_sample(self.model, self.schedule, c, n_samples=k, guidance_weight=w, generator=gen,
                              sigma=self.m.sigma)
 
 
-def guided_sample(model: Denoiser, schedule: Schedule, conds: torch.Tensor, *, n_samples: int,
-                  guidance_weight: float, generator: torch.Generator, sigma: str = "beta") -> torch.Tensor:
-    r"""K draws for each of G conditioners ``(G, d_c)`` -> ``(K, G, state_dim)``: the reverse chain
-    of eq:reverese_DDPM with the guided score of eq:ddpm_score,
-    :math:`\tilde\varepsilon = (1+w)\,\varepsilon_\psi(\mathbf x_t,t,\mathbf c) - w\,\varepsilon_\psi(\mathbf x_t,t)`,
-    on the rows of all G conditioners at once (w = 0 skips the unconditional pass)."""
-    g, d = conds.shape[0], model.state_dim
-    k, w = int(n_samples), float(guidance_weight)
-    dev = conds.device
-    x = torch.randn((k * g, d), generator=generator, device=dev)
-    z = torch.randn((schedule.n_steps, k * g, d), generator=generator, device=dev)
-    c = conds.repeat(k, 1)                                   # row i*G + j: sample i of conditioner j
-    for t in range(schedule.n_steps, 0, -1):
-        i = t - 1
-        tt = torch.full((k * g,), t, device=dev, dtype=torch.long)
-        eps = model(x, tt, c)
-        if w != 0.0:
-            eps = (1.0 + w) * eps - w * model(x, tt, None)
-        x = schedule.step(eps, t, x, z[i], sigma=sigma)
+def per_target_sample(model: Denoiser, schedule: Schedule, conds: torch.Tensor, *, n_samples: int,
+                      guidance_weight: float, generator: torch.Generator, sigma: str = "beta") -> torch.Tensor:
+    r"""K draws for each of G conditioners ``(G, d_c)`` -> ``(K, G, state_dim)``: the one guided
+    sampling loop (:func:`rfstudy.models.sampling.guided_sample`, eq:reverese_DDPM with the score
+    of eq:ddpm_score) on the rows of all G conditioners at once, row i G + j sample i of
+    conditioner j, through the denoiser's plain forward (each row its own conditioner)."""
+    g, d, k = conds.shape[0], model.state_dim, int(n_samples)
+    c = conds.repeat(k, 1)
+
+    def denoise(x, t, unconditional):
+        tt = torch.full((k * g,), t, device=conds.device, dtype=torch.long)
+        return model(x, tt, c), (model(x, tt, None) if unconditional else None)
+
+    x = guided_sample(denoise, DDPMScheduler(schedule, sigma=sigma), (k * g, d), guidance_weight=guidance_weight,
+                      generator=generator, device=conds.device)
     return x.view(k, g, d)
 
 

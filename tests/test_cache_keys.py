@@ -46,6 +46,8 @@ def test_what_a_run_computes_with():
                            "rfstudy.study.store", "rfstudy.study.executor", "rfstudy.study.diagnostics"}, m
     assert "rfstudy.trackers.learned" not in store.run_modules("kf")
     assert "rfstudy.trackers.kalman" not in store.run_modules("ddpm")
+    assert {"rfstudy.study.pretraining", "rfstudy.trackers.plus.tracker"} <= set(store.run_modules("ddpm_plus"))
+    assert not {m for m in store.run_modules("kf") if m.startswith(("rfstudy.trackers.plus", "rfstudy.study.pretraining"))}
     # an unregistered method keys on every tracker module
     assert {"rfstudy.trackers.learned", "rfstudy.trackers.kalman"} <= set(store.run_modules("sixth"))
 
@@ -67,6 +69,12 @@ def test_an_edit_recomputes_exactly_the_runs_that_compute_with_it(tmp_path):
     changed = {m for m in METHODS if after[m] != base[m]}
     assert changed == {m for m in METHODS if "rfstudy.trackers.kalman" in store.run_modules(m)}
     assert "kf" in changed and "ddpm" not in changed and "ddpm_plus" not in changed
+
+    for module in ("rfstudy.trackers.plus.tracker", "rfstudy.study.pretraining"):   # ddpm_plus, its pre-training
+        edit(root, module)
+        again = keys(root)
+        assert {m for m in METHODS if again[m] != after[m]} == {"ddpm_plus"}, module
+        after = again
 
     edit(root, "rfstudy.sim.scene")                                # the simulator: every run
     final = keys(root)

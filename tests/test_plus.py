@@ -12,10 +12,13 @@ from rfstudy.models import generator, init_parameters_, train_epochs
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.core.params import ParamsError, load
 from rfstudy.study.runner import ClosedLoop
-from rfstudy.trackers import plus as plus_module
-from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, per_target_sample, pack_rows,
-                                   rank_prior, recurrent_features, rollout_rows, simulate_rows, snapshot_features,
-                                   sorted_label_rows, unpack_rows, validation_rsse_deg)
+from rfstudy.study import pretraining
+from rfstudy.study.closed_loop import build_tracker
+from rfstudy.study.pretraining import rank_prior, rollout_rows, simulate_rows
+from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, pack_rows,
+                                   per_target_sample, unpack_rows)
+from rfstudy.trackers.plus.components import validation_rsse_deg
+from rfstudy.trackers.plus.rows import recurrent_features, snapshot_features, sorted_label_rows
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
@@ -137,7 +140,7 @@ def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
     """The DAgger rows: the tracker's own conditioners, labels the assigned truth of block l+1,
     reproducible from the seeds, and pretrain_rollouts changes the pre-trained model."""
     p = params.with_overrides(**{"ddpm_plus.recurrent": recurrent})
-    tr = DDPMPlusTracker(p, 3, seed=10002, pretrain=False)
+    tr = DDPMPlusTracker(p, 3, seed=10002, bare=True)
     tr.norm_c.fit(simulate_rows(p, "ddpm_plus", 3, [10000])[0])
     tr.norm_x.fit(np.zeros((2, 3)) + [[0, 0, 0], [1, 1, 1]])
     c, x, base = rollout_rows(tr, [10002])
@@ -146,13 +149,13 @@ def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
     assert np.isfinite(c).all() and np.isfinite(x).all()
     angles, _ = unpack_rows(base + x if p.ddpm_plus.residual else x)   # the labels are true states
     assert np.all(np.abs(angles) <= np.pi / 2)
-    tr2 = DDPMPlusTracker(p, 3, seed=10002, pretrain=False)
+    tr2 = DDPMPlusTracker(p, 3, seed=10002, bare=True)
     tr2.norm_c, tr2.norm_x = tr.norm_c, tr.norm_x
     c2, x2, _ = rollout_rows(tr2, [10002])
     np.testing.assert_array_equal(c, c2)
     np.testing.assert_array_equal(x, x2)
-    plain = DDPMPlusTracker(p, 3, seed=0)
-    rolled = DDPMPlusTracker(p.with_overrides(**{"ddpm_plus.pretrain_rollouts": 1}), 3, seed=0)
+    plain = build_tracker("ddpm_plus", p, 3, seed=0)
+    rolled = build_tracker("ddpm_plus", p.with_overrides(**{"ddpm_plus.pretrain_rollouts": 1}), 3, seed=0)
     assert rolled.pretrain_info["rows"] == plain.pretrain_info["rows"] + n * p.ddpm_plus.pretrain_scenes
     assert rolled.pretrain_info["rollout_s"] > 0 == plain.pretrain_info["rollout_s"]
     assert not all(torch.equal(a, b) for a, b in zip(plain.model.parameters(), rolled.model.parameters()))
@@ -160,11 +163,11 @@ def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
 
 def test_rehearsal_fills_the_buffer_with_the_same_pretraining_rows_for_every_seed(params):
     p = params.with_overrides(**{"ddpm_plus.rehearsal_rows": 40})
-    a, b = DDPMPlusTracker(p, 3, seed=0), DDPMPlusTracker(p, 3, seed=1)
-    assert len(a.buffer) == 40 and len(DDPMPlusTracker(params, 3, seed=0).buffer) == 0
+    a, b = build_tracker("ddpm_plus", p, 3, seed=0), build_tracker("ddpm_plus", p, 3, seed=1)
+    assert len(a.buffer) == 40 and len(build_tracker("ddpm_plus", params, 3, seed=0).buffer) == 0
     for x, y in zip(a.buffer.tensors(), b.buffer.tensors()):
         assert torch.equal(x, y)
-    (c, x, _), _ = plus_module.pretrain_rows(p, "ddpm_plus", 3)
+    (c, x, _), _ = pretraining.pretrain_rows(p, "ddpm_plus", 3)
     rows = {tuple(np.round(r, 5)) for r in c.astype(np.float32)}
     assert all(tuple(np.round(r, 5)) in rows for r in a.buffer.tensors()[0].numpy())
     with pytest.raises(ParamsError, match="rehearsal_rows"):
@@ -200,7 +203,7 @@ def test_the_echo_is_used_only_where_it_beats_the_rank_prior_on_the_training_blo
     loud = ClosedLoop(params, method, 3, 0)
     t = loud.run(n_train + 3)
     inf = t[t["phase"] == "inference"]
-    assert loud.tracker._use_echo is True and (inf["diag_echo_used"] == 1.0).all()
+    assert loud.tracker.gate.use_echo is True and (inf["diag_echo_used"] == 1.0).all()
     assert (inf["diag_validation_rsse_subspace_deg"] < inf["diag_validation_rsse_fallback_deg"]).all()
 
     quiet_p = load("ci", **{f"{method}.device": "cpu"})            # the paper's link budget and clutter
@@ -208,15 +211,15 @@ def test_the_echo_is_used_only_where_it_beats_the_rank_prior_on_the_training_blo
     t = quiet.run(n_train + 3)
     inf = t[t["phase"] == "inference"]
     tr = quiet.tracker
-    assert tr._use_echo is False and (inf["diag_echo_used"] == 0.0).all()
+    assert tr.gate.use_echo is False and (inf["diag_echo_used"] == 0.0).all()
     assert (inf["diag_validation_rsse_subspace_deg"] >= inf["diag_validation_rsse_fallback_deg"]).all()
     pred = tr.predict()
     assert pred.n_samples == 1
-    np.testing.assert_allclose(pred.angles[0], tr.fallback()[0])
+    np.testing.assert_allclose(pred.angles[0], tr.gate.fallback()[0])
     # ci runs are short, the targets barely move: the scene's own training mean is the fallback
-    assert tr._fallback_kind == "scene" and (inf["diag_fallback_scene"] == 1.0).all()
-    v = np.asarray(tr._val)
-    np.testing.assert_allclose(tr.fallback()[0], v[:, 0].mean(0))
+    assert tr.gate.fallback_kind == "scene" and (inf["diag_fallback_scene"] == 1.0).all()
+    v = np.asarray(tr.gate.val)
+    np.testing.assert_allclose(tr.gate.fallback()[0], v[:, 0].mean(0))
     off = ClosedLoop(quiet_p.with_overrides(**{f"{method}.validate_echo": False}), method, 3, 0)
     off.run(n_train + 1)
-    assert off.tracker._use_echo is True                            # validation off: always the model
+    assert off.tracker.gate.use_echo is True                            # validation off: always the model

@@ -58,3 +58,11 @@ def beampattern(weights, theta, n: int | None = None) -> np.ndarray:
     n = weights.shape[-1] if n is None else n
     a = steering(theta, n)                       # (G, n)
     return np.abs(weights @ a.conj().T) ** 2     # a^H w for every beam and angle
+
+
+def illumination(angles, V, powers, tx_power_w: float) -> np.ndarray:
+    r"""Normalised transmit illumination :math:`\sum_m (P_m/P_{Tx})|\mathbf a_t(\theta)^H\mathbf v_m|^2`
+    of every angle ``(...)`` under beam vectors ``V`` ``(M_s, N_t)`` at powers ``(M_s,)`` [W]:
+    ``(...)`` (1 on a lit beam's peak at full power, about 0 off every beam)."""
+    a_h = steering(angles, V.shape[1]).conj()
+    return (np.abs(a_h @ V.T) ** 2) @ (np.asarray(powers, dtype=float) / tx_power_w)

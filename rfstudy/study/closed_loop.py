@@ -27,6 +27,7 @@ wall-clock measurements, the only columns that are not bit-reproducible.
 """
 from __future__ import annotations
 
+import importlib
 from typing import Any, Iterable
 
 import numpy as np
@@ -35,13 +36,31 @@ import pandas as pd
 from rfstudy.study import loop
 
 from rfstudy.core import seeds
-from rfstudy.sim.array import nearest_beam, steering
+from rfstudy.sim.array import illumination, nearest_beam
 from rfstudy.estimators.beams import POLICIES, BeamSelector
 from rfstudy.sim.echo import equal_powers
 from rfstudy.estimators.metrics import SCORE_COLUMNS
 from rfstudy.sim.scene import Scene, initial_beams, simulate_block
 from rfstudy.trackers import make_tracker
 from rfstudy.core.types import TargetState
+
+#: methods whose tracker needs the study layer before its first block (pre-training on simulated
+#: scenes, priors): method -> "module:function(tracker)". A run's cache key holds that module's
+#: code as well as its tracker's (rfstudy.study.store.run_modules).
+PREPARE: dict[str, str] = {
+    "ddpm_plus": "rfstudy.study.pretraining:prepare",
+    "cnn_plus": "rfstudy.study.pretraining:prepare",
+}
+
+
+def build_tracker(method: str, params, n_targets: int, *, seed: int):
+    """The tracker of one run: :func:`rfstudy.trackers.make_tracker`, then its :data:`PREPARE` step."""
+    tracker = make_tracker(method, params, n_targets, seed=seed)
+    if method in PREPARE:
+        module, function = PREPARE[method].split(":")
+        getattr(importlib.import_module(module), function)(tracker)
+    return tracker
+
 
 # Documented columns of a result row (tracker diagnostics follow as ``diag_<name>``).
 COLUMNS: dict[str, str] = {
@@ -122,7 +141,7 @@ class ClosedLoop:
         self.n_blocks, self.n_train = int(s.n_blocks), int(s.n_train_blocks)
         self.selector = BeamSelector(params)
         self.scene = Scene(params, self.n_targets, seed=self.seed)
-        self.tracker = make_tracker(self.method, params, self.n_targets, seed=self.seed)
+        self.tracker = build_tracker(self.method, params, self.n_targets, seed=self.seed)
         self.initial = np.asarray(initial_beams(params), dtype=int)
         self.beams = self.initial.copy()                       # v_{m,l}: codebook indices
         self.powers = equal_powers(params, len(self.beams))   # P_{m,l}
@@ -203,8 +222,7 @@ class ClosedLoop:
     def _illumination(self, truth: TargetState, V: np.ndarray) -> dict[str, float]:
         """Beam hit rate (the target's best codebook beam was probed) and the mean normalised
         illumination sum_m (P_m/P_Tx)|a_t(theta_q)^H v_m|^2 of the true targets of block l."""
-        a_h = steering(truth.angles, V.shape[1]).conj()                  # a_t(theta_q)^H: (Q, N_t)
-        illum = (np.abs(a_h @ V.T) ** 2) @ (self.powers / self.params.tx_power_w)   # (Q,)
+        illum = illumination(truth.angles, V, self.powers, self.params.tx_power_w)   # (Q,)
         best = nearest_beam(truth.angles, self.selector.codebook.shape[0])        # (Q,)
         hit = np.isin(best, self.beams).mean()
         return {"hit": float(hit), "db": float(10 * np.log10(max(illum.mean(), 1e-300)))}

@@ -279,12 +279,16 @@ def module_closure(roots) -> list[str]:
 
 def run_modules(method: str) -> list[str]:
     """The library modules a run of ``method`` computes with: the closed loop's imports (the
-    simulator, the beams, the metrics, the loop) and the method's tracker module's. A method that
-    is not registered takes every tracker module (conservative)."""
+    simulator, the beams, the metrics, the loop), the method's tracker module's and those of its
+    preparation in the study layer (``closed_loop.PREPARE``: the pre-training of ddpm_plus and
+    cnn_plus). A method that is not registered takes every tracker module (conservative)."""
+    from rfstudy.study.closed_loop import PREPARE
     from rfstudy.trackers import METHODS
 
     trackers = [METHODS[method].split(":")[0]] if method in METHODS else [v.split(":")[0] for v in METHODS.values()]
-    return module_closure([LOOP_MODULE, *trackers])
+    prepare = [PREPARE[method].split(":")[0]] if method in PREPARE else sorted({v.split(":")[0] for v in PREPARE.values()}) \
+        if method not in METHODS else []
+    return module_closure([LOOP_MODULE, *trackers, *prepare])
 
 
 @lru_cache(maxsize=None)

@@ -14,8 +14,8 @@ METHODS: dict[str, str] = {
     "kf": "rfstudy.trackers.kalman:KalmanTracker",
     "music": "rfstudy.trackers.subspace:MusicTracker",
     "esprit": "rfstudy.trackers.subspace:EspritTracker",
-    "ddpm_plus": "rfstudy.trackers.plus:DDPMPlusTracker",
-    "cnn_plus": "rfstudy.trackers.plus:CNNPlusTracker",
+    "ddpm_plus": "rfstudy.trackers.plus.tracker:DDPMPlusTracker",
+    "cnn_plus": "rfstudy.trackers.plus.tracker:CNNPlusTracker",
     "stonesoup_gnn": "rfstudy.trackers.stonesoup:StoneSoupGNNTracker",
     "stonesoup_jpda": "rfstudy.trackers.stonesoup:StoneSoupJPDATracker",
 }

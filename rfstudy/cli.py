@@ -81,6 +81,13 @@ def _parser() -> argparse.ArgumentParser:
     ck = sub.add_parser("check", help="validate a profile and print its parameter hash")
     common(ck)
     sub.add_parser("notebooks", help="list the ordered notebooks")
+    rp = sub.add_parser("report", help="write a document whose numbers come from a results folder "
+                                       "(default: docs/findings.template.md -> results/<profile>/findings.md)")
+    common(rp)
+    rp.add_argument("--results", default="", help="results folder (default results/<profile>/)")
+    rp.add_argument("--template", default="", help="a Markdown template (default docs/findings.template.md)")
+    rp.add_argument("--write", default="", metavar="FILE",
+                    help="where to write it (default <results>/findings.md; docs/findings.md is the ci one)")
     return ap
 
 
@@ -440,6 +447,24 @@ def _warn_duration(params) -> None:
               f"compute ({budget.describe(params)}; cost model: rfstudy.core.budget)", file=sys.stderr, flush=True)
 
 
+def _report(args) -> int:
+    from rfstudy.study import report
+
+    p = load(args.params or args.profile, **parse_overrides(_overrides(args.set)))
+    results = Path(args.results) if args.results else REPO / "results" / p.profile
+    if not (results / "tables").is_dir():
+        raise CommandError(f"{results}: no tables/ folder (run python -m rfstudy regenerate --profile {p.profile} first)")
+    template = Path(args.template) if args.template else report.TEMPLATE
+    if not template.is_file():
+        raise CommandError(f"{template}: no such template")
+    try:
+        path = report.write(results, p, Path(args.write) if args.write else results / "findings.md", template=template)
+    except report.ReportError as exc:
+        raise CommandError(str(exc)) from None
+    print(f"report: {path}", flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from rfstudy.core import envvars
     from rfstudy.core.runtime import limit_threads
@@ -459,6 +484,8 @@ def main(argv: list[str] | None = None) -> int:
             _warn_duration(p)
             print(f"{p.source}: ok (profile {p.profile}, hash {p.digest()})", flush=True)
             return 0
+        if args.command == "report":
+            return _report(args)
         if args.command == "notebooks":
             for nb in nbs.NOTEBOOKS:
                 print(f"{nb.name}{'' if nb.path.exists() else '  (missing)'}")

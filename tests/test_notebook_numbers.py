@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -488,3 +489,43 @@ def test_07_beyond_the_paper_numbers(summaries):
         assert 0.0 < s[f"{r}_ddpm_plus_rsse_angle_deg_assign"] < 120.0 * 3 ** 0.5
         for m in ("ddpm_plus", "cnn_plus", "esprit"):              # GOSPA <= sqrt(Q c^2), Q = 3, c = 10
             assert 0.0 <= s[f"{r}_{m}_gospa"] <= 10.0 * 3 ** 0.5 * 1.01
+
+
+_NUMBER = re.compile(r"[−-]?\d+(?:\.\d+)?")
+
+
+def _numbers_within_print_precision(got: str, want: str) -> bool:
+    """The same text, with every printed number equal or one unit of its last digit apart (a ci
+    number on a rounding boundary may print one digit off on another CPU, inside its tolerance)."""
+    a, b = _NUMBER.split(got), _NUMBER.split(want)
+    if a != b:
+        return False
+    for x, y in zip(_NUMBER.findall(got), _NUMBER.findall(want)):
+        if x != y:
+            unit = 10.0 ** -len(x.split(".")[1]) if "." in x else 1.0
+            if abs(float(x.replace("−", "-")) - float(y.replace("−", "-"))) > unit * 1.0001:
+                return False
+    return True
+
+
+@pytest.mark.notebooks
+def test_the_committed_findings_are_the_ci_tables(summaries, results):
+    """docs/findings.md is docs/findings.template.md rendered from the ci tables
+    (python -m rfstudy report --profile ci --results DIR --write docs/findings.md)."""
+    from rfstudy.study import report
+
+    for name in NAMES:                       # every notebook's summary, produced if missing
+        summaries[name]
+    got = report.report(results, load("ci"))
+    committed = (report.REPO / "docs" / "findings.md").read_text(encoding="utf-8")
+    assert got == committed or _numbers_within_print_precision(got, committed), (
+        "docs/findings.md disagrees with the ci tables: regenerate it with python -m rfstudy report --profile ci "
+        "--results <ci results> --write docs/findings.md")
+
+
+def test_the_findings_template_types_no_result_by_hand():
+    """Outside its placeholders the template holds no decimal number: results come from the tables."""
+    from rfstudy.study import report
+
+    text = re.sub(r"\{\{.*?\}\}", "", report.TEMPLATE.read_text(encoding="utf-8"), flags=re.S)
+    assert not re.findall(r"(?<![\w.])\d+\.\d+(?![\w.-]*e)", text)

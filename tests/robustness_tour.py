@@ -37,6 +37,8 @@ import pandas as pd  # noqa: E402
 
 from rfstudy.study import runner, store
 
+from rfstudy.study import keys
+
 from rfstudy.core import safeio  # noqa: E402
 from rfstudy.core.params import load  # noqa: E402
 from test_robustness import children  # noqa: E402  (the process tree, one home)
@@ -224,7 +226,7 @@ class Faults:
     def fresh(self, name):
         root = self.tmp / name
         self.run(root)
-        return root, store.run_dir(root, self.p, "kf", 3, 0)
+        return root, keys.run_dir(root, self.p, "kf", 3, 0)
 
     def ok(self, root, method="kf") -> bool:
         return same(self.run(root, method), self.ref(method)) and not temps(root)
@@ -255,7 +257,7 @@ class Faults:
     def result_swapped_with_another_run(self):
         root, d = self.fresh("swap")
         self.run(root, "music")
-        other = store.run_dir(root, self.p, "music", 3, 0)
+        other = keys.run_dir(root, self.p, "music", 3, 0)
         shutil.copy(other / store.RESULT_NAME, d / store.RESULT_NAME)
         return self.ok(root) and self.ok(root, "music")
 
@@ -267,7 +269,7 @@ class Faults:
             self.run(root, make=dying_loops(ClosedLoop, at_block))
         except Killed:
             pass
-        return root, store.run_dir(root, self.p, "kf", 3, 0)
+        return root, keys.run_dir(root, self.p, "kf", 3, 0)
 
     def killed_then_truncated_checkpoint(self):
         root, d = self.killed("killed", 19)
@@ -343,7 +345,7 @@ class Faults:
         """A kf run killed at block 19 whose newest checkpoint is rewritten with ``change`` (its
         checksum matches): the rerun sets it aside and equals the clean run."""
         root, d = self.killed(name, 19)
-        key = store.run_key(self.p, "kf", 3, 0)
+        key = keys.run_key(self.p, "kf", 3, 0)
         block, path = store.list_checkpoints(d)[0]
         b, state, elapsed = store.load_checkpoint(path, key=key, with_elapsed=True)
         change(state)
@@ -386,7 +388,7 @@ class Faults:
         removed the run equals the clean one."""
         root, outside = self.tmp / "symlink", self.tmp / "outside"
         outside.mkdir()
-        d = store.run_dir(root, self.p, "kf", 3, 0)
+        d = keys.run_dir(root, self.p, "kf", 3, 0)
         d.parent.mkdir(parents=True)
         d.symlink_to(outside, target_is_directory=True)
         try:

@@ -20,6 +20,8 @@ sys.path.insert(0, os.environ.get("RFSTUDY_SRC") or str(Path(__file__).resolve()
 from rfstudy.core import runtime
 
 from rfstudy.study import store  # noqa: E402
+
+from rfstudy.study import keys
 from rfstudy.core.params import load, parse_overrides  # noqa: E402
 from rfstudy.study.runner import ClosedLoop  # noqa: E402
 
@@ -51,7 +53,7 @@ def main(argv=None) -> int:
         return loop
 
     # the run folder first, so a test can watch it for checkpoints
-    print(f"run_dir={store.run_dir(a.root, params, a.method, a.q, a.seed)}", flush=True)
+    print(f"run_dir={keys.run_dir(a.root, params, a.method, a.q, a.seed)}", flush=True)
     table = store.execute(make_loop, params=params, method=a.method, n_targets=a.q, seed=a.seed,
                           root=a.root, progress="log")
     print(f"status={table.attrs['store']['status']} rows={len(table)}", flush=True)

@@ -160,6 +160,7 @@ def test_a_very_long_list_is_refused_by_its_length_not_by_aliases(tmp_path, caps
 
 # 4. Self-consistent but wrong files --------------------------------------------------------------
 from rfstudy.study import runner, store  # noqa: E402
+from rfstudy.study import keys
 from rfstudy.study.runner import ClosedLoop  # noqa: E402
 
 from loop_helpers import Killed, dying_loops  # noqa: E402
@@ -183,7 +184,7 @@ def killed_run(params, root, at_block=13):
                       root=root, progress=False)
     except Killed:
         pass
-    d = store.run_dir(root, params, "kf", 3, 0)
+    d = keys.run_dir(root, params, "kf", 3, 0)
     assert [b for b, _ in store.list_checkpoints(d)] == [10, 5]
     return d
 
@@ -209,7 +210,7 @@ def bad_files(d: Path) -> list[str]:
 def test_a_checkpoint_with_a_matching_checksum_and_wrong_shapes_is_set_aside(ckpt_params, clean_kf, tmp_path,
                                                                            capsys, where, change, message):
     d = killed_run(ckpt_params, tmp_path)
-    key = store.run_key(ckpt_params, "kf", 3, 0)
+    key = keys.run_key(ckpt_params, "kf", 3, 0)
     rewrite_checkpoint(d / "ckpt-10.pt", key, change)
     capsys.readouterr()
     table = store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=tmp_path,
@@ -229,7 +230,7 @@ def test_a_result_with_a_matching_checksum_and_the_wrong_schema_is_set_aside(ckp
     """The issue's case: the file and meta.json agree (checksum, rows), but 'phase' is missing."""
     clean = runner.run_study(ckpt_params, out=tmp_path / "clean", progress=False)
     runner.run_study(ckpt_params, out=tmp_path, progress=False)
-    d = store.run_dir(tmp_path, ckpt_params, "kf", 3, 0)
+    d = keys.run_dir(tmp_path, ckpt_params, "kf", 3, 0)
     wrong = pd.read_parquet(d / store.RESULT_NAME).drop(columns=["phase"])
     meta = store.read_meta(d)
     meta.update(result_sha256=store._write_result(d / store.RESULT_NAME, wrong), n_rows=len(wrong))
@@ -243,7 +244,7 @@ def test_a_result_with_a_matching_checksum_and_the_wrong_schema_is_set_aside(ckp
     assert bad_files(d) == ["result.parquet"]
     pdt.assert_frame_equal(numbers(table), numbers(clean), check_exact=True)
     # rows of another run with a matching checksum are not this run's either
-    other = pd.read_parquet(store.run_dir(tmp_path, ckpt_params, "music", 3, 0) / store.RESULT_NAME)
+    other = pd.read_parquet(keys.run_dir(tmp_path, ckpt_params, "music", 3, 0) / store.RESULT_NAME)
     meta = store.read_meta(d)
     meta.update(result_sha256=store._write_result(d / store.RESULT_NAME, other), n_rows=len(other))
     (d / store.META_NAME).write_text(json.dumps(meta))
@@ -261,7 +262,7 @@ def test_a_folder_where_a_file_should_be_is_set_aside_and_the_run_completes(ckpt
     else:
         store.execute(ClosedLoop, params=ckpt_params, method="kf", n_targets=3, seed=0, root=tmp_path,
                       progress=False)
-        d = store.run_dir(tmp_path, ckpt_params, "kf", 3, 0)
+        d = keys.run_dir(tmp_path, ckpt_params, "kf", 3, 0)
     (d / name).unlink()
     (d / name).mkdir()
     (d / name / "inside").write_text("kept")
@@ -283,7 +284,7 @@ def test_a_run_folder_that_is_a_symlink_is_refused(ckpt_params, tmp_path):
     outside = tmp_path / "outside"
     outside.mkdir()
     root = tmp_path / "results"
-    d = store.run_dir(root, ckpt_params, "kf", 3, 0)
+    d = keys.run_dir(root, ckpt_params, "kf", 3, 0)
     d.parent.mkdir(parents=True)
     d.symlink_to(outside, target_is_directory=True)
     with pytest.raises(store.StoreError) as exc:

@@ -103,7 +103,8 @@ def test_executor_settings(ci_params, monkeypatch):
 
 def test_executor_keys_do_not_change_run_keys(ci_params):
     from rfstudy.study import store
+    from rfstudy.study import keys
 
     other = ci_params.with_overrides(**{"run.executor": "sequential", "run.workers": 7,
                                         "run.scheduler": "tcp://h:1"})
-    assert store.run_key(other, "ddpm", 3, 0) == store.run_key(ci_params, "ddpm", 3, 0)
+    assert keys.run_key(other, "ddpm", 3, 0) == keys.run_key(ci_params, "ddpm", 3, 0)

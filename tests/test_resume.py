@@ -22,6 +22,8 @@ import pytest
 from rfstudy.core import runtime
 
 from rfstudy.study import store
+
+from rfstudy.study import keys
 from rfstudy.core.params import load
 from rfstudy.study.runner import ClosedLoop
 
@@ -107,7 +109,7 @@ def test_truncated_checkpoint_is_reported_and_the_run_completes(method, params, 
     with pytest.raises(Killed):
         store.execute(dying_after(2 * every + 3), params=params, method=method, n_targets=3, seed=0,
                       root=tmp_path, progress=False)
-    d = store.run_dir(tmp_path, params, method, 3, 0)
+    d = keys.run_dir(tmp_path, params, method, 3, 0)
     newest = store.checkpoint_path(d, 2 * every)
     raw = newest.read_bytes()
     newest.write_bytes(raw[: len(raw) // 3])

@@ -29,6 +29,8 @@ from rfstudy.core import budget, safeio
 from rfstudy import cli
 
 from rfstudy.study import runner, store
+
+from rfstudy.study import keys
 from rfstudy.core.params import PARAMS_DIR, ParamsError, _schema, leaves, load, parse_overrides
 from rfstudy.study.runner import ClosedLoop
 
@@ -103,7 +105,7 @@ def test_damaged_but_readable_result_is_recomputed_and_the_study_equals_a_clean_
                                                                                    tmp_path, capsys):
     p = ci.with_overrides(**{"run.methods": ["kf", "music"], "run.extra_methods": []})
     runner.run_study(p, out=tmp_path, progress=False)
-    d = store.run_dir(tmp_path, p, "kf", 3, 0)
+    d = keys.run_dir(tmp_path, p, "kf", 3, 0)
     (d / store.RESULT_NAME).write_bytes(readable_flip(d / store.RESULT_NAME))
     capsys.readouterr()
     table = runner.run_study(p, out=tmp_path, progress=False)
@@ -126,7 +128,7 @@ def test_damaged_but_readable_result_is_recomputed_and_the_study_equals_a_clean_
 def test_result_row_count_key_and_checksum_are_checked_on_reuse(ci, tmp_path, capsys, damage, reason):
     first = store.execute(ClosedLoop, params=ci, method="music", n_targets=3, seed=0, root=tmp_path,
                           progress=False)
-    d = store.run_dir(tmp_path, ci, "music", 3, 0)
+    d = keys.run_dir(tmp_path, ci, "music", 3, 0)
     meta = store.read_meta(d)
     assert meta["result_sha256"] == safeio.sha256_file(d / store.RESULT_NAME)
     assert meta["n_rows"] == len(first)
@@ -206,7 +208,7 @@ def test_two_processes_on_one_run_wait_and_reuse(ci, tmp_path):
     """The test holds the run's lock until both workers are waiting for it, then lets them race."""
     cmd = [sys.executable, str(WORKER), str(tmp_path), "kf"]
     env = dict(os.environ, RFSTUDY_PROGRESS="log")
-    d = store.run_dir(tmp_path, ci, "kf", 3, 0)
+    d = keys.run_dir(tmp_path, ci, "kf", 3, 0)
     d.mkdir(parents=True)
     with safeio.lock(d / store.LOCK_NAME):
         procs = [subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -224,7 +226,7 @@ def test_two_processes_on_one_run_wait_and_reuse(ci, tmp_path):
     assert all(f"waiting for process {os.getpid()}" in e for _, e in outs), outs
     reference = store.execute(ClosedLoop, params=ci, method="kf", n_targets=3, seed=0,
                               root=tmp_path / "ref", progress=False)
-    shared = pd.read_parquet(store.run_dir(tmp_path, ci, "kf", 3, 0) / store.RESULT_NAME)
+    shared = pd.read_parquet(keys.run_dir(tmp_path, ci, "kf", 3, 0) / store.RESULT_NAME)
     pdt.assert_frame_equal(numbers(shared), numbers(reference), check_exact=True)
     assert not temps(tmp_path)
 

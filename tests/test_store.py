@@ -16,6 +16,8 @@ import pytest
 import torch
 
 from rfstudy.study import store
+
+from rfstudy.study import keys
 from rfstudy.core.params import load
 from rfstudy.core.progress import RunProgress, resolve_mode
 
@@ -90,12 +92,12 @@ def run(params, root, make=ToyLoop, **kw):
 
 def test_plain_run_writes_result_meta_and_no_checkpoints(params, tmp_path, capsys):
     table = run(params, tmp_path)
-    d = store.run_dir(tmp_path, params, "kf", 3, 0)
+    d = keys.run_dir(tmp_path, params, "kf", 3, 0)
     assert d.parent == tmp_path / "runs" and d.name.startswith("kf-Q3-s0-")
     assert len(table) == 20 and table["block"].tolist() == list(range(20))
     assert (d / "result.parquet").is_file() and not store.list_checkpoints(d)
     meta = json.loads((d / "meta.json").read_text())
-    assert meta["status"] == "finished" and meta["key"] == store.run_key(params, "kf", 3, 0)
+    assert meta["status"] == "finished" and meta["key"] == keys.run_key(params, "kf", 3, 0)
     assert meta["checkpoint_bytes"] > 0 and "torch" in meta["versions"]
     assert table.attrs["store"]["status"] == "computed"
     assert not list(d.glob(".*.tmp")) and not list(d.glob(".tmp-*"))
@@ -105,7 +107,7 @@ def test_interrupted_run_resumes_exactly(params, tmp_path, capsys):
     reference = run(params, tmp_path / "ref")
     with pytest.raises(Killed):
         run(params, tmp_path / "cut", make=killing(after=10))
-    d = store.run_dir(tmp_path / "cut", params, "kf", 3, 0)
+    d = keys.run_dir(tmp_path / "cut", params, "kf", 3, 0)
     # checkpoints at 4 and 8; only the newest keep_checkpoints = 2 remain
     assert [b for b, _ in store.list_checkpoints(d)] == [8, 4]
     ToyLoop.steps = 0
@@ -128,7 +130,7 @@ def test_damaged_newest_checkpoint_is_reported_and_skipped(params, tmp_path, cap
     reference = run(params, tmp_path / "ref")
     with pytest.raises(Killed):
         run(params, tmp_path / "cut", make=killing(after=10))
-    d = store.run_dir(tmp_path / "cut", params, "kf", 3, 0)
+    d = keys.run_dir(tmp_path / "cut", params, "kf", 3, 0)
     path = store.checkpoint_path(d, 8)
     raw = path.read_bytes()
     if damage == "truncate":
@@ -152,7 +154,7 @@ def test_damaged_newest_checkpoint_is_reported_and_skipped(params, tmp_path, cap
 
 def test_foreign_and_all_invalid_checkpoints_start_afresh(params, tmp_path, capsys):
     reference = run(params, tmp_path / "ref")
-    d = store.run_dir(tmp_path / "cut", params, "kf", 3, 0)
+    d = keys.run_dir(tmp_path / "cut", params, "kf", 3, 0)
     d.mkdir(parents=True)
     loop = ToyLoop(params, "kf", 3, 0)
     for _ in range(4):
@@ -194,43 +196,43 @@ def test_reuse_and_force(params, tmp_path, capsys):
 
 
 def test_key_changes_only_with_what_matters(params):
-    k = store.run_key(params, "kf", 3, 0)
+    k = keys.run_key(params, "kf", 3, 0)
     same = {"seeds": [5, 6], "scene.q_values": [3, 15], "run.methods": ["kf"],
             "run.checkpoint_every": 2, "run.keep_checkpoints": 5, "scene.n_targets": 5,
             "ddpm.hidden": 64, "vae.hidden": 64, "cnn.lr": 0.1}          # not read by kf
     for dotted, value in same.items():
-        assert store.run_key(params.with_overrides(**{dotted: value}), "kf", 3, 0) == k, dotted
+        assert keys.run_key(params.with_overrides(**{dotted: value}), "kf", 3, 0) == k, dotted
     changed = {"kf.meas_std_angle_deg": 3.0, "system.n_blocks": 21, "clutter.ar_coef": 0.9,
                "doa.music_grid": 1024}
     for dotted, value in changed.items():
-        assert store.run_key(params.with_overrides(**{dotted: value}), "kf", 3, 0) != k, dotted
-    assert store.run_key(params, "kf", 3, 1) != k and store.run_key(params, "kf", 6, 0) != k
-    assert store.run_key(params, "music", 3, 0) != k
+        assert keys.run_key(params.with_overrides(**{dotted: value}), "kf", 3, 0) != k, dotted
+    assert keys.run_key(params, "kf", 3, 1) != k and keys.run_key(params, "kf", 6, 0) != k
+    assert keys.run_key(params, "music", 3, 0) != k
     # the learned methods key on their own sections and the VAE's
-    kd = store.run_key(params, "ddpm", 3, 0)
-    assert store.run_key(params.with_overrides(**{"vae.hidden": 64}), "ddpm", 3, 0) != kd
-    assert store.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "ddpm", 3, 0) == kd
-    kc = store.run_key(params, "cnn", 3, 0)
-    assert store.run_key(params.with_overrides(**{"ddpm.hidden": 64}), "cnn", 3, 0) == kc
-    assert store.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "cnn", 3, 0) != kc
-    assert store.run_key(params.with_overrides(**{"ddpm.device": "cpu"}), "cnn", 3, 0) == kc
-    assert store.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "kf", 3, 0) == k
+    kd = keys.run_key(params, "ddpm", 3, 0)
+    assert keys.run_key(params.with_overrides(**{"vae.hidden": 64}), "ddpm", 3, 0) != kd
+    assert keys.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "ddpm", 3, 0) == kd
+    kc = keys.run_key(params, "cnn", 3, 0)
+    assert keys.run_key(params.with_overrides(**{"ddpm.hidden": 64}), "cnn", 3, 0) == kc
+    assert keys.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "cnn", 3, 0) != kc
+    assert keys.run_key(params.with_overrides(**{"ddpm.device": "cpu"}), "cnn", 3, 0) == kc
+    assert keys.run_key(params.with_overrides(**{"cnn.device": "cpu"}), "kf", 3, 0) == k
     # the map is derived from the trackers' declared sections
-    assert store.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"},
+    assert keys.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"},
                                        "stonesoup": {"stonesoup_gnn", "stonesoup_jpda"},
                                        "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"},
                                        "optim": {"ddpm", "cnn"}}
     # the Stone Soup trackers key on their section, the others do not
-    kg = store.run_key(params, "stonesoup_gnn", 3, 0)
-    assert store.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "stonesoup_gnn", 3, 0) != kg
-    assert store.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "stonesoup_gnn", 3, 0) == kg
-    assert store.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "kf", 3, 0) == k
-    assert store.run_key(params.with_overrides(**{"run.extra_methods": []}), "kf", 3, 0) == k
-    assert store.known_methods() == set(__import__("rfstudy.trackers").trackers.METHODS)
+    kg = keys.run_key(params, "stonesoup_gnn", 3, 0)
+    assert keys.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "stonesoup_gnn", 3, 0) != kg
+    assert keys.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "stonesoup_gnn", 3, 0) == kg
+    assert keys.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "kf", 3, 0) == k
+    assert keys.run_key(params.with_overrides(**{"run.extra_methods": []}), "kf", 3, 0) == k
+    assert keys.known_methods() == set(__import__("rfstudy.trackers").trackers.METHODS)
     # an unknown (sixth) method keys on every section
-    ku = store.run_key(params, "sixth", 3, 0)
-    assert store.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "sixth", 3, 0) != ku
-    assert store.code_version().startswith(__import__("rfstudy").__version__ + "+")
+    ku = keys.run_key(params, "sixth", 3, 0)
+    assert keys.run_key(params.with_overrides(**{"kf.meas_std_angle_deg": 3.0}), "sixth", 3, 0) != ku
+    assert keys.code_version().startswith(__import__("rfstudy").__version__ + "+")
 
 
 def test_changed_parameter_recomputes_only_affected_runs(params, tmp_path):
@@ -288,9 +290,9 @@ def test_force_token_recomputes_once_per_token(params, tmp_path, monkeypatch):
 
 
 def test_state_that_does_not_fit_is_skipped(params, tmp_path, capsys):
-    d = store.run_dir(tmp_path, params, "kf", 3, 0)
+    d = keys.run_dir(tmp_path, params, "kf", 3, 0)
     d.mkdir(parents=True)
-    key = store.run_key(params, "kf", 3, 0)
+    key = keys.run_key(params, "kf", 3, 0)
     store.save_checkpoint(store.checkpoint_path(d, 4), {"block": 4}, key=key, block=4)
     table = run(params, tmp_path)
     err = capsys.readouterr().err

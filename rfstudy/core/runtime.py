@@ -122,3 +122,16 @@ def apply_torch_threads(params) -> int:
 
         torch.set_num_threads(n)
     return n
+
+
+def pin_arithmetic_or_exit() -> None:
+    """:func:`pin_arithmetic` for a command's entry point (``python -m rfstudy``, ``python -m
+    rfstudy.bench``), before NumPy and torch load: a bad ``RFSTUDY_ARITHMETIC`` is one line on
+    stderr and exit status 2."""
+    import sys
+
+    try:
+        pin_arithmetic()
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -22,7 +22,7 @@ and two methods' echoes differ only through their beams.
 
 What a run computes depends on this module's imports and its tracker's, and on nothing above
 (no store, no executor): a run's key fingerprints exactly these modules
-(:func:`rfstudy.study.store.run_code_version`). Result rows are tidy (one per block): see :data:`COLUMNS`. Columns starting with ``time_`` are
+(:func:`rfstudy.study.keys.run_code_version`). Result rows are tidy (one per block): see :data:`COLUMNS`. Columns starting with ``time_`` are
 wall-clock measurements, the only columns that are not bit-reproducible.
 """
 from __future__ import annotations
@@ -46,7 +46,7 @@ from rfstudy.core.types import TargetState
 
 #: methods whose tracker needs the study layer before its first block (pre-training on simulated
 #: scenes, priors): method -> "module:function(tracker)". A run's cache key holds that module's
-#: code as well as its tracker's (rfstudy.study.store.run_modules).
+#: code as well as its tracker's (rfstudy.study.keys.run_modules).
 PREPARE: dict[str, str] = {
     "ddpm_plus": "rfstudy.study.pretraining:prepare",
     "cnn_plus": "rfstudy.study.pretraining:prepare",

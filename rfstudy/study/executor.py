@@ -72,9 +72,9 @@ class RunSpec:
 
     def run_name(self, root) -> str:
         """The store's run folder name, ``<method>-Q<q>-s<seed>-<key>``: the run's identity."""
-        from rfstudy.study import store
+        from rfstudy.study import keys
 
-        return store.run_dir(root, self.params, self.method, self.n_targets, self.seed).name
+        return keys.run_dir(root, self.params, self.method, self.n_targets, self.seed).name
 
     def rank(self) -> float:
         return _COST_RANK.get(self.method, 1.0) * int(self.n_targets)

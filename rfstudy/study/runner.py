@@ -134,6 +134,7 @@ def _write_study(params, out: Path, tables, runs, *, methods, q_values, seeds, t
                  executor) -> pd.DataFrame:
     from rfstudy.core import safeio
     from rfstudy.study import store
+    from rfstudy.study import keys
 
     table = pd.concat(tables, ignore_index=True)
     table["phase"] = pd.Categorical(table["phase"].astype(str), categories=["training", "inference"])
@@ -141,7 +142,7 @@ def _write_study(params, out: Path, tables, runs, *, methods, q_values, seeds, t
         "profile": params.profile, "params_source": params.source, "params_digest": params.digest(),
         "methods": methods, "q_values": q_values, "seeds": seeds, "policy": str(params.beams.policy),
         "n_rows": int(len(table)), "columns": {c: COLUMNS.get(c, "tracker diagnostic") for c in table.columns},
-        "runs": runs, "code_version": store.code_version(), "git_commit": store.git_commit(),
+        "runs": runs, "code_version": keys.code_version(), "git_commit": store.git_commit(),
         "versions": store.versions(), "python": platform.python_version(), "host": platform.node(),
         "wall_s": wall_s, "executor": executor, "parameters": params.to_dict(),
     }

@@ -195,6 +195,7 @@ def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False,
     The per-regime combined tables of ``run_study`` go to ``tables/<table_name>_runs/``.
     """
     from rfstudy.study import store
+    from rfstudy.study import keys
 
     out = Path(out)
     q = int(params.scene.n_targets)
@@ -242,7 +243,7 @@ def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False,
         "methods": methods(params) if method_list is None else list(method_list),
         "references": list(diagnostics.REFERENCES), "regimes": regime_meta,
         "n_rows": int(len(table)), "n_target_rows": int(len(targets)), "columns": columns,
-        "code_version": store.code_version(), "git_commit": store.git_commit(), "versions": store.versions(),
+        "code_version": keys.code_version(), "git_commit": store.git_commit(), "versions": store.versions(),
         "python": platform.python_version(), "host": platform.node(),
         "wall_s": round(time.perf_counter() - t0, 3), "parameters": params.to_dict(),
     }

@@ -35,7 +35,7 @@ class Tracker(ABC):
     keeps_identity: ClassVar[bool]
     # The method-specific parameter sections (or dotted keys) this tracker reads, beyond the
     # sections every method reads (system, scene, clutter, beams, doa, metrics, ...). The store
-    # derives from these which parameter changes re-key which runs (rfstudy.study.store.section_readers).
+    # derives from these which parameter changes re-key which runs (rfstudy.study.keys.section_readers).
     sections: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(self, params, n_targets: int, *, seed: int):

@@ -28,6 +28,9 @@ Before anything runs, the command checks every ``RFSTUDY_*`` environment variabl
 of each selected notebook (a name no selected notebook declares, a value of another type or out
 of the range the cell states: :func:`rfstudy.study.notebooks.notebook_parameters`).
 
+*Length.* The command line and the notebook kernels it owns are one module: the signal handling
+that stops a kernel must see every kernel the commands start.
+
 Notebook kernels talk to this process over IPC sockets (Unix domain sockets in a private temporary
 folder), not TCP: nothing listens on the network, and ipykernel has no unencrypted TCP to warn
 about.

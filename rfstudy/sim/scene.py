@@ -18,6 +18,10 @@ type's probability and spread as :math:`\omega_l = \Delta/D` over D blocks; posi
 at the edges of the annular sector :math:`r\in[r_\min, R_\mathrm{cell}]`,
 :math:`\theta\in[-\pi/3,\pi/3]` (the velocity component normal to the edge flips sign).
 
+*Length.* One module for the scene on purpose: targets, clutter and the one block simulation
+share the scene's two generators and their draw order (common random numbers), which a split
+would spread over several files.
+
 Reflectivity (study decision 5): :math:`\beta_{q,l} = 10^{\Delta_\mathrm{dB}/20} g_{q,l} A_{q,l}
 e^{j\phi_{q,l}}`, :math:`g = (\lambda/4\pi d)^2`, with the log-amplitude AR(1)
 :math:`a_{l+1} = \bar a + \rho_A (a_l - \bar a) + \sigma w_l` in dB around the nominal level

@@ -47,6 +47,9 @@ set aside the same way. Every set-aside is one line on stderr and in ``run.log``
 deleted. A run folder that is itself a symbolic link is refused (:class:`StoreError`): the store
 never writes outside ``root/runs/``.
 
+*Length.* Checkpoints, metadata, set-asides and the driver :func:`execute` are one module: the
+resume logic reads all of them under one lock.
+
 *Disk.* One checkpoint costs about the size of the loop's state; a run in progress holds at
 most ``keep_checkpoints + 1`` of them (the new one is written before the oldest is pruned) and
 a finished run none. Measured with ``python -m rfstudy.bench cost`` at the paper's sizes (Q = 9):

@@ -132,6 +132,19 @@ kf:
   init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track starts
   gate_prob: 0.0            # STUDY DECISION (beyond the paper): chi-square gate on the inference corrections; a matched MUSIC+LS estimate corrects its track only if its squared Mahalanobis innovation is below the chi2(2) quantile of this probability; 0 = no gate (the default: the numbers of the study as it was)
 
+cv:                         # BEYOND THE PAPER: method cv, a gated constant-velocity tracker on the subspace estimates (rfstudy.trackers.cv); tuned on the tuning seeds 100-104 only
+  detector: esprit          # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (esprit | music)
+  gate_deg: 2.0             # STUDY DECISION: an estimate updates the track it is assigned to (Hungarian on angle) only within this many degrees
+  restart_misses: 3         # STUDY DECISION: a track that many blocks in a row without an estimate restarts on the nearest free estimate
+  accel_std_angle_deg_s2: 30.0    # STUDY DECISION: CV process noise, angular acceleration std
+  accel_std_distance_mps2: 5.0    # STUDY DECISION: CV process noise, radial acceleration std
+  meas_std_angle_deg: 0.5         # STUDY DECISION: measurement noise of the ESPRIT angle (lit targets: near the CRB)
+  meas_std_distance_m: 20.0       # STUDY DECISION: measurement noise of the LS distance (unit reflectivity assumed: poor)
+  truth_meas_std_angle_deg: 0.1   # STUDY DECISION: truth corrections in training
+  truth_meas_std_distance_m: 0.1
+  init_rate_std_angle_deg_s: 60.0   # STUDY DECISION: prior std of the angular rate when a track (re)starts
+  init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track (re)starts
+
 stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines stonesoup_gnn / stonesoup_jpda on Stone Soup (rfstudy.trackers.stonesoup)
   detector: music           # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (music | esprit)
   coordinates: polar        # STUDY DECISION: state space: polar = nearly-constant velocity in (theta, d), linear (theta, d) measurement, Kalman update | cartesian = NCV in (x, y), bearing-range measurement

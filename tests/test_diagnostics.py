@@ -20,8 +20,9 @@ def music_table():
 def test_reference_predictors(music_table):
     P, t = music_table
     refs = diagnostics.reference_predictors(t, P)
-    assert set(refs["method"]) == set(diagnostics.REFERENCES)
-    assert len(refs) == 2 * len(t)
+    assert set(refs["method"]) == set(diagnostics.REFERENCES) | set(diagnostics.TRACKING_REFERENCES)
+    n_runs = t.groupby(["Q", "seed"]).ngroups
+    assert len(refs) == 2 * len(t) + (len(t) - n_runs) + (len(t) - 2 * n_runs)   # persistence from l = 1, truth_cv from 2
     tm = refs[refs["method"] == "train-mean"]
     # train-mean is scored by index, grid by assignment; assignment never exceeds the index score
     assert np.allclose(tm["rsse_angle_deg"], tm["rsse_angle_deg_index"])
@@ -29,7 +30,7 @@ def test_reference_predictors(music_table):
     grid = refs[refs["method"] == "grid"]
     assert np.allclose(grid["rsse_angle_deg"], grid["rsse_angle_deg_assign"])
     s = runner.summarise(pd.concat([t, refs], ignore_index=True))
-    assert set(s["method"]) == {"music", "train-mean", "grid"}
+    assert set(s["method"]) == {"music", "train-mean", "grid", "persistence", "truth_cv"}
 
 
 def test_reference_train_mean_is_exact_on_a_static_truth(music_table):

@@ -57,9 +57,11 @@ def test_one_tidy_table_with_references_and_bounds(small):
     assert not b.duplicated(["offset_db", "clutter_dbm", "method", "seed", "block"]).any()
     n = P.system.n_blocks
     counts = b.groupby(["offset_db", "clutter_dbm", "method"]).size()
-    assert set(counts) == {n}
-    assert set(b.loc[b["offset_db"] == 0.0, "method"]) == {"music", "train-mean", "grid"}
-    assert set(b.loc[b["offset_db"] == 100.0, "method"]) == {"music", "kf", "train-mean", "grid"}
+    start = {"persistence": 1, "truth_cv": 2}                 # the tracking references start where their inputs exist
+    for (_, _, method), c in counts.items():
+        assert c == n - start.get(method, 0), method
+    assert set(b.loc[b["offset_db"] == 0.0, "method"]) == {"music", "train-mean", "grid", "persistence", "truth_cv"}
+    assert set(b.loc[b["offset_db"] == 100.0, "method"]) == {"music", "kf", "train-mean", "grid", "persistence", "truth_cv"}
     # CRBs on the inference blocks of the methods only; ordering of the bounds
     inf = b[(b["phase"] == "inference") & b["method"].isin(["music", "kf"]) & (b["n_lit"] > 0)]
     assert len(inf) and inf["crb_full_deg"].notna().all()
@@ -71,7 +73,7 @@ def test_one_tidy_table_with_references_and_bounds(small):
     # per-target table: inference blocks x Q targets of every method and regime
     q = P.scene.n_targets
     assert len(targets) == q * (n - P.system.n_train_blocks) * len(counts[~counts.index.get_level_values(2).isin(
-        ["train-mean", "grid"])])
+        ["train-mean", "grid", "persistence", "truth_cv"])])
     assert targets["lit"].dtype == bool and targets["detected"].dtype == bool
     # metadata: the reused regime
     reg = {(r["offset_db"], r["clutter_dbm"]): r for r in meta["regimes"]}
@@ -114,7 +116,7 @@ def test_rebuilt_blocks_are_the_runners(small):
 def test_summaries(small):
     P, out, table = small
     s = sweep.summarise(table)
-    assert set(s["method"]) == {"music", "kf", "train-mean", "grid"}
+    assert set(s["method"]) == {"music", "kf", "train-mean", "grid", "persistence", "truth_cv"}
     assert (s["n_seeds"] == len(P.seeds)).all()
     first = sweep.first_below_reference(s)
     assert set(first["method"]) == {"music", "kf"}

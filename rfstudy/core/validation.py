@@ -46,6 +46,7 @@ CHOICES: dict[str, str] = {
     "cnn_plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
     "cnn_plus.device": "rfstudy.models:DEVICES",
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
+    "cv.detector": "rfstudy.trackers.cv:DETECTORS",
     "stonesoup.coordinates": "rfstudy.trackers.stonesoup:COORDINATES",
     "stonesoup.updater": "rfstudy.trackers.stonesoup:UPDATERS",
 }
@@ -224,7 +225,7 @@ FLOAT_RANGES: dict[str, tuple[float, float]] = {
     "system.reflectivity_offset_db": (-300.0, 300.0), "clutter.total_power_dbm": (-300.0, 300.0),
     "system.r_cell_m": (0.0, 1e7), "scene.acceleration_std_mps2": (0.0, 1e4),
     "scene.heading_jitter_deg": (0.0, 360.0), "scene.glint_aspect_deg": (0.0, 180.0),
-    "features.ema_eps": (1e-30, 1.0),
+    "features.ema_eps": (1e-30, 1.0), "cv.gate_deg": (0.0, 180.0),
 }
 PROFILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}")
 # Lists that are sets (which runs exist, which methods run): each value at most once. A repeated

@@ -104,6 +104,28 @@ def rsse_by_assignment(true_angles, est_angles, true_distances, est_distances, *
     return AssignedRSSE(r.angle_deg, r.distance_m, perm)
 
 
+def rsse_by_sorting(true_values, est_values) -> np.ndarray:
+    """RSSE per block under the optimal assignment on one axis alone: on a line, pairing the
+    sorted truth with the sorted estimates minimises the sum of squared errors (any convex cost),
+    so no Hungarian step is needed. ``(B, Q)`` -> ``(B,)`` in the inputs' units."""
+    t, e = _blocks(true_values, est_values)
+    if t.shape != e.shape:
+        raise ValueError(f"shapes differ: {t.shape} vs {e.shape}")
+    return np.sqrt(np.sum((np.sort(t, axis=-1) - np.sort(e, axis=-1)) ** 2, axis=-1))
+
+
+def band95(std, n) -> np.ndarray:
+    r"""Half-width of the two-sided 95 % Student t interval of a mean over ``n`` samples with sample
+    standard deviation ``std``: :math:`t_{0.975,\,n-1}\,s/\sqrt n` (0 where n < 2). With 3 seeds
+    t = 4.30, 2.2 times the normal 1.96 (docs/decisions.md, decision 10)."""
+    from scipy.stats import t as student
+
+    std, n = np.asarray(std, dtype=float), np.asarray(n, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half = student.ppf(0.975, np.maximum(n - 1, 1)) * std / np.sqrt(n)
+    return np.where(n >= 2, np.nan_to_num(half, nan=0.0), 0.0)
+
+
 def gospa(true_angles, est_angles, true_distances, est_distances, *, c: float, p: float = 2.0,
           eta: float, alpha: float = 2.0) -> GOSPA:
     r"""Generalised OSPA (Rahmathullah et al. 2017) per block, alpha = 2, in degrees.
@@ -154,7 +176,8 @@ def gospa(true_angles, est_angles, true_distances, est_distances, *, c: float, p
 # The names of :func:`score`'s metrics, also the columns of the closed-loop result table.
 SCORE_COLUMNS: tuple[str, ...] = (
     "rsse_angle_deg_index", "rsse_distance_m_index",      # target q against output q
-    "rsse_angle_deg_assign", "rsse_distance_m_assign",    # under the optimal assignment
+    "rsse_angle_deg_assign", "rsse_distance_m_assign",    # optimal assignment on angle alone / distance alone
+    "rsse_angle_deg_assign_joint", "rsse_distance_m_assign_joint",   # one assignment on eq:per-target-loss-split
     "gospa", "gospa_loc", "gospa_missed", "gospa_false",  # GOSPA and its parts
 )
 
@@ -163,15 +186,19 @@ def score(true_angles, est_angles, true_distances, est_distances, params) -> dic
     """Every metric of a method's per-block estimates with the study's settings: a dict of ``(B,)``.
 
     Keys (:data:`SCORE_COLUMNS`, the result table's column names): ``rsse_angle_deg_index``,
-    ``rsse_distance_m_index`` (by index), ``rsse_angle_deg_assign``, ``rsse_distance_m_assign``
-    (by optimal assignment), ``gospa``, ``gospa_loc``, ``gospa_missed``, ``gospa_false``. Which
+    ``rsse_distance_m_index`` (by index); ``rsse_angle_deg_assign`` (optimal assignment on the
+    angles alone: an angle score pairs on angle) and ``rsse_distance_m_assign`` (on the distances
+    alone); ``rsse_angle_deg_assign_joint``, ``rsse_distance_m_assign_joint`` (one assignment on
+    eq:per-target-loss-split with ``metrics.eta``, which at eta = 1e-3 weighs 10 m like 18°, so it
+    mostly pairs on distance); ``gospa``, ``gospa_loc``, ``gospa_missed``, ``gospa_false``. Which
     RSSE a figure shows for a method is the caller's choice (``Tracker.keeps_identity``).
     """
     m = params.metrics
     idx = rsse_by_index(true_angles, est_angles, true_distances, est_distances)
-    asg = rsse_by_assignment(true_angles, est_angles, true_distances, est_distances, eta=m.eta)
+    joint = rsse_by_assignment(true_angles, est_angles, true_distances, est_distances, eta=m.eta)
     g = gospa(true_angles, est_angles, true_distances, est_distances, c=m.gospa_c_deg, p=m.gospa_p,
               eta=m.eta)
-    values = (idx.angle_deg, idx.distance_m, asg.angle_deg, asg.distance_m,
+    values = (idx.angle_deg, idx.distance_m, DEG * rsse_by_sorting(true_angles, est_angles),
+              rsse_by_sorting(true_distances, est_distances), joint.angle_deg, joint.distance_m,
               g.total, g.localisation, g.missed, g.false)
     return dict(zip(SCORE_COLUMNS, values))

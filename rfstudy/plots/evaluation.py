@@ -6,14 +6,15 @@ import numpy as np
 import pandas as pd
 import matplotlib.pyplot as plt
 
+from rfstudy.estimators.metrics import band95
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
 
 METRIC_LABELS = {
     "rsse_angle_deg": "RSSE of angles [deg]",
     "rsse_distance_m": "RSSE of distances [m]",
     "gospa": "GOSPA",
-    "rsse_angle_deg_assign": "RSSE of angles, by assignment [deg]",
-    "rsse_distance_m_assign": "RSSE of distances, by assignment [m]",
+    "rsse_angle_deg_assign": "RSSE of angles, by assignment on angle [deg]",
+    "rsse_distance_m_assign": "RSSE of distances, by assignment on distance [m]",
 }
 
 
@@ -26,7 +27,7 @@ def _methods(table: pd.DataFrame, methods=None) -> list[str]:
 def smoothed_over_blocks(table: pd.DataFrame, metric: str, *, window: int = 1) -> pd.DataFrame:
     """Per (method, block): mean over seeds of ``metric`` (after a centred rolling mean of
     ``window`` blocks within each seed) and the half-width of a 95 % band over seeds
-    (1.96 standard errors; 0 with one seed)."""
+    (the Student t interval, :func:`rfstudy.estimators.metrics.band95`; 0 with one seed)."""
     if window < 1:
         raise ValueError("window must be at least 1")
     t = table.sort_values(["method", "seed", "block"])
@@ -35,7 +36,7 @@ def smoothed_over_blocks(table: pd.DataFrame, metric: str, *, window: int = 1) -
     t = t.assign(_v=vals)
     g = t.groupby(["method", "block"], observed=True)["_v"]
     res = pd.DataFrame({"mean": g.mean(), "sd": g.std(ddof=1), "n": g.size()}).reset_index()
-    res["band"] = (1.96 * res["sd"] / np.sqrt(res["n"])).fillna(0.0)
+    res["band"] = band95(res["sd"].fillna(0.0), res["n"])
     return res
 
 
@@ -80,7 +81,7 @@ def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance
     for ax, metric in zip(axes[:, 0], metrics):
         for m in _methods(summary, methods):
             d = summary[summary["method"] == m].sort_values("Q")
-            ax.errorbar(d["Q"], d[metric], yerr=1.96 * d[f"{metric}_sem"], marker="o", ms=4, capsize=3,
+            ax.errorbar(d["Q"], d[metric], yerr=d[f"{metric}_ci95"], marker="o", ms=4, capsize=3,
                         color=METHOD_COLORS.get(m), label=METHOD_LABELS.get(m, m))
         if logy:
             ax.set_yscale("log")
@@ -106,7 +107,7 @@ def gospa_panels(table: pd.DataFrame, summary: pd.DataFrame, *, n_q: int, n_trai
         a.plot(d["block"], d["mean"], color=c, lw=1.2, label=METHOD_LABELS.get(m, m))
         a.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.2, lw=0)
         e = summary[summary["method"] == m].sort_values("Q")
-        b.errorbar(e["Q"], e["gospa"], yerr=1.96 * e["gospa_sem"], marker="o", ms=4, capsize=3, color=c,
+        b.errorbar(e["Q"], e["gospa"], yerr=e["gospa_ci95"], marker="o", ms=4, capsize=3, color=c,
                    label=METHOD_LABELS.get(m, m))
     a.axvline(n_train - 0.5, color="k", ls="--", lw=1)
     a.set(xlabel="block l", ylabel="GOSPA", title=f"GOSPA over blocks, Q = {n_q}")
@@ -119,10 +120,10 @@ def gospa_panels(table: pd.DataFrame, summary: pd.DataFrame, *, n_q: int, n_trai
 
 def summary_table(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m", "gospa"),
                   digits: int = 2) -> pd.DataFrame:
-    """The table of averages as printed by notebook 05: "mean +- 1.96 sem" per (method, Q)."""
+    """The table of averages as printed by notebook 05: "mean +- half-width of the 95 % t interval" per (method, Q)."""
     out = summary[["method", "Q"]].copy()
     for metric in metrics:
-        out[metric] = [f"{m:.{digits}f} ± {1.96 * s:.{digits}f}" for m, s in
-                       zip(summary[metric], summary[f"{metric}_sem"])]
+        out[metric] = [f"{m:.{digits}f} ± {s:.{digits}f}" for m, s in
+                       zip(summary[metric], summary[f"{metric}_ci95"])]
     out["method"] = out["method"].map(lambda m: METHOD_LABELS.get(m, m))
     return out.set_index(["method", "Q"])

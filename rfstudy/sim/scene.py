@@ -385,11 +385,12 @@ class Block:
     truth: TargetState              # the true state of block l
     target_echo: np.ndarray | None  # the target part of R_l alone (no clutter, no noise), if asked
 
-    def observation(self, training: bool) -> Observation:
-        """The :class:`~rfstudy.core.types.Observation` a tracker gets (the truth in training blocks only)."""
+    def observation(self, training: bool, *, with_truth: bool = False) -> Observation:
+        """The :class:`~rfstudy.core.types.Observation` a tracker gets (the truth in training blocks
+        only, or in every block with ``with_truth``: a reference such as ``genie_cv``)."""
         return Observation(block=self.block, echo=self.echo, transmit=self.transmit, beams=self.beams.copy(),
                            powers=self.powers.copy(), training=bool(training),
-                           truth=self.truth if training else None)
+                           truth=self.truth if training or with_truth else None)
 
 
 def simulate_block(scene: Scene, beams, powers, *, seed: int | None = None, block: int | None = None,

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy.core.params import parse_overrides
+from rfstudy.estimators.metrics import band95
 from rfstudy.study import diagnostics, runner
 
 #: the scores of notebook 07
@@ -28,7 +29,8 @@ DECISION_COLUMNS = ["diag_echo_used", "diag_fallback_scene", "diag_validation_rs
 
 def method_lists(params) -> tuple[list[str], list[str]]:
     """(classical methods, methods beyond the paper) of notebook 07 for ``params``."""
-    classical = ["esprit", "music", "kf"] + [m for m in params.run.extra_methods if m not in ("ddpm_plus", "cnn_plus")]
+    classical = ["esprit", "music", "kf", "cv", "genie_cv"] + [m for m in params.run.extra_methods
+                                                              if m not in ("ddpm_plus", "cnn_plus", "cv", "genie_cv")]
     beyond = list(dict.fromkeys(list(params.run.beyond_methods) + ["ddpm_plus", "cnn_plus"]))
     return classical, beyond
 
@@ -74,37 +76,38 @@ def run_regime(params, regimes: dict, name: str, methods, *, seeds, ablation=(),
 
 
 def bands(table: pd.DataFrame, metrics=METRICS) -> pd.DataFrame:
-    """Inference means per method over seeds with 95 % bands (1.96 standard errors): columns
-    ``<m>``, ``<m>_sem``, ``<m>_lo``, ``<m>_hi``, indexed by method."""
+    """Inference means per method over seeds with 95 % Student t bands: columns ``<m>``,
+    ``<m>_sem``, ``<m>_ci95`` (half-width), ``<m>_lo``, ``<m>_hi``, indexed by method."""
     s = runner.summarise(table, metrics=metrics)
     for m in metrics:
-        s[f"{m}_lo"] = s[m] - 1.96 * s[f"{m}_sem"]
-        s[f"{m}_hi"] = s[m] + 1.96 * s[f"{m}_sem"]
+        s[f"{m}_lo"] = s[m] - s[f"{m}_ci95"]
+        s[f"{m}_hi"] = s[m] + s[f"{m}_ci95"]
     return s.set_index("method")
 
 
 def show(s: pd.DataFrame, metrics=METRICS) -> pd.DataFrame:
     """:func:`bands` as text, ``mean ± half-width`` per metric."""
-    return pd.DataFrame({m: [f"{v:.2f} ± {1.96 * e:.2f}" for v, e in zip(s[m], s[f"{m}_sem"])] for m in metrics},
+    return pd.DataFrame({m: [f"{v:.2f} ± {e:.2f}" for v, e in zip(s[m], s[f"{m}_ci95"])] for m in metrics},
                         index=s.index)
 
 
-def claim(s: pd.DataFrame, method="ddpm_plus", against=("esprit", "music", "kf", "cnn_plus"),
+def claim(s: pd.DataFrame, method="ddpm_plus", against=("esprit", "music", "kf", "cv", "cnn_plus"),
           metrics=("rsse_angle_deg_assign", "gospa")) -> dict[str, dict[str, bool]]:
     """Per metric and baseline: is ``method``'s upper band below the baseline's lower band?"""
     return {m: {o: bool(s.loc[method, f"{m}_hi"] < s.loc[o, f"{m}_lo"]) for o in against if o in s.index}
             for m in metrics}
 
 
-def paired(table: pd.DataFrame, method="ddpm_plus", against=("esprit", "music", "kf", "cnn_plus"),
+def paired(table: pd.DataFrame, method="ddpm_plus", against=("esprit", "music", "kf", "cv", "cnn_plus", "persistence"),
            metrics=("rsse_angle_deg_assign", "gospa")) -> pd.DataFrame:
     """``method`` minus each baseline, paired by seed over the inference blocks: mean, 95 % band
-    (1.96 standard errors of the differences), the seeds on which ``method`` is lower."""
+    (half-width of the Student t interval of the differences; ``lo``, ``hi`` its ends), the seeds on which ``method`` is lower."""
     per_seed = table[table["phase"] == "inference"].groupby(["method", "seed"])[list(metrics)].mean()
     out = {}
-    for o in against:
+    for o in [a for a in against if a in per_seed.index.get_level_values(0)]:
         d = per_seed.loc[method] - per_seed.loc[o]
-        out[o] = pd.DataFrame({"mean": d.mean(), "band95": 1.96 * d.std(ddof=1) / np.sqrt(len(d)),
+        half = band95(d.std(ddof=1).fillna(0.0).to_numpy(), len(d))
+        out[o] = pd.DataFrame({"mean": d.mean(), "band95": half, "lo": d.mean() - half, "hi": d.mean() + half,
                                "seeds_better": (d < 0).sum(), "seeds": len(d)})
     return pd.concat(out, names=["against", "metric"])
 
@@ -122,7 +125,8 @@ def summary_values(bands_by_regime: dict[str, pd.DataFrame], verdict: dict, deci
     """The numbers notebook 07 records (``07_beyond_the_paper.summary.json``): per regime and
     method the angle RSSE by assignment and GOSPA, the number of seeds of (a), whether every
     claim of (a) held, and the fraction of runs per regime that used the echo."""
-    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "train-mean", "grid")
+    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "genie_cv", "persistence", "truth_cv",
+               "train-mean", "grid")
     out = {f"{r}_{m}_{k}": float(s.loc[m, k]) for r, s in bands_by_regime.items() for m in methods if m in s.index
            for k in ("rsse_angle_deg_assign", "gospa")}
     out["a_n_seeds"] = float(n_seeds)

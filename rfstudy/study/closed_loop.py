@@ -74,8 +74,10 @@ COLUMNS: dict[str, str] = {
     "rsse_distance_m": "RSSE of distances [m], same scoring",
     "rsse_angle_deg_index": "RSSE of angles, target q against output q",
     "rsse_distance_m_index": "RSSE of distances, by index",
-    "rsse_angle_deg_assign": "RSSE of angles under the optimal assignment (eq:per-target-loss-split)",
-    "rsse_distance_m_assign": "RSSE of distances under that assignment",
+    "rsse_angle_deg_assign": "RSSE of angles under the optimal assignment on angle alone (decision 10)",
+    "rsse_distance_m_assign": "RSSE of distances under the optimal assignment on distance alone",
+    "rsse_angle_deg_assign_joint": "RSSE of angles under one assignment on angle and distance (eq:per-target-loss-split, metrics.eta)",
+    "rsse_distance_m_assign_joint": "RSSE of distances under that joint assignment",
     "gospa": "GOSPA total (metrics.gospa_c_deg, metrics.gospa_p, alpha = 2)",
     "gospa_loc": "GOSPA localisation part", "gospa_missed": "GOSPA missed part", "gospa_false": "GOSPA false part",
     "beams": "codebook indices probed in block l (comma-separated, best score first)",
@@ -169,7 +171,7 @@ class ClosedLoop:
         self.scene.advance()
         nxt = self.scene.truth()
         # 3. observe, predict block l+1, learn from truth_{l+1} in training blocks (Algorithm 1 lines 6-27)
-        st = loop.step(self.tracker, blk.observation(training), nxt)
+        st = loop.step(self.tracker, blk.observation(training, with_truth=self.tracker.uses_truth), nxt)
         pred = st.prediction
         # 4. beams of block l+1 (Algorithm 1 lines 15-16)
         next_beams = self._next_beams(pred, nxt, l)

@@ -13,6 +13,9 @@ and whether a set estimator (MUSIC, ESPRIT) finds the targets its beams illumina
   - ``grid``: Q angles evenly spread over the sector at mid range (the trackers' fallback before
     any echo); scored by assignment, like MUSIC and ESPRIT.
 
+* :func:`tracking_references`: what a tracker must beat, from the truth of the table:
+  ``persistence`` and ``truth_cv`` (and the method ``genie_cv``, run in its own closed loop).
+
 * :func:`detection_by_illumination`: for a set estimator whose block-l estimate is its
   prediction of block l+1 (``rfstudy.trackers.subspace``), how often each true target of block l
   has an estimate within ``tol_deg``, split by whether the target's nearest codebook beam was
@@ -28,7 +31,8 @@ from rfstudy.estimators import metrics
 from rfstudy.sim.array import nearest_beam
 from rfstudy.study.closed_loop import parse_list
 
-REFERENCES = ("train-mean", "grid")
+REFERENCES = ("train-mean", "grid")                              # echo-free
+TRACKING_REFERENCES = ("persistence", "truth_cv")   # what a tracker must beat (and the method genie_cv)
 
 
 def _runs(table: pd.DataFrame):
@@ -39,13 +43,14 @@ def _runs(table: pd.DataFrame):
         yield int(q), int(seed), g.sort_values("block")
 
 
-def reference_predictors(table: pd.DataFrame, params) -> pd.DataFrame:
+def reference_predictors(table: pd.DataFrame, params, *, tracking: bool = True) -> pd.DataFrame:
     """Echo-free reference predictors scored on the truth of ``table``: see the module docstring.
 
     Returns rows with the columns seed, Q, method (``train-mean`` | ``grid``), block, phase and
     every ``rsse_*`` / ``gospa`` column of the table (``rsse_angle_deg`` by index for
     ``train-mean``, by assignment for ``grid``), so ``runner.summarise(pd.concat([table, refs]))``
     puts them next to the methods. Training blocks are scored too (in-sample for ``train-mean``).
+    With ``tracking`` (the default) the rows of :func:`tracking_references` follow.
     """
     sy = params.system
     hw = params.sector_half_width
@@ -63,13 +68,52 @@ def reference_predictors(table: pd.DataFrame, params) -> pd.DataFrame:
         for name, (ea, ed, scoring) in refs.items():
             ea, ed = np.broadcast_to(ea, ta.shape), np.broadcast_to(ed, td.shape)
             sc = metrics.score(ta, ea, td, ed, params)
-            cols = {k: sc[k] for k in ("rsse_angle_deg_index", "rsse_distance_m_index",
-                                       "rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa")}
+            cols = {k: sc[k] for k in ("rsse_angle_deg_index", "rsse_distance_m_index", "rsse_angle_deg_assign",
+                                       "rsse_distance_m_assign", "rsse_angle_deg_assign_joint",
+                                       "rsse_distance_m_assign_joint", "gospa")}
             df = pd.DataFrame({"seed": seed, "Q": q, "method": name, "block": g["block"].to_numpy(),
                                "phase": g["phase"].astype(str).to_numpy(), **cols})
             df["rsse_angle_deg"] = df[f"rsse_angle_deg_{scoring}"]
             df["rsse_distance_m"] = df[f"rsse_distance_m_{scoring}"]
             out.append(df)
+    if tracking:
+        out.append(tracking_references(table, params))
+    return pd.concat(out, ignore_index=True)
+
+
+_SCORED = ("rsse_angle_deg_index", "rsse_distance_m_index", "rsse_angle_deg_assign", "rsse_distance_m_assign",
+           "rsse_angle_deg_assign_joint", "rsse_distance_m_assign_joint", "gospa")
+
+
+def _scored_rows(name, seed, q, g, ta, td, ea, ed, params) -> pd.DataFrame:
+    sc = metrics.score(ta, ea, td, ed, params)
+    df = pd.DataFrame({"seed": seed, "Q": q, "method": name, "block": g["block"].to_numpy(),
+                       "phase": g["phase"].astype(str).to_numpy(), **{k: sc[k] for k in _SCORED}})
+    df["rsse_angle_deg"], df["rsse_distance_m"] = df["rsse_angle_deg_index"], df["rsse_distance_m_index"]
+    return df
+
+
+def tracking_references(table: pd.DataFrame, params) -> pd.DataFrame:
+    """What a tracker must beat, per block of every (Q, seed) of ``table``, scored on the same truth
+    (by index, so ``rsse_angle_deg`` is by index; the assignment columns as for every method):
+
+    * ``persistence``: the truth of block l as the prediction of block l+1 (knowing where the
+      targets are now);
+    * ``truth_cv``: constant velocity from the truth, 2 x_l - x_{l-1};
+
+    The third reference, ``genie_cv`` (the ``cv`` filter on the block's estimates with association
+    by the truth: the attainable tracking reference), needs the truth inside the closed loop, so
+    it is a method of its own (:class:`rfstudy.trackers.cv.GenieCVTracker`), run like the others.
+
+    Row l predicts block l+1; the rows start at l = 1 (``persistence``) and l = 2 (``truth_cv``),
+    where their inputs exist."""
+    out = []
+    for q, seed, g in _runs(table):
+        ta = np.radians(parse_list(g["true_angles_deg"]))          # row l: truth of block l+1
+        td = parse_list(g["true_distances_m"])
+        out.append(_scored_rows("persistence", seed, q, g.iloc[1:], ta[1:], td[1:], ta[:-1], td[:-1], params))
+        out.append(_scored_rows("truth_cv", seed, q, g.iloc[2:], ta[2:], td[2:], 2 * ta[1:-1] - ta[:-2],
+                                2 * td[1:-1] - td[:-2], params))
     return pd.concat(out, ignore_index=True)
 
 

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from rfstudy.estimators.metrics import band95
+
 from rfstudy.core import runtime
 from rfstudy.study.closed_loop import COLUMNS, TABLE_NAME, ClosedLoop, parse_list  # noqa: F401  (public here too)
 
@@ -165,14 +167,18 @@ def load_study(out, *, table_name: str = TABLE_NAME) -> tuple[pd.DataFrame, dict
 
 def summarise(table: pd.DataFrame, *, phase: str = "inference",
               metrics=("rsse_angle_deg", "rsse_distance_m", "gospa")) -> pd.DataFrame:
-    """Average of each metric over the blocks of ``phase`` per (method, Q, seed), then mean and
-    standard error over seeds: one row per (method, Q)."""
+    """Average of each metric over the blocks of ``phase`` per (method, Q, seed), then mean,
+    standard error and the half-width of the 95 % Student t interval (``<metric>_ci95``,
+    :func:`rfstudy.estimators.metrics.band95`) over seeds: one row per (method, Q)."""
     if phase not in ("training", "inference", "all"):
         raise ValueError(f"unknown phase {phase!r}")
     t = table if phase == "all" else table[table["phase"].astype(str) == phase]
     per_seed = t.groupby(["method", "Q", "seed"], observed=True)[list(metrics)].mean()
     g = per_seed.groupby(["method", "Q"], observed=True)
     mean = g.mean()
-    sem = g.std(ddof=1).fillna(0.0) / np.sqrt(g.size().to_numpy())[:, None]   # 0 with one seed
-    res = mean.join(sem.add_suffix("_sem")).join(g.size().rename("n_seeds"))
+    n = g.size().to_numpy()
+    std = g.std(ddof=1).fillna(0.0)
+    sem = std / np.sqrt(n)[:, None]                                              # 0 with one seed
+    ci = pd.DataFrame(band95(std.to_numpy(), n[:, None]), index=std.index, columns=std.columns)
+    res = mean.join(sem.add_suffix("_sem")).join(ci.add_suffix("_ci95")).join(g.size().rename("n_seeds"))
     return res.reset_index()

@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from rfstudy.estimators import bounds
+from rfstudy.estimators.metrics import band95
 
 from rfstudy.study import diagnostics, runner
 from rfstudy.sim.array import nearest_beam, steering
@@ -265,8 +266,8 @@ def load_sweep(out, *, table_name: str = TABLE_NAME) -> tuple[pd.DataFrame, pd.D
 def summarise(table: pd.DataFrame, metrics=("rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa",
                                             "crb_rx_deg", "crb_full_deg", "crb_rx_noise_deg",
                                             "crb_full_noise_deg")) -> pd.DataFrame:
-    """Inference averages per (regime, method, seed), then mean and 95 % half-width (1.96 standard
-    errors; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method). The CRB
+    """Inference averages per (regime, method, seed), then mean and 95 % half-width (Student t,
+    :func:`rfstudy.estimators.metrics.band95`; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method). The CRB
     columns average the blocks where they are finite (a block whose lit targets include one with
     no angle information, e.g. two lit targets on one angle, is left out of the bound's mean)."""
     t = table[table["phase"].astype(str) == "inference"]
@@ -277,7 +278,8 @@ def summarise(table: pd.DataFrame, metrics=("rsse_angle_deg_assign", "rsse_dista
     per_seed = t.groupby(keys + ["seed"], observed=True)[metrics].mean()
     g = per_seed.groupby(keys, observed=True)
     n = g.size()
-    band = 1.96 * g.std(ddof=1).fillna(0.0).div(np.sqrt(n), axis=0)
+    std = g.std(ddof=1).fillna(0.0)
+    band = pd.DataFrame(band95(std.to_numpy(), n.to_numpy()[:, None]), index=std.index, columns=std.columns)
     return g.mean().join(band.add_suffix("_band")).join(n.rename("n_seeds")).reset_index()
 
 
@@ -285,9 +287,10 @@ def first_below_reference(summary: pd.DataFrame, metric: str = "rsse_angle_deg_a
                           references=diagnostics.REFERENCES) -> pd.DataFrame:
     """Per (clutter, method): the smallest offset at which the method's inference average of
     ``metric`` is below every echo-free reference's in the same regime (NaN if never), and the
-    offsets the method ran at."""
+    offsets the method ran at. The tracking references (persistence, truth_cv) are no method."""
     rows = []
-    for (c, m), g in summary[~summary["method"].isin(references)].groupby(["clutter_dbm", "method"]):
+    methods = summary[~summary["method"].isin(tuple(references) + diagnostics.TRACKING_REFERENCES)]
+    for (c, m), g in methods.groupby(["clutter_dbm", "method"]):
         ref = summary[(summary["clutter_dbm"] == c) & summary["method"].isin(references)]
         best_ref = ref.groupby("offset_db")[metric].min()
         g = g.sort_values("offset_db")

@@ -12,6 +12,8 @@ METHODS: dict[str, str] = {
     "ddpm": "rfstudy.trackers.learned:DDPMTracker",
     "cnn": "rfstudy.trackers.learned:CNNTracker",
     "kf": "rfstudy.trackers.kalman:KalmanTracker",
+    "cv": "rfstudy.trackers.cv:GatedCVTracker",
+    "genie_cv": "rfstudy.trackers.cv:GenieCVTracker",
     "music": "rfstudy.trackers.subspace:MusicTracker",
     "esprit": "rfstudy.trackers.subspace:EspritTracker",
     "ddpm_plus": "rfstudy.trackers.plus.tracker:DDPMPlusTracker",

@@ -37,6 +37,9 @@ class Tracker(ABC):
     # sections every method reads (system, scene, clutter, beams, doa, metrics, ...). The store
     # derives from these which parameter changes re-key which runs (rfstudy.study.keys.section_readers).
     sections: ClassVar[frozenset[str]] = frozenset()
+    # A reference that is given the true state of every block, inference included (genie_cv):
+    # not a method one could field; the closed loop passes Observation.truth in every block.
+    uses_truth: ClassVar[bool] = False
 
     def __init__(self, params, n_targets: int, *, seed: int):
         self.params = params

@@ -3,7 +3,7 @@ detector, an associator, an initiator and a deleter): each a small object with i
 
 * :class:`SubspaceDetector`: the block's subspace estimate of Q targets (``subspace``: ESPRIT or
   MUSIC angles with LS distances), sorted by angle;
-* :func:`associate`: optimal one-to-one assignment on angle (Hungarian) with a gate;
+* :func:`~rfstudy.trackers.association.associate`: optimal one-to-one assignment on angle (Hungarian) with a gate;
 * :class:`TrackStore`: the recurrent tracks (this block's and the last block's estimate), the
   blocks each went unassociated and the re-acquisition of lost tracks (``reacquire_blocks``);
 * :class:`EchoGate`: ``validate_echo``, the once-per-run decision whether the echo beats an
@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 
 from rfstudy.core.types import Observation, TargetState
 from rfstudy.estimators import doa
 from rfstudy.estimators.features import distance_to_rho, state_bounds
+from rfstudy.trackers.association import associate  # noqa: F401  (a part of these trackers too)
 
 SUBSPACES = ("esprit", "music")
 
@@ -38,19 +38,6 @@ class SubspaceDetector:
     def __call__(self, obs: Observation, n_targets: int) -> tuple[np.ndarray, np.ndarray]:
         est = doa.estimate_targets(obs.echo, obs.transmit, n_targets, self.params, method=self.method)
         return np.asarray(est.angles), distance_to_rho(est.distances, **self.bounds)
-
-
-def associate(track_angles, meas_angles, gate_rad: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """Optimal one-to-one assignment of measurements to tracks on |delta theta| (Hungarian).
-
-    Returns ``index`` (Q_tracks,) of the measurement given to each track and ``ok`` (Q_tracks,)
-    True where that pair is closer than ``gate_rad``."""
-    cost = np.abs(np.asarray(track_angles)[:, None] - np.asarray(meas_angles)[None, :])
-    rows, cols = linear_sum_assignment(cost)
-    index = np.zeros(len(track_angles), dtype=int)
-    index[rows] = cols
-    ok = cost[np.arange(len(track_angles)), index] < gate_rad
-    return index, ok
 
 
 def assign_truth(base_angles, nxt: TargetState) -> np.ndarray:

@@ -1,0 +1,144 @@
+r"""Beyond the paper: ``cv``, the plain tracker a radar engineer would start from. One
+constant-velocity Kalman filter per target in (theta, d) (the KF of
+:mod:`rfstudy.trackers.kalman`, :class:`~rfstudy.trackers.kalman.ConstantVelocityKF`) on the
+block's subspace estimates (``cv.detector``: ESPRIT or MUSIC angles with LS distances), with:
+
+* **association on angle**: the optimal one-to-one assignment (Hungarian) of the estimates to the
+  predicted tracks on |delta theta|, a pair kept only inside ``cv.gate_deg``; a track with no
+  estimate coasts on its prediction;
+* **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
+  restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
+  (its range kept where the LS distance is the only measurement, as for every other update);
+* training blocks corrected with the truth (measurement std ``cv.truth_meas_std_*``), as the
+  study's ``kf`` is, so the filter starts inference with each target's rates.
+
+Track q starts as target q (the training blocks), but restarts and crossings swap identities, so
+``cv`` is scored by assignment (``keeps_identity = False``); the by-index RSSE is in the table too
+and says how much identity survives.
+Its parameters (section ``cv:`` of params/paper.yaml) were tuned on the tuning seeds 100-104 only.
+:class:`GenieCVTracker` (``genie_cv``) is the same filter with association by the truth.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from rfstudy.estimators import doa
+from rfstudy.trackers.base import Observation, Prediction, Tracker
+from rfstudy.trackers.kalman import ConstantVelocityKF, _fallback
+from rfstudy.trackers.association import associate
+
+DETECTORS = ("esprit", "music")   # cv.detector
+
+
+class GatedCVTracker(Tracker):
+    """``cv``: gated, associating, restarting constant-velocity tracker (module docstring)."""
+
+    name = "cv"
+    keeps_identity = False
+    sections = frozenset({"cv"})
+
+    def __init__(self, params, n_targets: int, *, seed: int):
+        super().__init__(params, n_targets, seed=seed)
+        c, s = params.cv, params.system
+        if c.detector not in DETECTORS:
+            raise ValueError(f"unknown cv.detector {c.detector!r}; known: {DETECTORS}")
+        self.detector = c.detector
+        self.kf = ConstantVelocityKF(s.n_slots * s.slot_duration_s,
+                                     (np.radians(c.accel_std_angle_deg_s2), c.accel_std_distance_mps2))
+        self.meas_std = (np.radians(c.meas_std_angle_deg), c.meas_std_distance_m)
+        self.truth_std = (np.radians(c.truth_meas_std_angle_deg), c.truth_meas_std_distance_m)
+        self.rate_std = (np.radians(c.init_rate_std_angle_deg_s), c.init_rate_std_distance_mps)
+        self.gate_rad = float(np.radians(c.gate_deg))
+        self.restart_misses = int(c.restart_misses)
+        self.missed = np.zeros(self.n_targets, dtype=np.int64)
+        self.n_restarts = 0
+        self._associated = float("nan")
+
+    def _estimates(self, obs: Observation) -> np.ndarray:
+        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector)
+        return np.stack([est.angles, est.distances], axis=1)           # (Q, 2)
+
+    def observe(self, obs: Observation) -> None:
+        if obs.truth is not None and (obs.training or not self.kf.initialised):   # training blocks
+            z = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
+            if not self.kf.initialised:
+                self.kf.initialise(z, self.truth_std, self.rate_std)
+            else:
+                self.kf.predict()
+                self.kf.update(z, self.truth_std)
+            return
+        z = self._estimates(obs)
+        if not self.kf.initialised:                                   # no training block: start on the estimates
+            self.kf.initialise(z, self.meas_std, self.rate_std)
+            return
+        self.kf.predict()                                             # x_{l|l-1}
+        idx, ok = associate(self._reference_angles(obs), z[:, 0], self.gate_rad)
+        self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
+        self.missed = np.where(ok, 0, self.missed + 1)
+        self._associated = float(ok.mean())
+        free = np.ones(len(z), bool)
+        free[idx[ok]] = False
+        for q in np.flatnonzero(self.missed >= self.restart_misses):
+            if not free.any():
+                break
+            cand = np.flatnonzero(free)
+            j = cand[np.argmin(np.abs(z[cand, 0] - self.kf.x[q, 0]))]
+            self._restart(q, z[j])
+            free[j] = False
+
+    def _reference_angles(self, obs: Observation) -> np.ndarray:
+        """What the estimates are associated to: the predicted tracks."""
+        return self.kf.x[:, 0]
+
+    def _restart(self, q: int, z) -> None:
+        var = np.array([self.meas_std[0] ** 2, self.rate_std[0] ** 2, self.meas_std[1] ** 2, self.rate_std[1] ** 2])
+        self.kf.x[q] = [z[0], 0.0, z[1], 0.0]
+        self.kf.P[q] = np.diag(var)
+        self.missed[q] = 0
+        self.n_restarts += 1
+
+    def predict(self) -> Prediction:
+        if not self.kf.initialised:
+            return _fallback(self.params, self.n_targets)
+        x, _ = self.kf.predicted()                                    # x_{l+1|l}
+        hw = self.params.sector_half_width
+        s = self.params.system
+        return Prediction(np.clip(x[:, 0], -hw, hw)[None], np.clip(x[:, 2], s.r_min_m, s.r_cell_m)[None])
+
+    def diagnostics(self) -> dict[str, float]:
+        return {"associated": self._associated, "restarts": float(self.n_restarts)}
+
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"initialised": self.kf.initialised, "missed": torch.from_numpy(self.missed.copy()),
+                                 "n_restarts": self.n_restarts, "associated": self._associated}
+        if self.kf.initialised:
+            state["x"] = torch.from_numpy(self.kf.x.copy())
+            state["P"] = torch.from_numpy(self.kf.P.copy())
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.missed = state["missed"].numpy().astype(np.int64).copy()
+        self.n_restarts = int(state["n_restarts"])
+        self._associated = float(state["associated"])
+        if state["initialised"]:
+            self.kf.x = state["x"].numpy().astype(float).copy()
+            self.kf.P = state["P"].numpy().astype(float).copy()
+        else:
+            self.kf.x = self.kf.P = None
+
+
+class GenieCVTracker(GatedCVTracker):
+    """``genie_cv``, a reference, not a method one could field: the ``cv`` filter with association
+    by the truth. In every block it is given the block's true state (``uses_truth``), and each
+    estimate is assigned (on angle) to a true target, kept within ``cv.gate_deg`` of it; a target
+    without one coasts. What a constant-velocity tracker on these estimates attains when it never
+    associates wrongly."""
+
+    name = "genie_cv"
+    uses_truth = True
+
+    def _reference_angles(self, obs: Observation) -> np.ndarray:
+        return np.asarray(obs.truth.angles, dtype=float)

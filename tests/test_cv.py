@@ -1,0 +1,93 @@
+"""The gated constant-velocity tracker (cv), its genie (genie_cv), the tracking references and the
+honest scores: angle-only assignment and Student t bands."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from rfstudy.core.params import load
+from rfstudy.estimators import metrics
+from rfstudy.study import diagnostics, runner
+from rfstudy.study.closed_loop import ClosedLoop
+from rfstudy.trackers import make_tracker
+
+LOUD = {"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0}
+
+
+@pytest.fixture(scope="module")
+def loud():
+    return load("ci", **LOUD)
+
+
+def test_angle_assignment_is_the_optimal_assignment_on_angle_alone():
+    rng = np.random.default_rng(0)
+    ta, ea = rng.uniform(-1, 1, (50, 6)), rng.uniform(-1, 1, (50, 6))
+    td, ed = rng.uniform(10, 50, (50, 6)), rng.uniform(10, 50, (50, 6))
+    want = []
+    for t, e in zip(ta, ea):                                     # Hungarian on the squared angle error
+        r, c = linear_sum_assignment((t[:, None] - e[None, :]) ** 2)
+        want.append(np.degrees(np.sqrt(((t[r] - e[c]) ** 2).sum())))
+    np.testing.assert_allclose(metrics.DEG * metrics.rsse_by_sorting(ta, ea), want, rtol=1e-12)
+    sc = metrics.score(ta, ea, td, ed, load("ci"))
+    np.testing.assert_allclose(sc["rsse_angle_deg_assign"], want, rtol=1e-12)
+    joint = metrics.rsse_by_assignment(ta, ea, td, ed, eta=1e-3)
+    np.testing.assert_allclose(sc["rsse_angle_deg_assign_joint"], joint.angle_deg)
+    assert np.all(sc["rsse_angle_deg_assign"] <= sc["rsse_angle_deg_assign_joint"] + 1e-9)   # optimal on angle
+
+
+def test_bands_are_student_t():
+    assert np.isclose(metrics.band95(1.0, 3) * np.sqrt(3), 4.302652729749464)
+    assert metrics.band95(2.0, 1) == 0.0
+    t = pd.DataFrame({"method": "m", "Q": 3, "seed": [0, 1, 2], "phase": "inference", "x": [1.0, 2.0, 4.0]})
+    s = runner.summarise(t, metrics=("x",))
+    assert np.isclose(s["x_ci95"].iloc[0], 4.302652729749464 * np.std([1, 2, 4], ddof=1) / np.sqrt(3))
+
+
+def test_cv_tracks_and_beats_the_plain_kf_without_clutter(loud):
+    rows = {m: pd.concat([ClosedLoop(loud, m, 3, s).run() for s in (0, 1)]) for m in ("cv", "genie_cv", "kf", "esprit")}
+    inf = {m: t[t["phase"] == "inference"] for m, t in rows.items()}
+    mean = {m: float(t["rsse_angle_deg_index"].mean()) for m, t in inf.items()}
+    assert mean["cv"] < mean["kf"]
+    assert (inf["cv"]["diag_associated"] > 0).all()
+    refs = diagnostics.tracking_references(rows["esprit"], loud)
+    assert set(refs["method"]) == {"persistence", "truth_cv"}
+    assert float(refs[refs["method"] == "truth_cv"]["rsse_angle_deg_index"].mean()) < \
+        float(refs[refs["method"] == "persistence"]["rsse_angle_deg_index"].mean())
+
+
+def test_persistence_is_the_truth_of_the_block_before():
+    t = pd.DataFrame({"seed": 0, "Q": 1, "method": "x", "block": [0, 1, 2], "phase": "inference",
+                      "true_angles_deg": ["1", "2", "4"], "true_distances_m": ["10", "12", "13"]})
+    refs = diagnostics.tracking_references(t, load("ci"))
+    p = refs[refs["method"] == "persistence"]
+    np.testing.assert_allclose(p["rsse_angle_deg_index"], [1.0, 2.0])
+    np.testing.assert_allclose(p["rsse_distance_m_index"], [2.0, 1.0])
+    c = refs[refs["method"] == "truth_cv"]                       # 2 x_2 - x_1 = 3 against 4
+    np.testing.assert_allclose(c["rsse_angle_deg_index"], [1.0])
+
+
+def test_genie_is_given_the_truth_and_cv_is_not(loud):
+    seen = {}
+    for name in ("cv", "genie_cv"):
+        tr = make_tracker(name, loud, 3, seed=0)
+        loop = ClosedLoop(loud, name, 3, 0)
+        orig = loop.tracker.observe
+        got = []
+        loop.tracker.observe = lambda obs, orig=orig, got=got: (got.append(obs.truth is not None), orig(obs))
+        loop.run()
+        seen[name] = got
+        assert tr.uses_truth == (name == "genie_cv")
+    n_train = loud.system.n_train_blocks
+    assert all(seen["genie_cv"]) and not any(seen["cv"][n_train:])
+
+
+def test_cv_resumes_bit_for_bit(loud):
+    a = ClosedLoop(loud, "cv", 3, 1)
+    a.run(loud.system.n_train_blocks + 3)
+    b = ClosedLoop(loud, "cv", 3, 1)
+    b.load_state_dict(a.state_dict())
+    ta, tb = a.run(), b.run()
+    cols = [c for c in ta.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(ta[cols], tb[cols])

@@ -134,9 +134,9 @@ kf:
 
 cv:                         # BEYOND THE PAPER: method cv, a gated constant-velocity tracker on the subspace estimates (rfstudy.trackers.cv); tuned on the tuning seeds 100-104 only
   detector: esprit          # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (esprit | music)
-  gate_deg: 2.0             # STUDY DECISION: an estimate updates the track it is assigned to (Hungarian on angle) only within this many degrees
+  gate_deg: 4.0             # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): an estimate updates the track it is assigned to (Hungarian on angle) only within this many degrees
   restart_misses: 3         # STUDY DECISION: a track that many blocks in a row without an estimate restarts on the nearest free estimate
-  accel_std_angle_deg_s2: 30.0    # STUDY DECISION: CV process noise, angular acceleration std
+  accel_std_angle_deg_s2: 300.0   # STUDY DECISION (tuned on seeds 100-104): CV process noise, angular acceleration std (the targets turn: 30 lags behind)
   accel_std_distance_mps2: 5.0    # STUDY DECISION: CV process noise, radial acceleration std
   meas_std_angle_deg: 0.5         # STUDY DECISION: measurement noise of the ESPRIT angle (lit targets: near the CRB)
   meas_std_distance_m: 20.0       # STUDY DECISION: measurement noise of the LS distance (unit reflectivity assumed: poor)

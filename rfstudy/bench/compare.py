@@ -5,7 +5,7 @@
 A and B are results folders (``results/<profile>/``) or their ``tables/`` folders. Every
 ``*.parquet`` and ``*.csv`` present in either is compared: same columns, same number of rows,
 and every column exactly equal (NaN equal to NaN), except wall-clock columns (``time_*``, and
-``wall_s``). Sidecar ``*.json`` files (metadata, summaries) are not compared. Prints one line per
+:data:`WALL_CLOCK`). Sidecar ``*.json`` files (metadata, summaries) are not compared. Prints one line per
 table and exits 0 when all are identical, 1 otherwise (2 on a bad folder).
 """
 from __future__ import annotations
@@ -20,8 +20,12 @@ import pandas as pd
 SUFFIXES = (".parquet", ".csv")
 
 
+#: wall-clock columns that are not named time_*: the run's wall time and notebook 03's sampler timing
+WALL_CLOCK = ("wall_s", "seconds")
+
+
 def _is_time(column: str) -> bool:
-    return column.startswith("time_") or column == "wall_s"
+    return column.startswith("time_") or column in WALL_CLOCK
 
 
 def _tables_dir(path) -> Path:

@@ -27,7 +27,7 @@ import torch
 
 from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
-from rfstudy.trackers.kalman import ConstantVelocityKF, _fallback
+from rfstudy.trackers.kalman import _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
 from rfstudy.trackers.association import associate
 
 DETECTORS = ("esprit", "music")   # cv.detector
@@ -46,11 +46,7 @@ class GatedCVTracker(Tracker):
         if c.detector not in DETECTORS:
             raise ValueError(f"unknown cv.detector {c.detector!r}; known: {DETECTORS}")
         self.detector = c.detector
-        self.kf = ConstantVelocityKF(s.n_slots * s.slot_duration_s,
-                                     (np.radians(c.accel_std_angle_deg_s2), c.accel_std_distance_mps2))
-        self.meas_std = (np.radians(c.meas_std_angle_deg), c.meas_std_distance_m)
-        self.truth_std = (np.radians(c.truth_meas_std_angle_deg), c.truth_meas_std_distance_m)
-        self.rate_std = (np.radians(c.init_rate_std_angle_deg_s), c.init_rate_std_distance_mps)
+        self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(c, s)
         self.gate_rad = float(np.radians(c.gate_deg))
         self.restart_misses = int(c.restart_misses)
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
@@ -103,32 +99,20 @@ class GatedCVTracker(Tracker):
     def predict(self) -> Prediction:
         if not self.kf.initialised:
             return _fallback(self.params, self.n_targets)
-        x, _ = self.kf.predicted()                                    # x_{l+1|l}
-        hw = self.params.sector_half_width
-        s = self.params.system
-        return Prediction(np.clip(x[:, 0], -hw, hw)[None], np.clip(x[:, 2], s.r_min_m, s.r_cell_m)[None])
+        return clipped_prediction(self.kf, self.params)
 
     def diagnostics(self) -> dict[str, float]:
         return {"associated": self._associated, "restarts": float(self.n_restarts)}
 
     def state_dict(self) -> dict[str, Any]:
-        state: dict[str, Any] = {"initialised": self.kf.initialised, "missed": torch.from_numpy(self.missed.copy()),
-                                 "n_restarts": self.n_restarts, "associated": self._associated}
-        if self.kf.initialised:
-            state["x"] = torch.from_numpy(self.kf.x.copy())
-            state["P"] = torch.from_numpy(self.kf.P.copy())
-        return state
+        return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
+                "n_restarts": self.n_restarts, "associated": self._associated}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.missed = state["missed"].numpy().astype(np.int64).copy()
         self.n_restarts = int(state["n_restarts"])
         self._associated = float(state["associated"])
-        if state["initialised"]:
-            self.kf.x = state["x"].numpy().astype(float).copy()
-            self.kf.P = state["P"].numpy().astype(float).copy()
-        else:
-            self.kf.x = self.kf.P = None
-
+        load_filter_state(self.kf, state)
 
 class GenieCVTracker(GatedCVTracker):
     """``genie_cv``, a reference, not a method one could field: the ``cv`` filter with association

@@ -110,6 +110,42 @@ class ConstantVelocityKF:
         return np.einsum("qi,qi->q", e, np.linalg.solve(self.P, e[..., None])[..., 0])
 
 
+def filter_from(section, system):
+    """The constant-velocity filter of a parameter section (``kf:``, ``cv:``) and its three noise
+    settings in radians and metres: ``(filter, meas_std, truth_std, rate_std)``."""
+    kf = ConstantVelocityKF(system.n_slots * system.slot_duration_s,
+                            (np.radians(section.accel_std_angle_deg_s2), section.accel_std_distance_mps2))
+    return (kf, (np.radians(section.meas_std_angle_deg), section.meas_std_distance_m),
+            (np.radians(section.truth_meas_std_angle_deg), section.truth_meas_std_distance_m),
+            (np.radians(section.init_rate_std_angle_deg_s), section.init_rate_std_distance_mps))
+
+
+def clipped_prediction(kf: ConstantVelocityKF, params) -> Prediction:
+    """:math:`\\mathbf H\\mathbf F\\mathbf x_{l|l}` clipped into the sector and [r_min, R_cell] (the filter itself is not)."""
+    x, _ = kf.predicted()                                             # x_{l+1|l}
+    hw = params.sector_half_width
+    s = params.system
+    return Prediction(np.clip(x[:, 0], -hw, hw)[None], np.clip(x[:, 2], s.r_min_m, s.r_cell_m)[None])
+
+
+def filter_state(kf: ConstantVelocityKF) -> dict[str, Any]:
+    """The filter's part of a tracker's ``state_dict`` (tensors and Python scalars)."""
+    state: dict[str, Any] = {"initialised": kf.initialised}
+    if kf.initialised:
+        state["x"] = torch.from_numpy(kf.x.copy())
+        state["P"] = torch.from_numpy(kf.P.copy())
+    return state
+
+
+def load_filter_state(kf: ConstantVelocityKF, state: dict[str, Any]) -> None:
+    """Inverse of :func:`filter_state`."""
+    if state["initialised"]:
+        kf.x = state["x"].numpy().astype(float).copy()
+        kf.P = state["P"].numpy().astype(float).copy()
+    else:
+        kf.x = kf.P = None
+
+
 class KalmanTracker(Tracker):
     """The KF benchmark: one constant-velocity filter per target (``keeps_identity``: output q is track q).
 
@@ -140,11 +176,7 @@ class KalmanTracker(Tracker):
         if k.mode not in MODES:
             raise ValueError(f"unknown kf.mode {k.mode!r}; known: {MODES}")
         self.mode = k.mode
-        self.kf = ConstantVelocityKF(s.n_slots * s.slot_duration_s,
-                                     (np.radians(k.accel_std_angle_deg_s2), k.accel_std_distance_mps2))
-        self.meas_std = (np.radians(k.meas_std_angle_deg), k.meas_std_distance_m)
-        self.truth_std = (np.radians(k.truth_meas_std_angle_deg), k.truth_meas_std_distance_m)
-        self.rate_std = (np.radians(k.init_rate_std_angle_deg_s), k.init_rate_std_distance_mps)
+        self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(k, s)
         self.eta = float(params.metrics.eta)
         self.gate = None                       # chi2_2 quantile on the squared innovation distance
         if k.gate_prob > 0:
@@ -184,10 +216,7 @@ class KalmanTracker(Tracker):
     def predict(self) -> Prediction:
         if not self.kf.initialised:
             return _fallback(self.params, self.n_targets)
-        x, _ = self.kf.predicted()                                    # x_{l+1|l}
-        hw = self.params.sector_half_width
-        s = self.params.system
-        return Prediction(np.clip(x[:, 0], -hw, hw)[None], np.clip(x[:, 2], s.r_min_m, s.r_cell_m)[None])
+        return clipped_prediction(self.kf, self.params)
 
     def diagnostics(self) -> dict[str, float]:
         if not self.kf.initialised:
@@ -196,19 +225,11 @@ class KalmanTracker(Tracker):
                 "kf_distance_std_m": float(np.sqrt(self.kf.P[:, 2, 2]).mean())}
 
     def state_dict(self) -> dict[str, Any]:
-        state: dict[str, Any] = {"initialised": self.kf.initialised, "n_corrections": self.n_corrections}
-        if self.kf.initialised:
-            state["x"] = torch.from_numpy(self.kf.x.copy())
-            state["P"] = torch.from_numpy(self.kf.P.copy())
-        return state
+        return {**filter_state(self.kf), "n_corrections": self.n_corrections}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_corrections = int(state["n_corrections"])
-        if state["initialised"]:
-            self.kf.x = state["x"].numpy().astype(float).copy()
-            self.kf.P = state["P"].numpy().astype(float).copy()
-        else:
-            self.kf.x = self.kf.P = None
+        load_filter_state(self.kf, state)
 
 
 def _fallback(params, n_targets: int) -> Prediction:

@@ -146,20 +146,20 @@ cv:                         # BEYOND THE PAPER: method cv, a gated constant-velo
   init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track (re)starts
 
 stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines stonesoup_gnn / stonesoup_jpda on Stone Soup (rfstudy.trackers.stonesoup)
-  detector: music           # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (music | esprit)
+  detector: esprit          # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): detections per block = this estimator's Q angles with LS distances (music | esprit)
   coordinates: polar        # STUDY DECISION: state space: polar = nearly-constant velocity in (theta, d), linear (theta, d) measurement, Kalman update | cartesian = NCV in (x, y), bearing-range measurement
   updater: extended         # cartesian only: extended (EKF) | unscented (UKF)
-  meas_std_angle_deg: 2.0         # STUDY DECISION: detection angle std (MUSIC's accuracy on a lit target at high SNR is well below this; set equal to kf.meas_std_angle_deg so that the two differ by association only)
+  meas_std_angle_deg: 0.5         # STUDY DECISION (tuned on seeds 100-104): detection angle std (ESPRIT on a lit target at high SNR: near the CRB; = cv.meas_std_angle_deg)
   meas_std_distance_m: 10.0       # STUDY DECISION: detection distance std of the LS amplitude inversion (= kf.meas_std_distance_m)
   truth_meas_std_angle_deg: 0.1   # STUDY DECISION: training corrections with the truth, as the KF (kf.truth_meas_std_*)
   truth_meas_std_distance_m: 0.1
-  accel_std_angle_deg_s2: 30.0    # STUDY DECISION: polar NCV acceleration std (= kf.accel_std_angle_deg_s2); spectral density q = std^2 T
+  accel_std_angle_deg_s2: 300.0   # STUDY DECISION (tuned on seeds 100-104): polar NCV acceleration std (= cv.accel_std_angle_deg_s2: the targets turn); spectral density q = std^2 T
   accel_std_distance_mps2: 5.0    # STUDY DECISION: polar NCV radial acceleration std (= kf.accel_std_distance_mps2)
   accel_std_xy_mps2: 5.0          # STUDY DECISION: cartesian NCV acceleration std per axis
   init_rate_std_angle_deg_s: 60.0   # STUDY DECISION: polar prior std of the angular rate of a new track (= kf)
   init_rate_std_distance_mps: 15.0  # STUDY DECISION: polar prior std of the range rate of a new track (= kf)
   init_speed_std_mps: 15.0          # STUDY DECISION: cartesian prior std of each velocity component of a new track
-  gate_prob: 0.99           # STUDY DECISION: gate probability P_G; GNN: Mahalanobis gate sqrt(chi2_2(P_G)) (1.0 = no gate); JPDA: the PDA gate
+  gate_prob: 0.9999         # STUDY DECISION (tuned on seeds 100-104): gate probability P_G; GNN: Mahalanobis gate sqrt(chi2_2(P_G)) (1.0 = no gate); JPDA: the PDA gate
   prob_detect: 0.9          # STUDY DECISION: JPDA detection probability P_D (clutter density Q (1 - P_D) / V over the sector x [r_min, R_cell])
   confirm_m: 2              # STUDY DECISION: M of M-of-N confirmation of a tentative track
   confirm_n: 3              # STUDY DECISION: N of M-of-N (blocks since the tentative track's first detection)
@@ -187,6 +187,8 @@ beams:                      # beam selection (Section III-C, eq:beam-score; Algo
 ddpm_plus:
   subspace: esprit          # the block's subspace estimate in the conditioner: esprit | music (angles + LS distances, rfstudy.estimators.doa)
   recurrent: false          # false = rows are the block's subspace estimates sorted by angle, with their rank (a set estimator, scored by assignment); true = condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it (tracks, scored by assignment). Tuned on seeds 100-102 (quick, Q = 9): +100 dB no clutter, angle RSSE 8.5 deg (false) vs 10.6 (true), ESPRIT 10.0; the paper's link budget 41.3 deg (false) vs 115.8 (true; 127.9 with pretrain_rollouts 1), the echo-free grid 37.2, train-mean 74.3
+  base_tracker: cv          # BEYOND THE PAPER (tuned on seeds 100-104, docs/decisions.md): none = the rows of `recurrent`; cv = rows are the tracks of the gated constant-velocity filter (section cv, rfstudy.trackers.plus.history) on the subspace estimates, with their prediction, rates, innovations and a window of history_blocks past innovations (needs recurrent: false)
+  history_blocks: 4         # base_tracker cv: the window of past innovations and association flags in the conditioner
   residual: true            # predict x_{l+1,q} minus the packed base state (own estimate, or subspace estimate when not recurrent); false = the state itself
   validate_echo: true       # use the echo in inference only if the block's subspace estimates beat an echo-free fallback on the second half of the training blocks (angle RSSE by assignment; the fallback, the better of the rank prior at the scene's mean distance and the scene's own mean sorted targets, fitted on the first half); else predict the fallback, so the tracker does not invent targets it cannot see (false = always the model). Chosen on tuning seeds 100-104 (quick, the paper's link budget)
   prior_scenes: 64          # the rank prior: mean q-th target in angle order over every block of this many simulated scenes (seeds pretrain_seed + i, trajectories only; for targets spread uniformly over the sector the echo-free grid, with the scene model's distances)
@@ -222,6 +224,8 @@ ddpm_plus:
 cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same per-target rows as ddpm_plus
   subspace: esprit
   recurrent: false
+  base_tracker: cv
+  history_blocks: 4
   residual: true
   validate_echo: true
   prior_scenes: 64

@@ -68,7 +68,8 @@ def test_an_edit_recomputes_exactly_the_runs_that_compute_with_it(tmp_path):
     after = keys_of(root)
     changed = {m for m in METHODS if after[m] != base[m]}
     assert changed == {m for m in METHODS if "rfstudy.trackers.kalman" in keys.run_modules(m)}
-    assert "kf" in changed and "ddpm" not in changed and "ddpm_plus" not in changed
+    assert "kf" in changed and "ddpm" not in changed and "esprit" not in changed
+    assert "ddpm_plus" in changed                                  # its rows are the cv filter's tracks
 
     for module in ("rfstudy.trackers.plus.tracker", "rfstudy.study.pretraining"):   # ddpm_plus, its pre-training
         edit(root, module)

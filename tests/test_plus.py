@@ -90,8 +90,11 @@ def test_rows_pack_and_association():
 
 @pytest.fixture(scope="module")
 def params():
+    # the rows of the block's subspace estimates (sorted or recurrent); the rows on the cv tracks,
+    # the default, are tested in tests/test_history.py
     return load("ci", **{"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0,
-                         "ddpm_plus.device": "cpu", "cnn_plus.device": "cpu"})
+                         "ddpm_plus.device": "cpu", "cnn_plus.device": "cpu",
+                         "ddpm_plus.base_tracker": "none", "cnn_plus.base_tracker": "none"})
 
 
 @pytest.mark.parametrize("recurrent", [True, False])

@@ -44,6 +44,8 @@ CHOICES: dict[str, str] = {
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
     "cnn_plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
+    "ddpm_plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
+    "cnn_plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
     "cnn_plus.device": "rfstudy.models:DEVICES",
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
     "cv.detector": "rfstudy.trackers.cv:DETECTORS",
@@ -166,6 +168,9 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         yield f"{sec}.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
         yield f"{sec}.rehearsal_rows", 0 <= m["rehearsal_rows"] <= m["buffer_size"], \
             f"must be in 0..{sec}.buffer_size"
+        yield f"{sec}.history_blocks", m["history_blocks"] >= 0, "must not be negative"
+        yield f"{sec}.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \
+            f"cv builds the rows on the cv tracks: needs {sec}.recurrent: false"
     yield from _diffusion_checks("ddpm_plus", d["ddpm_plus"])
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
     both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))

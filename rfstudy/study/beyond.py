@@ -22,7 +22,7 @@ METRICS = ("rsse_angle_deg_assign", "rsse_angle_deg_index", "rsse_distance_m_ass
 #: regimes (b) and (c): ddpm_plus with and without the validation of the echo
 ALWAYS_ECHO = [("ddpm_plus, echo always used", "ddpm_plus", {"ddpm_plus.validate_echo": False})]
 #: the step of the ablation that is ddpm_plus itself (the only one run with ``ablation: final``)
-FINAL_STEP = "+ pre-training (ddpm_plus)"
+FINAL_STEP = "+ rows on the cv tracks with their history (ddpm_plus)"
 DECISION_COLUMNS = ["diag_echo_used", "diag_fallback_scene", "diag_validation_rsse_subspace_deg",
                     "diag_validation_rsse_fallback_deg"]
 
@@ -39,12 +39,16 @@ def ablation_steps(params, guidance_weights, steps: str) -> list[tuple[str, str,
     """(label, method, overrides) of every ablation step: the paper's model, then ddpm_plus built
     up, then the alternatives (recurrent tracks, rollouts, guidance weights other than the
     profile's). ``steps``: ``all`` | ``final`` (ddpm_plus only)."""
+    sorted_rows = {"ddpm_plus.base_tracker": "none"}
     out = [
         ("paper ddpm", "ddpm", {}),
-        ("+ stable features, sorted rows (online only)", "ddpm_plus", {"ddpm_plus.pretrain_scenes": 0}),
+        ("+ stable features, sorted rows (online only)", "ddpm_plus", {**sorted_rows, "ddpm_plus.pretrain_scenes": 0}),
+        ("+ pre-training, sorted rows", "ddpm_plus", sorted_rows),
         (FINAL_STEP, "ddpm_plus", {}),
-        ("recurrent tracks instead of sorted rows", "ddpm_plus", {"ddpm_plus.recurrent": True}),
-        ("recurrent + rollout pre-training", "ddpm_plus", {"ddpm_plus.recurrent": True, "ddpm_plus.pretrain_rollouts": 1}),
+        ("cv tracks without the history window", "ddpm_plus", {"ddpm_plus.history_blocks": 0}),
+        ("recurrent tracks of its own instead", "ddpm_plus", {**sorted_rows, "ddpm_plus.recurrent": True}),
+        ("recurrent + rollout pre-training", "ddpm_plus", {**sorted_rows, "ddpm_plus.recurrent": True,
+                                                           "ddpm_plus.pretrain_rollouts": 1}),
     ] + [(f"+ guidance w = {w:g}", "ddpm_plus", {"ddpm_plus.guidance_weight": float(w)})
          for w in guidance_weights if float(w) != float(params.ddpm_plus.guidance_weight)]
     return [a for a in out if a[0] == FINAL_STEP] if steps == "final" else out

@@ -31,11 +31,12 @@ from rfstudy.models import generator, train_epochs
 from rfstudy.sim.echo import equal_powers
 from rfstudy.sim.scene import Scene, initial_beams, simulate_block
 from rfstudy.trackers.plus.components import FrozenNorm, assign_truth
+from rfstudy.trackers.plus.history import CVHistory
 from rfstudy.trackers.plus.rows import pack_rows, perturb, sorted_label_rows, training_rows, unpack_rows
 from rfstudy.trackers.plus.tracker import PlusTracker
 
 #: the rows of simulate_rows depend on these keys of the section only
-_FEATURE_KEYS = ("subspace", "recurrent", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m", "prior_correlation",
+_FEATURE_KEYS = ("subspace", "recurrent", "base_tracker", "history_blocks", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m", "prior_correlation",
                  "pretrain_scenes", "pretrain_seed", "pretrain_blocks")
 _PRIOR_CACHE: dict[str, np.ndarray] = {}
 _ROWS_CACHE: dict[str, tuple] = {}
@@ -81,6 +82,9 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
     d_range = np.log(bounds["d_max"] / bounds["d_min"])
     selector = BeamSelector(params)
     n_blocks = int(m.pretrain_blocks) if m.pretrain_blocks > 0 else int(params.system.n_blocks)
+    if m.base_tracker == "cv":
+        rows = [history_rows(params, section, n_targets, int(seed), n_blocks) for seed in seeds]
+        return tuple(np.concatenate([r[i] for r in rows]) for i in range(3))
     conds, targets, bases = [], [], []
     for seed in seeds:
         scene = Scene(params, n_targets, seed=int(seed))
@@ -109,6 +113,39 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
             targets.append(x - base if m.residual else x)
             bases.append(base)
             prev = truth
+    return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
+
+
+def history_rows(params, section: str, n_targets: int, seed: int, n_blocks: int):
+    """The rows of ``base_tracker: cv`` (:class:`rfstudy.trackers.plus.history.CVHistory`) of one
+    pre-training scene, as in a run: the cv filter on the detections of every block, moving on
+    from the truth in the first ``system.n_train_blocks`` blocks (started on the truth of block
+    0), the beams of block l+1 chosen by ``beams.policy`` on the filter's prediction (the
+    rows never depend on the model, so these are the tracker's own inputs: no exposure bias).
+    Labels: the true target of block l+1 assigned (on angle) to each track."""
+    m = params[section]
+    bounds = state_bounds(params)
+    selector = BeamSelector(params)
+    policy = params.beams.policy if m.pretrain_beams == "policy" else m.pretrain_beams
+    n_train = int(params.system.n_train_blocks)
+    hist = CVHistory(params, n_targets, window=m.history_blocks, bounds=bounds, seed=seed)
+    scene = Scene(params, n_targets, seed=seed)
+    rng = np.random.default_rng([seed, 7])
+    beams = np.asarray(initial_beams(params), dtype=int)
+    conds, targets, bases = [], [], []
+    for l in range(n_blocks):
+        truth = scene.truth()
+        powers = equal_powers(params, len(beams))
+        blk = simulate_block(scene, beams, powers, seed=seed, block=l)   # streams [seed, 1|2, l]
+        c, base = hist.observe(Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
+                                           training=l < n_train, truth=truth), selector.vectors(beams))
+        scene.advance()
+        nxt = scene.truth()
+        x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))[assign_truth(unpack_rows(base)[0], nxt)]
+        conds.append(c)
+        targets.append(x - base if m.residual else x)
+        bases.append(base)
+        beams, _ = selector.next_beams(policy, hist.prediction(), nxt, fixed=beams, rng=rng)
     return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 
 

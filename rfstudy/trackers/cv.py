@@ -53,7 +53,8 @@ class GatedCVTracker(Tracker):
         self.n_restarts = 0
         self._associated = float("nan")
 
-    def _estimates(self, obs: Observation) -> np.ndarray:
+    def estimates(self, obs: Observation) -> np.ndarray:
+        """The block's detections ``(Q, 2)``: (angle [rad], LS distance [m]) of ``cv.detector``."""
         est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector)
         return np.stack([est.angles, est.distances], axis=1)           # (Q, 2)
 
@@ -66,12 +67,24 @@ class GatedCVTracker(Tracker):
                 self.kf.predict()
                 self.kf.update(z, self.truth_std)
             return
-        z = self._estimates(obs)
+        self.track(self.estimates(obs), obs)
+
+    def track(self, z: np.ndarray, obs: Observation) -> None:
+        """One block on detections ``z`` ``(Q, 2)``: time update, gated association, update, restarts
+        (the first block starts the filter on them). What happened stays readable until the next
+        block: ``prior`` (x_{l|l-1}, ``(Q, 4)``; None on a start), ``assigned`` (the detection each
+        track was given) and ``associated`` (inside the gate), ``restarted`` (Q,) flags."""
+        self.prior = None
+        self.assigned = np.zeros(self.n_targets, dtype=int)
+        self.associated = np.zeros(self.n_targets, dtype=bool)
+        self.restarted = np.zeros(self.n_targets, dtype=bool)
         if not self.kf.initialised:                                   # no training block: start on the estimates
             self.kf.initialise(z, self.meas_std, self.rate_std)
             return
         self.kf.predict()                                             # x_{l|l-1}
+        self.prior = self.kf.x.copy()
         idx, ok = associate(self._reference_angles(obs), z[:, 0], self.gate_rad)
+        self.assigned, self.associated = idx, ok
         self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
         self.missed = np.where(ok, 0, self.missed + 1)
         self._associated = float(ok.mean())
@@ -83,6 +96,7 @@ class GatedCVTracker(Tracker):
             cand = np.flatnonzero(free)
             j = cand[np.argmin(np.abs(z[cand, 0] - self.kf.x[q, 0]))]
             self._restart(q, z[j])
+            self.restarted[q] = True
             free[j] = False
 
     def _reference_angles(self, obs: Observation) -> np.ndarray:

@@ -32,6 +32,14 @@ reads that conditioner. The trackers here change five things, each a named param
    by-index RSSE (how much identity survives) and GOSPA. ``pretrain_rollouts`` adds DAgger-style
    rounds (:func:`rfstudy.study.pretraining.rollout_rows`): the pre-trained tracker runs its own closed loop on new scenes
    and learns from the priors it produces itself.
+3b. **Rows on the tracks of a constant-velocity filter** (``base_tracker: cv``, with
+   ``history_blocks``; :mod:`rfstudy.trackers.plus.history`): the rows are the tracks of the study's
+   ``cv`` tracker on the same detections, each with its prediction of block l+1 (the base row),
+   rates, the innovation of its detection, the nearest other detection, its illumination, its
+   misses, its predicted std and the innovations of the last ``history_blocks`` blocks; the model
+   learns the correction to the filter's prediction (what a snapshot cannot give: motion and
+   association over blocks). The window never holds the model's own output, so there is no
+   exposure bias to fight.
 4. **Residual prediction** (``residual: true``): the model predicts x_{l+1,q} minus the packed
    state of its base (the track's estimate, or the subspace estimate without recurrence).
 5. **The echo is validated before it is trusted** (``validate_echo: true``). In the training
@@ -72,7 +80,8 @@ inside the reverse step of eq:reverese_DDPM, on the library's :class:`~rfstudy.m
 **Where the parts live.** The tracker is assembled (:mod:`~rfstudy.trackers.plus.tracker`) from
 a detector, an association, a track store, an echo gate and frozen normalisers
 (:mod:`~rfstudy.trackers.plus.components`), fed by the rows of
-:mod:`~rfstudy.trackers.plus.rows`, with one model head per method. What needs simulated scenes
+:mod:`~rfstudy.trackers.plus.rows` (or of the cv tracks, :mod:`~rfstudy.trackers.plus.history`),
+with one model head per method. What needs simulated scenes
 (pre-training rows, rollouts, the rank prior) and the per-process caches of the pre-trained
 models are in the study layer, :mod:`rfstudy.study.pretraining`, which gives these trackers
 what they need before a run's first block.

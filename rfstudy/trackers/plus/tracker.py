@@ -23,6 +23,7 @@ from rfstudy.sim.array import illumination
 from rfstudy.trackers.base import Tracker
 from rfstudy.trackers.learned import learned_state, load_learned_state
 from rfstudy.trackers.plus.components import EchoGate, FrozenNorm, SubspaceDetector, TrackStore, assign_truth
+from rfstudy.trackers.plus.history import CVHistory, history_features
 from rfstudy.trackers.plus.rows import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, pack_rows, recurrent_features,
                                         snapshot_features, training_rows, unpack_rows)
 
@@ -48,7 +49,10 @@ class PlusTracker(Tracker):
         self.device = resolve_device(m.device)
         self.bounds = state_bounds(params)
         self.d_range = float(np.log(self.bounds["d_max"] / self.bounds["d_min"]))
-        self.cond_dim = len(FEATURES_RECURRENT if m.recurrent else FEATURES_SNAPSHOT)
+        self.history = (CVHistory(params, n_targets, window=m.history_blocks, bounds=self.bounds, seed=seed)
+                        if m.base_tracker == "cv" else None)
+        self.cond_dim = (len(history_features(m.history_blocks)) if self.history is not None
+                         else len(FEATURES_RECURRENT if m.recurrent else FEATURES_SNAPSHOT))
         self.norm_c = FrozenNorm(self.cond_dim, params.features.ema_eps)
         self.norm_x = FrozenNorm(3, params.features.ema_eps)
         self.selector = BeamSelector(params)
@@ -111,6 +115,8 @@ class PlusTracker(Tracker):
         """Forget every track (a new scene)."""
         self.tracks.reset()
         self.gate.reset()
+        if self.history is not None:
+            self.history.reset()
         self._prev_truth: TargetState | None = None
         self._c: np.ndarray | None = None          # (Q, d_c) conditioner rows of the last block
         self._base: np.ndarray | None = None       # (Q, 3) base rows
@@ -128,7 +134,19 @@ class PlusTracker(Tracker):
         self._training = bool(obs.training)
         V = self.selector.vectors(obs.beams)
         tracks = self.tracks
-        if obs.training and obs.truth is not None:
+        if self.history is not None:      # rows on the cv tracks, the same in training and inference
+            c, base = self.history.observe(obs, V)
+            if obs.training and obs.truth is not None:
+                if m.validate_echo:
+                    self.gate.record(obs.truth, self.history.detections[:, 0])
+            else:
+                if self.gate.use_echo is None:
+                    self.gate.decide()
+                self._diag = {"associated": float(self.history.cv.associated.mean()),
+                              "restarts": float(self.history.cv.n_restarts)}
+                if m.validate_echo:
+                    self._diag.update(self.gate.diagnostics())
+        elif obs.training and obs.truth is not None:
             prev = self._prev_truth if self._prev_truth is not None else obs.truth
             c, base, meas_a = training_rows(self.params, self.section, obs, prev, self.rng)
             if m.validate_echo:   # the block's subspace estimate against its truth (sorted angles)
@@ -196,7 +214,7 @@ class PlusTracker(Tracker):
         if not self._training:                   # frozen after the training blocks
             return
         x = pack_rows(next_truth.angles, distance_to_rho(next_truth.distances, **self.bounds))
-        if not self.m.recurrent:
+        if not self.m.recurrent:          # label of row q: the true target assigned to base row q
             x = x[assign_truth(unpack_rows(self._base)[0], next_truth)]
         target = x - self._base if self.m.residual else x
         for c_row, x_row in zip(self._c, target):
@@ -227,6 +245,7 @@ class PlusTracker(Tracker):
             "tracks": self.tracks.state_dict(), "gate": self.gate.state_dict(),
             "prev_truth": None if self._prev_truth is None else [t(self._prev_truth.angles), t(self._prev_truth.distances)],
             "c": t(self._c), "base": t(self._base), "training": self._training,
+            **({"history": self.history.state_dict()} if self.history is not None else {}),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -240,6 +259,8 @@ class PlusTracker(Tracker):
         self._prev_truth = None if pt is None else TargetState(n(pt[0]), n(pt[1]))
         self._c, self._base = n(state["c"]), n(state["base"])
         self._training = bool(state["training"])
+        if self.history is not None:
+            self.history.load_state_dict(state["history"])
 
 
 class DDPMPlusTracker(PlusTracker):
@@ -248,7 +269,7 @@ class DDPMPlusTracker(PlusTracker):
 
     name = "ddpm_plus"
     section = "ddpm_plus"
-    sections = frozenset({"ddpm_plus"})
+    sections = frozenset({"ddpm_plus", "cv"})
 
     def __init__(self, params, n_targets: int, *, seed: int, bare: bool = False):
         m = params[self.section]
@@ -293,7 +314,7 @@ class CNNPlusTracker(PlusTracker):
 
     name = "cnn_plus"
     section = "cnn_plus"
-    sections = frozenset({"cnn_plus"})
+    sections = frozenset({"cnn_plus", "cv"})
 
     def _build_model(self):
         return CNNRegressor(3, kernel_size=self.m.kernel_size)

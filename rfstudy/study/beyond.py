@@ -95,14 +95,18 @@ def show(s: pd.DataFrame, metrics=METRICS) -> pd.DataFrame:
                         index=s.index)
 
 
-def claim(s: pd.DataFrame, method="ddpm_plus", against=("esprit", "music", "kf", "cv", "cnn_plus"),
+#: what ddpm_plus is compared with (those of them in the table)
+BASELINES = ("esprit", "music", "kf", "cv", "stonesoup_gnn", "stonesoup_jpda", "cnn_plus")
+
+
+def claim(s: pd.DataFrame, method="ddpm_plus", against=BASELINES,
           metrics=("rsse_angle_deg_assign", "gospa")) -> dict[str, dict[str, bool]]:
     """Per metric and baseline: is ``method``'s upper band below the baseline's lower band?"""
     return {m: {o: bool(s.loc[method, f"{m}_hi"] < s.loc[o, f"{m}_lo"]) for o in against if o in s.index}
             for m in metrics}
 
 
-def paired(table: pd.DataFrame, method="ddpm_plus", against=("esprit", "music", "kf", "cv", "cnn_plus", "persistence"),
+def paired(table: pd.DataFrame, method="ddpm_plus", against=BASELINES + ("persistence", "genie_cv"),
            metrics=("rsse_angle_deg_assign", "gospa")) -> pd.DataFrame:
     """``method`` minus each baseline, paired by seed over the inference blocks: mean, 95 % band
     (half-width of the Student t interval of the differences; ``lo``, ``hi`` its ends), the seeds on which ``method`` is lower."""

@@ -51,11 +51,35 @@ from rfstudy.core import safeio
 from rfstudy.core.params import ParamsError, load, parse_overrides, scheduler_problem, short
 
 REPO = Path(__file__).resolve().parent.parent
+_DESCRIPTION = ("The rfstudy notebooks, run headless: regenerate every table and figure of a profile, "
+                "check a profile, write the findings document, list the notebooks (also: python -m rfstudy).")
+
+
+class _Help(argparse.HelpFormatter):
+    """Help that shows an option's default where it has one and its text does not say it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default not in (None, "", [], False, argparse.SUPPRESS) and "default" not in text:
+            text += " (default: %(default)s)"
+        return text
+
+
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml's, for an editable install too)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("rfstudy")
+    except metadata.PackageNotFoundError:   # run from a source tree that was never installed
+        return "0+unknown"
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m rfstudy", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = argparse.ArgumentParser(prog="rfstudy", description=_DESCRIPTION, formatter_class=_Help)
+    ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = ap.add_subparsers(dest="command", required=True,
+                            parser_class=lambda **kw: argparse.ArgumentParser(formatter_class=_Help, **kw))
 
     def common(p):
         p.add_argument("--profile", default="quick", help="profile in params/ (ci | quick | paper)")

@@ -61,3 +61,18 @@ def test_notebook_jobs_run_notebooks_side_by_side_on_one_cluster(tmp_path):
     assert "block = 0" in injected[names[1]] and "block = " not in injected[names[0]], injected
     bad = run_cli("regenerate", "--profile", "ci", "--out", str(tmp_path), "--notebook-jobs", "0", timeout=60)
     assert bad.returncode == 2 and "--notebook-jobs 0" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_console_command_has_a_version_and_help_with_defaults():
+    import tomllib
+
+    exe = Path(sys.executable).parent / "rfstudy"      # [project.scripts], installed by make env
+    assert exe.is_file(), "the console command rfstudy is not installed in this environment"
+    version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+    res = subprocess.run([str(exe), "--version"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == f"rfstudy {version}"
+    res = subprocess.run([str(exe), "check", "--profile", "ci"], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert res.returncode == 0 and "ok (profile ci" in res.stdout, res.stderr
+    helps = run_cli("regenerate", "--help", timeout=60).stdout
+    assert "(default: quick)" in " ".join(helps.split()) and "usage: rfstudy regenerate" in helps
+    assert ":mod:" not in run_cli("--help", timeout=60).stdout   # no reStructuredText in the help

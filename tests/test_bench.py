@@ -53,3 +53,16 @@ def test_device_benchmark_runs_on_the_cpu(capsys):
     assert main(["--profile", "ci", "--device", "cpu"]) == 0
     out = capsys.readouterr().out
     assert "denoiser_forward" in out and "cnn_forward" in out and "FAIL" not in out
+
+
+def test_the_bench_help_gives_one_line_per_benchmark():
+    import subprocess
+    import sys
+
+    from rfstudy.bench import names
+
+    out = subprocess.run([sys.executable, "-m", "rfstudy.bench", "--help"], capture_output=True, text=True,
+                         timeout=60).stdout
+    lines = {line.split()[0]: line for line in out.splitlines() if line.startswith("  ")}
+    assert sorted(lines) == names()
+    assert all(len(line.split(None, 1)[1]) > 10 for line in lines.values())   # each with what it measures

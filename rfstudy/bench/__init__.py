@@ -36,6 +36,17 @@ def names() -> list[str]:
                   if not m.name.startswith("_"))
 
 
+def describe(name: str) -> str:
+    """The first line of benchmark ``name``'s module docstring (read from the file, not imported)."""
+    import ast
+
+    doc = ast.get_docstring(ast.parse((Path(__file__).parent / f"{name}.py").read_text())) or ""
+    import re
+
+    first = re.sub(r":\w+:`~?([^`]+)`", r"\1", " ".join(doc.split("\n\n")[0].split()).replace("``", ""))
+    return first.split(". ")[0].split("; ")[0].split(", measured in")[0].rstrip(".")
+
+
 def run(name: str, argv: list[str] | None = None):
     """Run benchmark ``name`` with ``argv``; ``all`` runs each in turn. Unknown names raise ValueError."""
     if name == "all":
@@ -54,7 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     limit_threads()
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: python -m rfstudy.bench NAME [args] | all\nbenchmarks: " + ", ".join(names()))
+        width = max(map(len, names()))
+        print("usage: python -m rfstudy.bench NAME [args] | all   (NAME --help: its own options)\n\nbenchmarks:\n"
+              + "\n".join(f"  {n:<{width}}  {describe(n)}" for n in names()))
         return 0 if argv else 2
     try:
         rc = run(argv[0], argv[1:])

@@ -108,6 +108,13 @@ def _parser() -> argparse.ArgumentParser:
     ck = sub.add_parser("check", help="validate a profile and print its parameter hash")
     common(ck)
     sub.add_parser("notebooks", help="list the ordered notebooks")
+    rn = sub.add_parser("runs", help="list the closed-loop runs of a results folder's store, and prune them")
+    rn.add_argument("--profile", default="quick", help="profile whose results folder to read (results/<profile>/)")
+    rn.add_argument("--results", default="", help="a results folder instead (its runs/ subfolder)")
+    rn.add_argument("--prune", action="append", default=[], choices=("partial", "empty", "finished"),
+                    help="remove the runs of this status (partial: checkpoints only; a run in use is kept)")
+    rn.add_argument("--prune-method", action="append", default=[], metavar="METHOD",
+                    help="remove every run of this method (e.g. after changing it)")
     rp = sub.add_parser("report", help="write a document whose numbers come from a results folder "
                                        "(default: docs/findings.template.md -> results/<profile>/findings.md)")
     common(rp)
@@ -116,6 +123,26 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--write", default="", metavar="FILE",
                     help="where to write it (default <results>/findings.md; docs/findings.md is the ci one)")
     return ap
+
+
+def _runs(args) -> int:
+    """``rfstudy runs``: the store's inventory (one line per run, then the totals), then the pruning asked for."""
+    from rfstudy.study import store
+
+    root = Path(args.results) if args.results else REPO / "results" / args.profile
+    if not (root / "runs").is_dir():
+        raise CommandError(f"{root}: no runs/ folder (nothing has run into this results folder)")
+    inv = store.inventory(root)
+    if len(inv):
+        show = inv.assign(MiB=(inv["bytes"] / 2 ** 20).round(2), compute_s=inv["compute_s"].round(1))
+        print(show[["run", "status", "newest_checkpoint", "compute_s", "MiB"]].to_string(index=False))
+    counts = inv["status"].value_counts().to_dict()
+    print(f"{root / 'runs'}: {len(inv)} run(s), {', '.join(f'{v} {k}' for k, v in sorted(counts.items())) or 'none'}, "
+          f"{inv['bytes'].sum() / 2 ** 20:.1f} MiB", flush=True)
+    if args.prune or args.prune_method:
+        removed, busy = store.prune(root, statuses=args.prune, methods=args.prune_method)
+        print(f"removed {len(removed)} run(s)" + (f"; {len(busy)} in use, kept: {', '.join(busy)}" if busy else ""))
+    return 0
 
 
 def _overrides(sets: list[str]) -> str:
@@ -513,6 +540,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.command == "report":
             return _report(args)
+        if args.command == "runs":
+            return _runs(args)
         if args.command == "notebooks":
             for nb in nbs.NOTEBOOKS:
                 print(f"{nb.name}{'' if nb.path.exists() else '  (missing)'}")

@@ -76,3 +76,34 @@ def test_the_console_command_has_a_version_and_help_with_defaults():
     helps = run_cli("regenerate", "--help", timeout=60).stdout
     assert "(default: quick)" in " ".join(helps.split()) and "usage: rfstudy regenerate" in helps
     assert ":mod:" not in run_cli("--help", timeout=60).stdout   # no reStructuredText in the help
+
+
+def test_runs_lists_the_store_and_prunes_what_is_asked_but_not_a_run_in_use(tmp_path):
+    import fcntl
+    import os
+
+    from rfstudy.core.params import load
+    from rfstudy.study.runner import run_study
+
+    p = load("ci")
+    run_study(p, methods=["kf"], q_values=[3], seeds=[0], out=tmp_path, executor="sequential", progress=False)
+    runs = tmp_path / "runs"
+    finished = [d.name for d in runs.iterdir()]
+    (runs / "kf-Q3-s1-0123456789abcdef").mkdir()                        # empty
+    (runs / "kf-Q3-s2-0123456789abcdef").mkdir()
+    (runs / "kf-Q3-s2-0123456789abcdef" / "ckpt-8.pt").write_bytes(b"x")  # partial
+    busy = runs / "kf-Q3-s3-0123456789abcdef"
+    busy.mkdir()                                                          # empty, but a process holds it
+    fd = os.open(busy / "lock", os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        res = run_cli("runs", "--results", str(tmp_path), timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert "4 run(s), 2 empty, 1 finished, 1 partial" in res.stdout
+        res = run_cli("runs", "--results", str(tmp_path), "--prune", "partial", "--prune", "empty", timeout=120)
+        assert res.returncode == 0 and "removed 2 run(s); 1 in use, kept: kf-Q3-s3" in res.stdout, res.stdout
+    finally:
+        os.close(fd)
+    assert sorted(d.name for d in runs.iterdir()) == sorted(finished + [busy.name])
+    res = run_cli("runs", "--results", str(tmp_path / "nothing"), timeout=60)
+    assert res.returncode == 2 and res.stderr.startswith("error:") and "Traceback" not in res.stderr

@@ -582,3 +582,32 @@ def inventory(root) -> pd.DataFrame:
                      "bytes": sum(p.stat().st_size for p in d.iterdir() if p.is_file())})
     return pd.DataFrame(rows, columns=["run", "method", "Q", "seed", "key", "status",
                                        "newest_checkpoint", "compute_s", "bytes"])
+
+
+def prune(root, *, statuses=(), methods=()) -> tuple[list[str], list[str]]:
+    """Remove the run folders under ``root/runs/`` whose status is in ``statuses`` (``partial``,
+    ``empty``, ``finished``) or whose method is in ``methods``; a run another process is working
+    on (its ``lock`` held) is left alone. Returns ``(removed, in use)`` folder names."""
+    import fcntl
+    import shutil
+
+    inv = inventory(root)
+    pick = inv[inv["status"].isin(list(statuses)) | inv["method"].isin(list(methods))]
+    removed, busy = [], []
+    for name in pick["run"]:
+        d = Path(root) / "runs" / name
+        lock = d / LOCK_NAME
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644) if not lock.is_symlink() else None
+        try:
+            if fd is not None:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    busy.append(name)
+                    continue
+            shutil.rmtree(d)
+            removed.append(name)
+        finally:
+            if fd is not None:
+                os.close(fd)
+    return removed, busy

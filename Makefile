@@ -15,6 +15,7 @@ $(STAMP): environment.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
 	$(VENV)/bin/pip install -q -r environment.lock
+	$(VENV)/bin/python -m ipykernel install --sys-prefix --name rfstudy --display-name "Python (rfstudy)" >/dev/null
 	touch $(STAMP)
 
 env: $(STAMP)

@@ -107,3 +107,13 @@ def test_runs_lists_the_store_and_prunes_what_is_asked_but_not_a_run_in_use(tmp_
     assert sorted(d.name for d in runs.iterdir()) == sorted(finished + [busy.name])
     res = run_cli("runs", "--results", str(tmp_path / "nothing"), timeout=60)
     assert res.returncode == 2 and res.stderr.startswith("error:") and "Traceback" not in res.stderr
+
+
+def test_make_env_registers_the_named_kernel_of_this_environment():
+    res = subprocess.run([sys.executable, "-m", "jupyter", "kernelspec", "list", "--json"], capture_output=True,
+                         text=True, timeout=60)
+    specs = json.loads(res.stdout)["kernelspecs"]
+    assert "rfstudy" in specs, "make env registers the kernel 'rfstudy' (Makefile)"
+    spec = specs["rfstudy"]["spec"]
+    assert spec["display_name"] == "Python (rfstudy)"
+    assert Path(spec["argv"][0]).resolve() == Path(sys.executable).resolve()

@@ -117,3 +117,42 @@ def test_make_env_registers_the_named_kernel_of_this_environment():
     spec = specs["rfstudy"]["spec"]
     assert spec["display_name"] == "Python (rfstudy)"
     assert Path(spec["argv"][0]).resolve() == Path(sys.executable).resolve()
+
+
+def test_an_override_run_writes_its_own_folder_and_leaves_the_default_results_untouched(tmp_path):
+    import hashlib
+    import os
+    import shutil
+
+    import yaml
+
+    from rfstudy.core.params import load
+
+    src = tmp_path / "src"                      # a copy of the study, so its results/ is the test's own
+    for part in ("rfstudy", "params", "notebooks"):
+        shutil.copytree(REPO / part, src / part, ignore=shutil.ignore_patterns("__pycache__"))
+    env = {**os.environ, "PYTHONPATH": str(src)}
+
+    def regen(*extra):
+        res = subprocess.run([sys.executable, "-m", "rfstudy", "regenerate", "--profile", "ci", "--only", "01b", *extra],
+                             capture_output=True, text=True, cwd=src, env=env, timeout=300)
+        assert res.returncode == 0, res.stderr[-2000:]
+        return res
+
+    def snapshot(folder):
+        return {p.relative_to(folder): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    regen()
+    default = src / "results" / "ci"
+    before = snapshot(default)
+    assert before and not (default / "params.yaml").exists()
+    res = regen("--set", "system.reflectivity_offset_db=40")
+    override = load("ci", **{"system.reflectivity_offset_db": 40.0})
+    folder = src / "results" / f"ci-{override.digest()[:8]}"
+    assert f"-> {folder}" in res.stdout
+    assert (folder / "tables").is_dir() and any((folder / "figures").glob("*.png"))
+    assert snapshot(default) == before                               # the default results: untouched
+    record = yaml.safe_load((folder / "params.yaml").read_text())
+    assert record["system"]["reflectivity_offset_db"] == 40.0
+    assert load(folder / "params.yaml").digest() == override.digest()   # the record reloads as the run's parameters

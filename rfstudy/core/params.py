@@ -216,6 +216,35 @@ class Params(Mapping):
         return math.radians(self._data["system"]["sector_half_width_deg"])
 
 
+RESULTS_DIR = PARAMS_DIR.parent / "results"
+
+
+def results_folder(params: "Params", root: Path | None = None) -> Path:
+    """Where a run of ``params`` writes by default: ``results/<profile>/`` when the parameters are
+    exactly the profile's own, else ``results/<profile>-<digest>/`` (an override, a changed file),
+    so runs with other parameters never overwrite each other (:func:`write_params_record`)."""
+    root = RESULTS_DIR if root is None else Path(root)
+    try:
+        own = load(params.profile).digest() == params.digest()
+    except ParamsError:      # a profile file outside params/: always its digest
+        own = False
+    return root / (params.profile if own else f"{params.profile}-{params.digest()[:8]}")
+
+
+def write_params_record(folder: Path, params: "Params") -> Path:
+    """``<folder>/params.yaml``: the effective parameters of a results folder (loadable with
+    ``--params``), written atomically; the same parameters write the same file."""
+    from rfstudy.core import safeio
+
+    text = (f"# the effective parameters of this results folder: profile {params.profile}, hash "
+            f"{params.digest()} (from {params.source})\n"
+            + yaml.safe_dump(params.to_dict(), sort_keys=True, default_flow_style=None))
+    path = Path(folder) / "params.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    safeio.atomic_write(path, lambda f: f.write(text), mode="w")
+    return path
+
+
 def dbm_to_w(dbm: float) -> float:
     return 10.0 ** ((dbm - 30.0) / 10.0)
 

@@ -23,8 +23,14 @@ TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
 
 
 def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
-    """The results folder of a run: ``out_dir`` or ``results/<profile>/``, with ``figures/`` and ``tables/``."""
-    root = Path(out_dir) if out_dir else Path(__file__).resolve().parents[2] / "results" / params.profile
+    """The results folder of a run: ``out_dir``, or by default ``results/<profile>/`` (or
+    ``results/<profile>-<digest>/`` with a ``params.yaml`` when the parameters are not the
+    profile's own: :func:`rfstudy.core.params.results_folder`), with ``figures/`` and ``tables/``."""
+    from rfstudy.core.params import results_folder, write_params_record
+
+    root = Path(out_dir) if out_dir else results_folder(params)
+    if not out_dir and root.name != params.profile:
+        write_params_record(root, params)
     for sub in ("figures", "tables"):
         (root / sub).mkdir(parents=True, exist_ok=True)
         safeio.remove_stale_temps(root / sub)   # left by a writer that was killed (never a live one's)

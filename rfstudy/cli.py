@@ -357,6 +357,9 @@ def regenerate(args) -> int:
     pm_log.addFilter(_QuietDeadKernel)
     tmp = None
     children: list = []
+    watcher = ex.RunWatcher(address) if executor == "dask" else None
+    if watcher is not None:
+        watcher.__enter__()
     try:
         if args.notebook_jobs > 1 and len(todo) > 1:
             return _regenerate_concurrently(todo, args, out, executor, address, per_notebook, children)
@@ -393,6 +396,8 @@ def regenerate(args) -> int:
             os.replace(tmp, target)
             print(f"  {nb.name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     finally:
+        if watcher is not None:
+            watcher.__exit__(None, None, None)
         _stop_children(children)
         _kill_kernels()
         _remove_ipc_dir()

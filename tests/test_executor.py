@@ -108,3 +108,16 @@ def test_executor_keys_do_not_change_run_keys(ci_params):
     other = ci_params.with_overrides(**{"run.executor": "sequential", "run.workers": 7,
                                         "run.scheduler": "tcp://h:1"})
     assert keys.run_key(other, "ddpm", 3, 0) == keys.run_key(ci_params, "ddpm", 3, 0)
+
+
+def test_the_run_watcher_prints_one_line_per_finished_run():
+    from rfstudy.study.executor import RunWatcher
+
+    w = RunWatcher("tcp://127.0.0.1:1")                 # never started: poll() alone
+    a, b = "rfstudy-run-kf-Q3-s0-0123abcd", "rfstudy-run-ddpm_plus-Q9-s4-89abcdef-force-1"
+    assert w.poll({a: "processing", b: "queued"}) == []
+    lines = w.poll({a: "memory", b: "processing"})
+    assert len(lines) == 1 and "run 1/2 done: kf Q=3 seed=0" in lines[0] and "ETA" in lines[0]
+    lines = w.poll({})                                   # b's result read and released
+    assert len(lines) == 1 and "run 2/2 done: ddpm_plus Q=9 seed=4" in lines[0]
+    assert w.poll({}) == []

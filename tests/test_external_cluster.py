@@ -59,6 +59,7 @@ def test_a_separate_scheduler_and_workers_give_the_local_tables_bit_for_bit(tmp_
         remote = _regenerate(tmp_path / "remote", "--scheduler", address)
         assert remote.returncode == 0, remote.stderr[-3000:]
         assert f"runs on Dask at {address}" in remote.stdout + remote.stderr
+        assert "    run 1/" in remote.stdout and " done: " in remote.stdout      # progress in the terminal
         local = _regenerate(tmp_path / "local", "--executor", "sequential")
         assert local.returncode == 0, local.stderr[-3000:]
         diffs = compare_dirs(tmp_path / "remote", tmp_path / "local")

@@ -308,3 +308,80 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
                 fut.cancel()
             raise
     return [(results[n][0].copy(), dict(results[n][1])) for n in names]
+
+
+def _run_states(dask_scheduler) -> dict[str, str]:       # runs on the scheduler (run_on_scheduler)
+    return {str(k): ts.state for k, ts in dask_scheduler.tasks.items() if str(k).startswith("rfstudy-run-")}
+
+
+class RunWatcher:
+    """Progress of every closed-loop run on a scheduler, for the terminal of ``regenerate`` (the
+    notebooks' own progress stays inside the executed notebooks): a thread that asks the scheduler
+    every ``interval`` seconds which study runs it holds and prints one line per run that
+    finished, ``run i/n done: <method> Q=<q> seed=<s> (elapsed, ETA)``. ``n`` counts every run
+    the scheduler has been given so far (a notebook submits all of its runs before it waits)."""
+
+    def __init__(self, address: str, stream=None, interval: float = 2.0):
+        import threading
+
+        self.address, self.stream, self.interval = address, stream or sys.stdout, float(interval)
+        self.seen: dict[str, str] = {}
+        self.finished: set[str] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="rfstudy-run-watcher", daemon=True)
+        self.t0 = time.monotonic()
+
+    def __enter__(self) -> "RunWatcher":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+    @staticmethod
+    def describe(key: str) -> str:
+        """``rfstudy-run-<method>-Q<q>-s<seed>-<key>[-force...]`` -> ``<method> Q=<q> seed=<seed>``."""
+        import re
+
+        m = re.match(r"rfstudy-run-(.+)-Q(\d+)-s(\d+)-[0-9a-f]+", key)
+        return f"{m.group(1)} Q={m.group(2)} seed={m.group(3)}" if m else key
+
+    def poll(self, states: dict[str, str]) -> list[str]:
+        """The lines for one look at the scheduler's ``states`` (key -> task state)."""
+        lines = []
+        for k, s in states.items():
+            self.seen.setdefault(k, s)
+        done = {k for k, s in states.items() if s in ("memory", "erred")}
+        done |= {k for k in self.seen if k not in states}               # released after its result was read
+        for k in sorted(done - self.finished):
+            self.finished.add(k)
+            i, n = len(self.finished), len(self.seen)
+            elapsed = time.monotonic() - self.t0
+            eta = elapsed / i * (n - i)
+            what = "failed" if states.get(k) == "erred" else "done"
+            lines.append(f"    run {i}/{n} {what}: {self.describe(k)} ({_hms(elapsed)} elapsed, ETA {_hms(eta)})")
+        return lines
+
+    def _loop(self) -> None:
+        from distributed import Client
+
+        try:
+            c = Client(self.address, timeout=30, set_as_default=False)
+        except Exception:     # no progress is better than a failed regenerate
+            return
+        try:
+            while not self._stop.wait(self.interval):
+                try:
+                    states = c.run_on_scheduler(_run_states)
+                except Exception:
+                    continue
+                for line in self.poll(states):
+                    print(line, file=self.stream, flush=True)
+        finally:
+            c.close()
+
+
+def _hms(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"

@@ -417,7 +417,14 @@ def regenerate(args) -> int:
             cluster.close()
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}")
+    print(f"regenerate: report {_write_index(out, params)}", flush=True)
     return 0
+
+
+def _write_index(out: Path, params) -> Path:
+    from rfstudy.study.site import write_index
+
+    return write_index(out, params)
 
 
 def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str, per_notebook: dict,
@@ -457,6 +464,8 @@ def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str,
                   f"after {time.perf_counter() - t_nb:.1f} s", flush=True)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}, {time.perf_counter() - t0:.1f} s")
+    print(f"regenerate: report {_write_index(out, load(args.params or args.profile, **parse_overrides(_overrides(args.set))))}",
+          flush=True)
     if failed:
         print(f"error: notebook(s) failed: {', '.join(failed)} (their executed copies are in {out / 'notebooks'})",
               file=sys.stderr)

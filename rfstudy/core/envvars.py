@@ -24,7 +24,7 @@ gets the same message instead of a traceback or a silently ignored value.
                           ``python -m rfstudy`` also applies before NumPy loads)
 ========================  ========================================================================
 
-Variables that only the test suite reads (``RFSTUDY_CI_RESULTS``, ``RFSTUDY_SRC``) are not the
+Variables that only the test suite reads (``RFSTUDY_CI_RESULTS``, ``RFSTUDY_SRC``, ``RFSTUDY_BROWSER``) are not the
 library's and are not checked here.
 """
 from __future__ import annotations
@@ -44,7 +44,7 @@ FORCE = "RFSTUDY_FORCE"
 PROGRESS = "RFSTUDY_PROGRESS"
 ARITHMETIC = "RFSTUDY_ARITHMETIC"
 
-TEST_ONLY = ("RFSTUDY_CI_RESULTS", "RFSTUDY_SRC")   # read by the test suite, not by the library
+TEST_ONLY = ("RFSTUDY_CI_RESULTS", "RFSTUDY_SRC", "RFSTUDY_BROWSER")   # read by the test suite, not by the library
 
 BLAS_RANGE = (0, 1024)
 MEMORY_RANGE = (1 << 20, 1 << 60)

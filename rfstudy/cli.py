@@ -369,6 +369,8 @@ def regenerate(args) -> int:
             t0 = time.perf_counter()
             extra = per_notebook[nb.name]
             print(f"  {nb.name} ..." + (f" (with {extra})" if extra else ""), flush=True)
+            if watcher is not None:
+                watcher.reset()
             try:
                 pm.execute_notebook(
                     str(nb.path), str(tmp), kernel_name="python3", cwd=str(nb.path.parent),

@@ -121,3 +121,7 @@ def test_the_run_watcher_prints_one_line_per_finished_run():
     lines = w.poll({})                                   # b's result read and released
     assert len(lines) == 1 and "run 2/2 done: ddpm_plus Q=9 seed=4" in lines[0]
     assert w.poll({}) == []
+    w.reset()                                            # the next notebook counts from 1 again
+    c = "rfstudy-run-esprit-Q9-s1-0123abcd"
+    assert w.poll({a: "memory", c: "processing"}) == []  # a (counted before) is not counted again
+    assert "run 1/1 done: esprit Q=9 seed=1" in w.poll({c: "memory"})[0]

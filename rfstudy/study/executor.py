@@ -327,6 +327,7 @@ class RunWatcher:
         self.address, self.stream, self.interval = address, stream or sys.stdout, float(interval)
         self.seen: dict[str, str] = {}
         self.finished: set[str] = set()
+        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="rfstudy-run-watcher", daemon=True)
         self.t0 = time.monotonic()
@@ -339,6 +340,13 @@ class RunWatcher:
         self._stop.set()
         self._thread.join(timeout=10)
 
+    def reset(self) -> None:
+        """Count from here (a new notebook): runs already finished are not counted again."""
+        with self._lock:
+            self.finished |= set(self.seen)
+            self.seen = {}
+            self.t0 = time.monotonic()
+
     @staticmethod
     def describe(key: str) -> str:
         """``rfstudy-run-<method>-Q<q>-s<seed>-<key>[-force...]`` -> ``<method> Q=<q> seed=<seed>``."""
@@ -350,17 +358,19 @@ class RunWatcher:
     def poll(self, states: dict[str, str]) -> list[str]:
         """The lines for one look at the scheduler's ``states`` (key -> task state)."""
         lines = []
-        for k, s in states.items():
-            self.seen.setdefault(k, s)
-        done = {k for k, s in states.items() if s in ("memory", "erred")}
-        done |= {k for k in self.seen if k not in states}               # released after its result was read
-        for k in sorted(done - self.finished):
-            self.finished.add(k)
-            i, n = len(self.finished), len(self.seen)
-            elapsed = time.monotonic() - self.t0
-            eta = elapsed / i * (n - i)
-            what = "failed" if states.get(k) == "erred" else "done"
-            lines.append(f"    run {i}/{n} {what}: {self.describe(k)} ({_hms(elapsed)} elapsed, ETA {_hms(eta)})")
+        with self._lock:
+            for k, s in states.items():
+                if k not in self.finished:
+                    self.seen.setdefault(k, s)
+            done = {k for k in self.seen if states.get(k, "memory") in ("memory", "erred")}   # gone: read and released
+            for k in sorted(done - self.finished):
+                self.finished.add(k)
+                i = len([x for x in self.seen if x in self.finished])
+                n = len(self.seen)
+                elapsed = time.monotonic() - self.t0
+                eta = elapsed / i * (n - i)
+                what = "failed" if states.get(k) == "erred" else "done"
+                lines.append(f"    run {i}/{n} {what}: {self.describe(k)} ({_hms(elapsed)} elapsed, ETA {_hms(eta)})")
         return lines
 
     def _loop(self) -> None:

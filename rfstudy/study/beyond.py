@@ -129,17 +129,23 @@ def echo_decisions(tables: dict[str, pd.DataFrame], method="ddpm_plus") -> pd.Da
 
 
 def summary_values(bands_by_regime: dict[str, pd.DataFrame], verdict: dict, decisions: pd.DataFrame,
-                   n_seeds: int) -> dict[str, float]:
+                   n_seeds: int, paired: pd.DataFrame | None = None) -> dict[str, float]:
     """The numbers notebook 07 records (``07_beyond_the_paper.summary.json``): per regime and
     method the angle RSSE by assignment and GOSPA, the number of seeds of (a), whether every
-    claim of (a) held, and the fraction of runs per regime that used the echo."""
-    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "genie_cv", "persistence", "truth_cv",
-               "train-mean", "grid")
+    claim of (a) held, the fraction of runs per regime that used the echo, and (``paired``, of
+    :func:`paired`) ddpm_plus minus each baseline in (a): ``a_paired_<baseline>_<metric>_<mean|lo|hi>``
+    and the seeds on which ddpm_plus is lower (``..._better``)."""
+    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "stonesoup_gnn", "stonesoup_jpda", "genie_cv",
+               "persistence", "truth_cv", "train-mean", "grid")
     out = {f"{r}_{m}_{k}": float(s.loc[m, k]) for r, s in bands_by_regime.items() for m in methods if m in s.index
            for k in ("rsse_angle_deg_assign", "gospa")}
     out["a_n_seeds"] = float(n_seeds)
     out["a_claim_all"] = float(all(all(v.values()) for v in verdict.values()))
     out.update({f"{r}_echo_used": float(decisions.loc[r, "echo_used"].mean()) for r in bands_by_regime})
+    if paired is not None:
+        for (o, m), row in paired.iterrows():
+            out.update({f"a_paired_{o}_{m}_{k}": float(row[k]) for k in ("mean", "lo", "hi")})
+            out[f"a_paired_{o}_{m}_better"] = float(row["seeds_better"])
     return out
 
 

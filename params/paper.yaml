@@ -170,6 +170,8 @@ doa:
   music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid, uniform in sin(theta) over [-1, 1), before Newton refinement
   esprit: tls               # STUDY DECISION: tls | ls
   restrict_to_sector: true  # STUDY DECISION: MUSIC searches (ESPRIT clips to) |theta| <= sector_half_width_deg, where targets live; false = full (-pi/2, pi/2)
+  clutter_suppression: none # BEYOND THE PAPER: none (the paper's) | cancel = MUSIC/ESPRIT (and every tracker on their estimates) on the echo minus its LS fit on the known probing at the Doppler bins |k| <= cancel_doppler_bins (rfstudy.estimators.doa.cancel_static): the static clutter patches go, moving targets stay
+  cancel_doppler_bins: 3    # BEYOND THE PAPER (tuned on seeds 100-104, docs/decisions.md): K of cancel, bins of 1/(N T_s) = 15.6 Hz around zero Doppler (needs (2K+1) M_s < N)
 
 metrics:
   eta: 1.0e-3               # STUDY DECISION: eta of eq:per-target-loss-split (rad^2 per m^2)

@@ -31,6 +31,7 @@ CHOICES: dict[str, str] = {
     "beams.policy": "rfstudy.estimators.beams:POLICIES",
     "kf.mode": "rfstudy.trackers.kalman:MODES",
     "doa.esprit": "rfstudy.estimators.doa:ESPRIT_METHODS",
+    "doa.clutter_suppression": "rfstudy.estimators.doa:CLUTTER_SUPPRESSIONS",
     "run.methods": "rfstudy.trackers:METHODS",
     "run.executor": "rfstudy.study.executor:EXECUTORS",
     "optim.adam": "rfstudy.models:ADAM_KINDS",
@@ -171,6 +172,9 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         yield f"{sec}.history_blocks", m["history_blocks"] >= 0, "must not be negative"
         yield f"{sec}.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \
             f"cv builds the rows on the cv tracks: needs {sec}.recurrent: false"
+    yield "doa.cancel_doppler_bins", 0 <= d["doa"]["cancel_doppler_bins"] and (d["doa"]["clutter_suppression"] != "cancel" or
+        (2 * d["doa"]["cancel_doppler_bins"] + 1) * d["system"]["n_beams"] < d["system"]["n_slots"]), \
+        "(2K + 1) M_s regressors must be fewer than the N slots of a block"
     yield from _diffusion_checks("ddpm_plus", d["ddpm_plus"])
     yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
     both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))

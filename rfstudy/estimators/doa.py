@@ -280,18 +280,41 @@ def distance_from_amplitude(magnitude, *, wavelength: float, r_min: float, r_max
 
 
 # What the trackers call -------------------------------------------------------------------------
+CLUTTER_SUPPRESSIONS = ("none", "cancel")   # doa.clutter_suppression
+
+
+def cancel_static(echo, transmit, doppler_bins: int = 3) -> np.ndarray:
+    r"""The echo minus its least-squares fit on the known probing near zero Doppler: the regressors
+    are the rows of X modulated by :math:`e^{j2\pi k n/N}` for :math:`|k| \le K` (``doppler_bins``;
+    bins of :math:`1/(N T_s)`), so the clutter patches (static, or slowly varying within the block)
+    are removed, while a target whose Doppler is several bins away keeps its echo, less the
+    fraction its random symbols share with the regressors (about :math:`(2K+1) M_s / N`).
+    ``echo`` (N_r, N), ``transmit`` X (N_t, N) -> (N_r, N)."""
+    Y, X = np.asarray(echo), np.asarray(transmit)
+    n = X.shape[1]
+    k = np.arange(-int(doppler_bins), int(doppler_bins) + 1)
+    regressors = (X[None, :, :] * np.exp(2j * np.pi * np.outer(k, np.arange(n)) / n)[:, None, :]).reshape(-1, n)
+    _, sv, Wh = np.linalg.svd(regressors, full_matrices=False)
+    W = Wh[sv > sv[0] * 1e-10].conj().T                 # (N, r): the regressors' row space
+    return Y - (Y @ W) @ W.conj().T
+
+
 def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music"):
     """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings.
 
     Uses ``doa.music_grid``, ``doa.esprit``, ``doa.restrict_to_sector`` (search only the sector
-    |theta| <= system.sector_half_width_deg where targets live) and the link budget of ``params``.
+    |theta| <= system.sector_half_width_deg where targets live), ``doa.clutter_suppression``
+    (``cancel``: the angles from :func:`cancel_static` of the echo; the LS distances from the echo
+    itself) and the link budget of ``params``.
     Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle.
     """
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
+    # doa.clutter_suppression (beyond the paper): the angles from the echo without its near-zero-Doppler part
+    y = echo if params.doa.clutter_suppression == "none" else cancel_static(echo, transmit, params.doa.cancel_doppler_bins)
     if method == "music":
-        angles = music(echo, n_sources, grid=params.doa.music_grid, sector=sector)
+        angles = music(y, n_sources, grid=params.doa.music_grid, sector=sector)
     elif method == "esprit":
-        angles = esprit(echo, n_sources, method=params.doa.esprit, sector=sector)
+        angles = esprit(y, n_sources, method=params.doa.esprit, sector=sector)
     else:
         raise ValueError(f"unknown DOA method {method!r}; known: {DOA_METHODS}")
     amp = ls_amplitudes(echo, transmit, angles, noise_power=params.noise_power_w)

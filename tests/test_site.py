@@ -71,3 +71,22 @@ def test_the_report_shows_every_figure_and_every_link_resolves_in_a_browser(resu
         assert len(captions) == len(want) and all(len(c.text) > len(c.text.split(" — ")[0]) + 3 for c in captions)
     finally:
         driver.quit()
+
+
+def test_every_figure_and_table_records_what_made_it(results):
+    import json
+
+    from PIL import Image
+
+    from rfstudy.core.params import load
+
+    digest = load("ci").digest()
+    png = next((results / "figures").glob("*.png"))
+    assert digest in Image.open(png).text["Description"]
+    pdf = png.with_suffix(".pdf").read_bytes()
+    assert digest.encode() in pdf                                      # the PDF's Subject
+    tables = [p for p in (results / "tables").glob("*.csv")]
+    assert tables
+    for t in tables:
+        meta = json.loads(t.with_name(f"{t.stem}.meta.json").read_text())
+        assert meta["params_digest"] == digest and meta["profile"] == "ci" and "commit" in meta

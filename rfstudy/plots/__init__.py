@@ -31,10 +31,27 @@ def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
     root = Path(out_dir) if out_dir else results_folder(params)
     if not out_dir and root.name != params.profile:
         write_params_record(root, params)
+    _PROVENANCE[str(root.resolve())] = {"profile": params.profile, "params_digest": params.digest(),
+                                        "commit": _commit()}
     for sub in ("figures", "tables"):
         (root / sub).mkdir(parents=True, exist_ok=True)
         safeio.remove_stale_temps(root / sub)   # left by a writer that was killed (never a live one's)
     return root
+
+
+#: what made the results folders this process writes (output_dir registers it): profile, parameter hash, commit
+_PROVENANCE: dict[str, dict] = {}
+
+
+def _commit() -> str | None:
+    from rfstudy.study.store import git_commit
+
+    return git_commit()
+
+
+def provenance(out) -> dict:
+    """The profile, parameter hash and commit registered for results folder ``out`` ({} if none)."""
+    return dict(_PROVENANCE.get(str(Path(out).resolve()), {}))
 
 
 def save_table(table, out: Path, name: str, *, index: bool = False) -> Path:
@@ -43,6 +60,12 @@ def save_table(table, out: Path, name: str, *, index: bool = False) -> Path:
     path = Path(out) / "tables" / name
     path.parent.mkdir(parents=True, exist_ok=True)
     safeio.atomic_write(path, lambda f: table.to_csv(f, index=index), mode="w")
+    meta = provenance(out)
+    if meta:     # the table's record: what made it
+        import json
+
+        safeio.atomic_write(path.with_name(f"{path.stem}.meta.json"),
+                            lambda f: f.write(json.dumps({"table": name, **meta}, indent=1)), mode="w")
     return path
 
 
@@ -54,12 +77,21 @@ def savefig(fig, out: Path, name: str) -> list[Path]:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = safeio.temp_path(path)   # unique to this writer: two processes may share `out`
         try:
-            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight", metadata=_figure_metadata(out, name, ext))
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
         paths.append(path)
     return paths
+
+
+def _figure_metadata(out, name: str, ext: str) -> dict:
+    """PNG text chunks / PDF info of a figure: its name and what made it (:func:`provenance`)."""
+    meta = provenance(out)
+    what = ", ".join(f"{k} {v}" for k, v in meta.items())
+    if ext == "png":
+        return {"Title": name, "Software": "rfstudy", "Description": what}
+    return {"Title": name, "Creator": "rfstudy", "Subject": what}
 
 
 def style() -> None:

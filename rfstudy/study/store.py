@@ -244,7 +244,8 @@ def prune_checkpoints(directory: Path, keep: int) -> list[Path]:
 
 
 # Metadata ---------------------------------------------------------------------------------------
-def _git_commit() -> str | None:
+def git_commit() -> str | None:
+    """The library's git commit (``-dirty`` with uncommitted changes to tracked files), or None."""
     try:
         root = Path(rfstudy.__file__).resolve().parent.parent
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
@@ -267,7 +268,7 @@ def _versions() -> dict:
             "arithmetic": runtime.arithmetic()}
 
 
-git_commit = _git_commit      # public names (run tables' metadata use them too)
+# public names (run tables' metadata use them too): git_commit above
 versions = _versions
 
 
@@ -528,7 +529,7 @@ def _execute_locked(make_loop, *, params, method: str, n_targets: int, seed: int
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     meta = {"key": key, "status": "running", "method": method, "n_targets": int(n_targets),
             "seed": int(seed), "profile": params.profile, "params_digest": params.digest(),
-            "code_version": code_version(), "git_commit": _git_commit(), "versions": _versions(),
+            "code_version": code_version(), "git_commit": git_commit(), "versions": _versions(),
             "host": platform.node(), "started": started, "resumed_from": resumed_from,
             "force_token": token or None,
             "key_parameters": key_parameters(params, method, n_targets, seed)}

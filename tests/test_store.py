@@ -220,7 +220,8 @@ def test_key_changes_only_with_what_matters(params):
     # the map is derived from the trackers' declared sections
     assert keys.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"},
                                        "stonesoup": {"stonesoup_gnn", "stonesoup_jpda"},
-                                       "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"}, "cv": {"cv", "genie_cv"},
+                                       "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"},
+                                       "cv": {"cv", "genie_cv", "ddpm_plus", "cnn_plus"},   # their rows are cv tracks
                                        "optim": {"ddpm", "cnn"}}
     # the Stone Soup trackers key on their section, the others do not
     kg = keys.run_key(params, "stonesoup_gnn", 3, 0)

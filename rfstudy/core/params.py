@@ -221,12 +221,12 @@ RESULTS_DIR = PARAMS_DIR.parent / "results"
 
 def results_folder(params: "Params", root: Path | None = None) -> Path:
     """Where a run of ``params`` writes by default: ``results/<profile>/`` when the parameters are
-    exactly the profile's own, else ``results/<profile>-<digest>/`` (an override, a changed file),
+    exactly those of the profile file they were loaded from (``params.source``), else ``results/<profile>-<digest>/`` (an override, a changed file),
     so runs with other parameters never overwrite each other (:func:`write_params_record`)."""
     root = RESULTS_DIR if root is None else Path(root)
-    try:
-        own = load(params.profile).digest() == params.digest()
-    except ParamsError:      # a profile file outside params/: always its digest
+    try:                     # the file the parameters came from, without overrides
+        own = load(params.source).digest() == params.digest()
+    except ParamsError:      # no such file any more (a dict, a deleted file): its digest
         own = False
     return root / (params.profile if own else f"{params.profile}-{params.digest()[:8]}")
 

@@ -63,7 +63,10 @@ def figures_of(executed: Path, stems) -> tuple[str, dict[str, dict]]:
     is drawn in the first code cell that names it; its caption is the section heading above that
     cell and the first sentence of the markdown cell right above it; its tables are those the
     cells since the previous figure save."""
-    cells = json.loads(executed.read_text())["cells"]
+    try:
+        cells = json.loads(executed.read_text())["cells"]
+    except (OSError, ValueError, KeyError, TypeError):     # not an executed notebook: nothing to show
+        return "", {}
     title, heading, last_md, window, out = "", "", "", [], {}
     for cell in cells:
         text = _text(cell)

@@ -176,7 +176,8 @@ def test_tables_and_figures_are_written_atomically_and_killed_writers_temps_go(t
     assert sorted(p.name for p in (out / "tables").iterdir()) == [live.name]
     assert not list((out / "figures").iterdir())
     path = rfstudy.plots.save_table(pd.DataFrame({"a": [1, 2]}), out, "t.csv")
-    assert path.read_text() == "a\n1\n2\n" and sorted(p.name for p in (out / "tables").iterdir()) == [live.name, "t.csv"]
+    assert path.read_text() == "a\n1\n2\n"
+    assert sorted(p.name for p in (out / "tables").iterdir()) == [live.name, "t.csv", "t.meta.json"]   # with its record
 
 
 def test_run_study_removes_killed_writers_temps_from_tables(tmp_path):

@@ -340,7 +340,8 @@ def regenerate(args) -> int:
         os.environ[ex.SCHEDULER_ENV] = address
         n = len(cluster.workers) if cluster is not None else "its"
         print(f"regenerate: runs on Dask at {address} ({n} worker(s), "
-              f"{ex.study_threads(params)} torch thread(s) each)", flush=True)
+              f"{ex.study_threads(params)} torch thread(s) each)"
+              + (f"; dashboard {cluster.dashboard_link}" if cluster is not None else ""), flush=True)
     if args.force:
         # read by rfstudy.study.store: each run is recomputed once per token, so the notebooks of one
         # `regenerate --force` share the runs they recompute

@@ -42,6 +42,10 @@ def test_the_local_cluster_listens_on_loopback_only():
         ports = {port for _, _, port in sockets}
         dashboard = int(cluster.dashboard_link.split(":")[2].split("/")[0])
         assert dashboard in ports                                # the dashboard is served ...
+        import urllib.request
+
+        page = urllib.request.urlopen(cluster.dashboard_link, timeout=30).read().decode(errors="replace")
+        assert "needs bokeh" not in page.lower() and "<html" in page.lower()   # bokeh is pinned: a real page
         assert len(sockets) >= 3                                 # ... with the scheduler and a worker
         assert {ip for _, ip, _ in sockets} <= LOOPBACK, sorted(sockets)   # ... on loopback only
     finally:
@@ -70,6 +74,7 @@ def test_a_regenerate_listens_on_loopback_only(tmp_path):
     assert proc.returncode == 0, out[-2000:]
     assert seen and kernels, f"no cluster socket or no kernel seen: {sorted(seen)}, {kernels}"
     assert {ip for _, ip, _ in seen} <= LOOPBACK, sorted(seen)     # kernels' sockets included
+    assert "; dashboard http://127.0.0.1:" in out                   # its link is printed, on loopback
 
 
 def _cmdline(pid: int) -> list[str]:

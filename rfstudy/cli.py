@@ -363,7 +363,7 @@ def regenerate(args) -> int:
         watcher.__enter__()
     try:
         if args.notebook_jobs > 1 and len(todo) > 1:
-            return _regenerate_concurrently(todo, args, out, executor, address, per_notebook, children)
+            return _regenerate_concurrently(todo, args, params, out, executor, address, per_notebook, children)
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"
             tmp = safeio.temp_path(target)  # unique to this process; ends in .ipynb for papermill
@@ -430,7 +430,7 @@ def _write_index(out: Path, params) -> Path:
     return write_index(out, params)
 
 
-def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str, per_notebook: dict,
+def _regenerate_concurrently(todo, args, params, out: Path, executor: str, address: str, per_notebook: dict,
                              children: list) -> int:
     """``regenerate --notebook-jobs N``: every notebook of ``todo`` in a child ``regenerate --only``
     process, at most N at a time, all on this process's cluster (``--scheduler address``). The
@@ -467,8 +467,7 @@ def _regenerate_concurrently(todo, args, out: Path, executor: str, address: str,
                   f"after {time.perf_counter() - t_nb:.1f} s", flush=True)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}, {time.perf_counter() - t0:.1f} s")
-    print(f"regenerate: report {_write_index(out, load(args.params or args.profile, **parse_overrides(_overrides(args.set))))}",
-          flush=True)
+    print(f"regenerate: report {_write_index(out, params)}", flush=True)
     if failed:
         print(f"error: notebook(s) failed: {', '.join(failed)} (their executed copies are in {out / 'notebooks'})",
               file=sys.stderr)

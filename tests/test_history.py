@@ -1,13 +1,11 @@
 """``base_tracker: cv`` (rfstudy.trackers.plus.history): the rows of ddpm_plus / cnn_plus on the cv
-filter's tracks with a window of their history."""
+filter's tracks with a window of their history (their checkpoint resume: tests/test_plus.py)."""
 from __future__ import annotations
 
 import dataclasses
-import io
 
 import numpy as np
 import pytest
-import torch
 
 from rfstudy.core.params import ParamsError, load
 from rfstudy.estimators.beams import BeamSelector
@@ -108,22 +106,6 @@ def test_untrained_rows_predict_the_cv_base(params):
     loop.step()                                      # block 0: nothing learned before its prediction
     base = loop.tracker.rows()[1]
     np.testing.assert_allclose(np.sin(loop.last_prediction.angles[0]), base[:, 0], atol=1e-12)
-
-
-@pytest.mark.parametrize("method", ["ddpm_plus", "cnn_plus"])
-def test_closed_loop_on_cv_tracks_resumes_bit_identically(params, method):
-    loop = ClosedLoop(params, method, 3, 0)
-    loop.run(14)                                     # past L_train = 12
-    buf = io.BytesIO()
-    torch.save(loop.state_dict(), buf)
-    a = loop.run().copy()
-    other = ClosedLoop(params, method, 3, 0)
-    buf.seek(0)
-    other.load_state_dict(torch.load(buf, weights_only=True))
-    b = other.run()
-    cols = [c for c in a.columns if not c.startswith("time_")]
-    assert a[cols].equals(b[cols])
-    assert np.isfinite(a["rsse_angle_deg_assign"]).all()
 
 
 def test_cv_rows_refuse_recurrent_tracks():

@@ -111,8 +111,10 @@ def test_pretraining_rows_use_their_own_seeds(params, recurrent):
         load("ci", **{"ddpm_plus.pretrain_seed": 0})
 
 
+@pytest.mark.parametrize("base", ["none", "cv"])     # sorted rows, and the rows on the cv tracks (the default)
 @pytest.mark.parametrize("method", ["ddpm_plus", "cnn_plus"])
-def test_closed_loop_resumes_bit_identically_and_freezes(params, method):
+def test_closed_loop_resumes_bit_identically_and_freezes(params, method, base):
+    params = params.with_overrides(**{f"{method}.base_tracker": base})
     loop = ClosedLoop(params, method, 3, 0)
     assert loop.tracker.keeps_identity is False
     loop.run(14)                                            # past L_train = 12

@@ -23,7 +23,8 @@ HEARTBEAT_S = 120.0         # ...and at least this often on long runs
 _MODES = ("auto", "bar", "log", "off")
 
 
-def _hms(seconds: float) -> str:
+def hms(seconds: float) -> str:
+    """Seconds as H:MM:SS (``?`` for nan or inf)."""
     if seconds != seconds or seconds == float("inf"):  # nan or inf
         return "?"
     return str(timedelta(seconds=int(round(seconds))))
@@ -102,7 +103,7 @@ class RunProgress:
         eta = (self.total - self.n) / rate if rate == rate and rate > 0 else float("nan")
         pct = 100.0 * self.n / self.total if self.total else 100.0
         return (f"[{self.label}] {self.unit} {self.n}/{self.total} ({pct:.1f}%)  "
-                f"{rate:.3g} {self.unit}s/s  elapsed {_hms(time.perf_counter() - self._t0)}  ETA {_hms(eta)}"
+                f"{rate:.3g} {self.unit}s/s  elapsed {hms(time.perf_counter() - self._t0)}  ETA {hms(eta)}"
                 + (f"  {note}" if note else ""))
 
     def update(self, n: int = 1, note: str = "") -> None:

@@ -357,6 +357,8 @@ class RunWatcher:
 
     def poll(self, states: dict[str, str]) -> list[str]:
         """The lines for one look at the scheduler's ``states`` (key -> task state)."""
+        from rfstudy.core.progress import hms
+
         lines = []
         with self._lock:
             for k, s in states.items():
@@ -370,7 +372,7 @@ class RunWatcher:
                 elapsed = time.monotonic() - self.t0
                 eta = elapsed / i * (n - i)
                 what = "failed" if states.get(k) == "erred" else "done"
-                lines.append(f"    run {i}/{n} {what}: {self.describe(k)} ({_hms(elapsed)} elapsed, ETA {_hms(eta)})")
+                lines.append(f"    run {i}/{n} {what}: {self.describe(k)} ({hms(elapsed)} elapsed, ETA {hms(eta)})")
         return lines
 
     def _loop(self) -> None:
@@ -391,7 +393,3 @@ class RunWatcher:
         finally:
             c.close()
 
-
-def _hms(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"

@@ -74,13 +74,10 @@ class GatedCVTracker(Tracker):
         (the first block starts the filter on them). What happened stays readable until the next
         block: ``prior`` (x_{l|l-1}, ``(Q, 4)``; None on a start), ``assigned`` (the detection each
         track was given) and ``associated`` (inside the gate), ``restarted`` (Q,) flags."""
-        self.prior = None
-        self.assigned = np.zeros(self.n_targets, dtype=int)
-        self.associated = np.zeros(self.n_targets, dtype=bool)
-        self.restarted = np.zeros(self.n_targets, dtype=bool)
         if not self.kf.initialised:                                   # no training block: start on the estimates
-            self.kf.initialise(z, self.meas_std, self.rate_std)
+            self.start(z, self.meas_std)
             return
+        self._new_step()
         self.kf.predict()                                             # x_{l|l-1}
         self.prior = self.kf.x.copy()
         idx, ok = associate(self._reference_angles(obs), z[:, 0], self.gate_rad)
@@ -98,6 +95,18 @@ class GatedCVTracker(Tracker):
             self._restart(q, z[j])
             self.restarted[q] = True
             free[j] = False
+
+    def _new_step(self) -> None:
+        self.prior = None
+        self.assigned = np.zeros(self.n_targets, dtype=int)
+        self.associated = np.zeros(self.n_targets, dtype=bool)
+        self.restarted = np.zeros(self.n_targets, dtype=bool)
+
+    def start(self, z: np.ndarray, meas_std) -> None:
+        """Start the filter on ``z`` ``(Q, 2)`` (std ``meas_std``, zero rates of std
+        ``cv.init_rate_std_*``), with an empty record of the step (:meth:`track`)."""
+        self._new_step()
+        self.kf.initialise(z, meas_std, self.rate_std)
 
     def _reference_angles(self, obs: Observation) -> np.ndarray:
         """What the estimates are associated to: the predicted tracks."""

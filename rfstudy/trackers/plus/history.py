@@ -66,13 +66,6 @@ class CVHistory:
         self.detections: np.ndarray | None = None                     # (Q, 2) of the last block
         self.last_prediction: Prediction | None = None
 
-    def _start(self, f: GatedCVTracker, truth: np.ndarray) -> None:
-        f.kf.initialise(truth, f.truth_std, f.rate_std)
-        f.prior = None
-        f.assigned = np.zeros(self.n_targets, dtype=int)
-        f.associated = np.zeros(self.n_targets, dtype=bool)
-        f.restarted = np.zeros(self.n_targets, dtype=bool)
-
     def observe(self, obs: Observation, V) -> tuple[np.ndarray, np.ndarray]:
         """Block l (``V``: its beam vectors): the detections, the filters' step and the rows of the
         filter that ran on the detections: conditioner ``(Q, 11 + 2W)`` and base ``(Q, 3)``."""
@@ -84,25 +77,23 @@ class CVHistory:
             if f.kf.initialised:
                 f.track(z, obs)
             else:
-                self._start(f, truth)
+                f.start(truth, f.truth_std)
         else:
             f = self.cv
             if not f.kf.initialised and truth is not None:
-                self._start(f, truth)
+                f.start(truth, f.truth_std)
             else:
                 f.track(z, obs)
-        c, base = self._rows(f, z, V, obs.powers)
         self.last_prediction = clipped_prediction(f.kf, self.params)
-        return c, base
+        return self._rows(f, z, self.last_prediction, V, obs.powers)
 
     def prediction(self) -> Prediction:
         """The prediction of block l+1 the last rows were built on (one sample)."""
         return self.last_prediction
 
-    def _rows(self, cv: GatedCVTracker, z, V, powers) -> tuple[np.ndarray, np.ndarray]:
-        """Conditioner and base rows of filter ``cv`` after its step on detections ``z``; moves the
-        window on one block."""
-        pred = clipped_prediction(cv.kf, self.params)
+    def _rows(self, cv: GatedCVTracker, z, pred: Prediction, V, powers) -> tuple[np.ndarray, np.ndarray]:
+        """Conditioner and base rows of filter ``cv`` after its step on detections ``z`` (``pred``:
+        its prediction of block l+1); moves the window on one block."""
         theta_p, d_p = pred.angles[0], pred.distances[0]
         rho_p = distance_to_rho(d_p, **self.bounds)
         theta_f = cv.kf.x[:, 0]

@@ -66,3 +66,15 @@ def test_the_bench_help_gives_one_line_per_benchmark():
     lines = {line.split()[0]: line for line in out.splitlines() if line.startswith("  ")}
     assert sorted(lines) == names()
     assert all(len(line.split(None, 1)[1]) > 10 for line in lines.values())   # each with what it measures
+
+
+def test_the_per_target_sampler_is_faster_than_the_plain_loop_and_draws_the_same():
+    """ddpm_plus's sampler (planned rows) against the reference loop through the plain forward:
+    the same draws up to float rounding; the speed-up is printed by the benchmark, not asserted
+    (a timed test on a shared machine would be noise)."""
+    from rfstudy.bench.sampler import time_per_target
+
+    for w in (0.0, 1.5):
+        r = time_per_target(q=3, k=4, steps=6, hidden=16, cond_dim=5, guidance_weight=w, repeats=1)
+        assert r["max_abs_diff"] < 1e-4 and r["fast_s"] > 0 and r["reference_s"] > 0
+        assert r["guided"] == (w != 0)

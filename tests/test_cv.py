@@ -91,3 +91,31 @@ def test_cv_resumes_bit_for_bit(loud):
     ta, tb = a.run(), b.run()
     cols = [c for c in ta.columns if not c.startswith("time_")]
     pd.testing.assert_frame_equal(ta[cols], tb[cols])
+
+
+def test_mahalanobis_association_is_the_hungarian_on_the_innovation_nis(loud):
+    """cv.association mahalanobis: the cost of (track q, detection j) is the squared Mahalanobis
+    distance of z_j - H x_q under S_q = H P_q H^T + R (= the filter's own NIS of that pair), the
+    assignment optimal on it, and pairs outside the chi2_2 gate of cv.gate_prob coast."""
+    from scipy.stats import chi2
+
+    from rfstudy.trackers.association import assign, mahalanobis_cost
+    from rfstudy.trackers.cv import GatedCVTracker
+
+    rng = np.random.default_rng(3)
+    tr = GatedCVTracker(load("ci", **LOUD, **{"cv.association": "mahalanobis"}), 3, seed=0)
+    tr.start(np.column_stack([[-0.3, 0.1, 0.5], [20.0, 30.0, 40.0]]), tr.meas_std)
+    tr.kf.predict()
+    z = np.column_stack([rng.uniform(-0.6, 0.6, 3), rng.uniform(10, 50, 3)])
+    cost, gate = tr._association_cost(z, None)
+    assert np.isclose(gate, chi2.ppf(0.9999, 2))
+    for j in range(3):                                          # column j: every track's NIS of detection j
+        np.testing.assert_allclose(cost[:, j], tr.kf.innovation_nis(np.repeat(z[j:j + 1], 3, 0), tr.meas_std), rtol=1e-10)
+    idx, ok = assign(cost, gate)
+    r, c = linear_sum_assignment(cost)
+    assert list(idx[r]) == list(c) and list(ok) == list(cost[np.arange(3), idx] < gate)
+    np.testing.assert_allclose(mahalanobis_cost(np.zeros((1, 2)), np.eye(2)[None] * 4.0, [[2.0, 0.0], [0.0, 4.0]]),
+                               [[1.0, 4.0]])
+    # it runs in the closed loop and scores like a tracker (regime (a), ci)
+    t = ClosedLoop(load("ci", **LOUD, **{"cv.association": "mahalanobis"}), "cv", 3, 0).run()
+    assert np.isfinite(t["rsse_angle_deg_assign"]).all()

@@ -106,6 +106,29 @@ def test_w0_is_the_conditional_sampler():
     assert sampler_flops(m, n_steps=12, n_samples=9, guided=True) > sampler_flops(m, n_steps=12, n_samples=9, guided=False)
 
 
+def test_planned_rows_equal_the_plain_forward():
+    """forward_planned_rows (each row its own x_t, row i G + j under conditioner j; the null
+    conditioner appended to the plan) equals Denoiser.forward up to float rounding."""
+    m = small_model(3, 5)
+    with torch.no_grad():
+        m.null_cond.normal_(generator=generator(4))
+    g, k = 4, 6
+    conds = torch.randn(g, 5, generator=generator(1))
+    x = torch.randn(k * g, 3, generator=generator(2))
+    with torch.inference_mode():
+        plan = m.sampling_plan(10, torch.cat([conds, m.null_cond[None]]))
+        for t in (1, 4, 10):
+            tt = torch.full((k * g,), t)
+            torch.testing.assert_close(m.forward_planned_rows(x, t, plan, n_conds=g), m(x, tt, conds.repeat(k, 1)),
+                                       rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(m.forward_planned_rows(x, t, plan, first=g, n_conds=1), m(x, tt, None),
+                                       rtol=1e-5, atol=1e-6)
+        # a plan without the null conditioner: n_conds defaults to all of it
+        plain = m.sampling_plan(10, conds)
+        torch.testing.assert_close(m.forward_planned_rows(x, 3, plain), m(x, torch.full((k * g,), 3), conds.repeat(k, 1)),
+                                   rtol=1e-5, atol=1e-6)
+
+
 def test_ddpm_learns_a_known_conditional_gaussian():
     """Trained on x ~ N(A c, s^2 I), samples for held-out c have mean within 0.5 s of A c per
     coordinate and std within 35 % of s (the Monte-Carlo error of 4000 samples is 0.016 s; the

@@ -5,6 +5,12 @@ prints the time per block (one guided sampling call), the achieved FLOP/s of its
 (counted analytically by :func:`rfstudy.models.ddpm.sampler_flops`), the measured float32
 matrix-multiply throughput of the same machine with the same threads (torch.mm of large square
 matrices), and their ratio. The target on the CPU is a ratio of at least 0.6 (exit status 1 below it).
+
+``--per-target`` times ``ddpm_plus``'s sampler instead (G = Q conditioners, one row each, K
+samples: :func:`rfstudy.trackers.plus.tracker.per_target_sample` at the quick profile's sizes,
+T_d = 50, K = 32, width 128) side by side with the reference loop through the plain
+``Denoiser.forward`` (the embeddings recomputed at every step), on the same noise, and prints
+the speed-up and the largest difference of the draws.
 """
 from __future__ import annotations
 
@@ -46,6 +52,40 @@ def time_sampler(*, q: int = 9, k: int = 128, steps: int = 200, hidden: int = 51
     return {"seconds": best, "flops": flops, "flop_per_s": flops / best}
 
 
+def time_per_target(*, q: int = 9, k: int = 32, steps: int = 50, hidden: int = 128, cond_dim: int = 19,
+                    guidance_weight: float = 0.0, repeats: int = 3) -> dict:
+    """Best-of-``repeats`` wall time of ``per_target_sample`` and of the reference loop through the
+    plain forward (the same draws up to float rounding), and the largest difference of the draws."""
+    from rfstudy.models.sampling import DDPMScheduler, guided_sample, needs_unconditional
+    from rfstudy.trackers.plus.tracker import per_target_sample
+
+    g = torch.Generator().manual_seed(0)
+    model = Denoiser(3, cond_dim, hidden=hidden, n_levels=2, time_embed_dim=64).eval()
+    schedule = Schedule(steps, tau_start=1e-4, tau_end=0.2)
+    conds = torch.randn((q, cond_dim), generator=g)
+    unconditional = needs_unconditional(guidance_weight)
+
+    @torch.inference_mode()
+    def reference(seed: int) -> torch.Tensor:
+        c = conds.repeat(k, 1)
+
+        def denoise(x, t, unc):
+            tt = torch.full((k * q,), t, dtype=torch.long)
+            return model(x, tt, c), (model(x, tt, None) if unc else None)
+        return guided_sample(denoise, DDPMScheduler(schedule), (k * q, 3), guidance_weight=guidance_weight,
+                             generator=torch.Generator().manual_seed(seed), device=conds.device).view(k, q, 3)
+
+    def fast(seed: int) -> torch.Tensor:
+        with torch.inference_mode():
+            return per_target_sample(model, schedule, conds, n_samples=k, guidance_weight=guidance_weight,
+                                     generator=torch.Generator().manual_seed(seed))
+    diff = float((fast(1) - reference(1)).abs().max())
+    t_fast = wall_times(lambda: fast(2), repeats).min()
+    t_ref = wall_times(lambda: reference(2), repeats).min()
+    return {"fast_s": t_fast, "reference_s": t_ref, "speedup": t_ref / t_fast, "max_abs_diff": diff,
+            "guided": unconditional}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m rfstudy.bench sampler", description=__doc__.splitlines()[0])
     ap.add_argument("--q", type=int, default=9)
@@ -57,9 +97,20 @@ def main(argv=None) -> int:
     ap.add_argument("--mm-size", type=int, default=2048)
     ap.add_argument("--device", default="cpu", choices=["auto", "cpu", "cuda"])
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
+    ap.add_argument("--per-target", action="store_true", help="ddpm_plus's sampler against the plain-forward loop")
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.per_target:
+        k = args.k if args.k != 128 else 32
+        steps = args.steps if args.steps != 200 else 50
+        hidden = args.hidden if args.hidden != 512 else 128
+        print(f"ddpm_plus per-target sampler  G={args.q} K={k} T_d={steps} width={hidden} threads={torch.get_num_threads()}")
+        for w in (0.0, 2.0):
+            r = time_per_target(q=args.q, k=k, steps=steps, hidden=hidden, guidance_weight=w, repeats=args.repeats)
+            print(f"  w = {w:g}: planned rows {r['fast_s'] * 1e3:8.1f} ms, plain forward {r['reference_s'] * 1e3:8.1f} ms, "
+                  f"speed-up {r['speedup']:5.2f}, largest difference of the draws {r['max_abs_diff']:.1e}")
+        return 0
     device = resolve_device(args.device)
     mm = matmul_flops(args.mm_size, device=device)
     res = time_sampler(q=args.q, k=args.k, steps=args.steps, hidden=args.hidden, n_levels=args.levels,

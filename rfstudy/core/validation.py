@@ -50,6 +50,7 @@ CHOICES: dict[str, str] = {
     "cnn_plus.device": "rfstudy.models:DEVICES",
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
     "cv.detector": "rfstudy.trackers.cv:DETECTORS",
+    "cv.association": "rfstudy.trackers.cv:ASSOCIATIONS",
     "stonesoup.coordinates": "rfstudy.trackers.stonesoup:COORDINATES",
     "stonesoup.updater": "rfstudy.trackers.stonesoup:UPDATERS",
 }
@@ -135,6 +136,7 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     for key in ("accel_std_angle_deg_s2", "accel_std_distance_mps2", "accel_std_xy_mps2"):
         yield f"stonesoup.{key}", st[key] >= 0, "must not be negative"
     yield "stonesoup.gate_prob", 0 < st["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
+    yield "cv.gate_prob", 0 < d["cv"]["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
     yield "stonesoup.prob_detect", 0 < st["prob_detect"] < 1, "must be in (0, 1)"
     yield "stonesoup.confirm_m", 1 <= st["confirm_m"] <= st["confirm_n"], "M must be in [1, confirm_n]"
     yield "stonesoup.delete_misses", st["delete_misses"] >= 1, "must be at least 1"

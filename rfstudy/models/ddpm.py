@@ -237,6 +237,30 @@ class Denoiser(nn.Module):
             h = F.silu(h, inplace=True).view(g * k, -1)
         return torch.addmm(plan.b_out, h, plan.w_out)                                # (G K, 3Q)
 
+    def forward_planned_rows(self, x: torch.Tensor, t: int, plan: "SamplingPlan", *, first: int = 0,
+                             n_conds: int | None = None) -> torch.Tensor:
+        """:meth:`forward` at step ``t`` for rows that each carry their own x_t: row i G + j of
+        ``x`` ``(K G, d)`` under the plan's conditioner ``first + j`` (G = ``n_conds``, default
+        all of the plan's; ``first=G, n_conds=1`` puts every row under conditioner G, e.g. the
+        null conditioner appended to the plan). The per-target sampler of ``ddpm_plus``."""
+        i, n = int(t) - 1, len(self.down)
+        g = plan.n_conds - first if n_conds is None else int(n_conds)
+        k = x.shape[0] // g
+        tables = [tab[i][first:first + g] for tab in plan.tables]                      # (G, w) per level
+
+        def layer(h, lvl):
+            return F.silu(h.view(k, g, -1).add_(tables[lvl]), inplace=True).view(k * g, -1)
+
+        h = layer(torch.mm(x, plan.w_down[0]), 0)
+        skips = [h]
+        for lvl in range(1, n):
+            h = layer(torch.mm(h, plan.w_down[lvl]), lvl)
+            skips.append(h)
+        h = layer(torch.mm(h, plan.w_mid), n)
+        for j, (wa, wb, lvl) in enumerate(plan.w_up):
+            h = layer(torch.mm(h, wa).addmm_(skips[lvl], wb), n + 1 + j)
+        return torch.addmm(plan.b_out, h, plan.w_out)                                # (K G, d)
+
 
 class SamplingPlan(NamedTuple):
     """What :meth:`Denoiser.sampling_plan` precomputes for one sampling call."""

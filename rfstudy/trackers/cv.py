@@ -3,9 +3,12 @@ constant-velocity Kalman filter per target in (theta, d) (the KF of
 :mod:`rfstudy.trackers.kalman`, :class:`~rfstudy.trackers.kalman.ConstantVelocityKF`) on the
 block's subspace estimates (``cv.detector``: ESPRIT or MUSIC angles with LS distances), with:
 
-* **association on angle**: the optimal one-to-one assignment (Hungarian) of the estimates to the
-  predicted tracks on |delta theta|, a pair kept only inside ``cv.gate_deg``; a track with no
-  estimate coasts on its prediction;
+* **association** (``cv.association``): the optimal one-to-one assignment (Hungarian) of the
+  estimates to the predicted tracks, on |delta theta| with a pair kept only inside ``cv.gate_deg``
+  (``angle``), or on the squared Mahalanobis distance of the innovation in (theta, d) under the
+  track's innovation covariance S = H P H^T + R, a pair kept inside the chi^2_2 gate of
+  probability ``cv.gate_prob`` (``mahalanobis``, as Stone Soup's GNN); a track with no estimate
+  coasts on its prediction;
 * **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
   restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
   (its range kept where the LS distance is the only measurement, as for every other update);
@@ -25,12 +28,15 @@ from typing import Any
 import numpy as np
 import torch
 
+from scipy.stats import chi2
+
 from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
-from rfstudy.trackers.kalman import _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
-from rfstudy.trackers.association import associate
+from rfstudy.trackers.kalman import _H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
+from rfstudy.trackers.association import assign, mahalanobis_cost
 
-DETECTORS = ("esprit", "music")   # cv.detector
+DETECTORS = ("esprit", "music")           # cv.detector
+ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
 
 
 class GatedCVTracker(Tracker):
@@ -45,9 +51,13 @@ class GatedCVTracker(Tracker):
         c, s = params.cv, params.system
         if c.detector not in DETECTORS:
             raise ValueError(f"unknown cv.detector {c.detector!r}; known: {DETECTORS}")
+        if c.association not in ASSOCIATIONS:
+            raise ValueError(f"unknown cv.association {c.association!r}; known: {ASSOCIATIONS}")
         self.detector = c.detector
+        self.association = c.association
         self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(c, s)
         self.gate_rad = float(np.radians(c.gate_deg))
+        self.gate_nis = float(chi2.ppf(c.gate_prob, 2)) if c.gate_prob < 1 else np.inf
         self.restart_misses = int(c.restart_misses)
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
         self.n_restarts = 0
@@ -80,7 +90,7 @@ class GatedCVTracker(Tracker):
         self._new_step()
         self.kf.predict()                                             # x_{l|l-1}
         self.prior = self.kf.x.copy()
-        idx, ok = associate(self._reference_angles(obs), z[:, 0], self.gate_rad)
+        idx, ok = assign(*self._association_cost(z, obs))
         self.assigned, self.associated = idx, ok
         self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
         self.missed = np.where(ok, 0, self.missed + 1)
@@ -108,9 +118,13 @@ class GatedCVTracker(Tracker):
         self._new_step()
         self.kf.initialise(z, meas_std, self.rate_std)
 
-    def _reference_angles(self, obs: Observation) -> np.ndarray:
-        """What the estimates are associated to: the predicted tracks."""
-        return self.kf.x[:, 0]
+    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float]:
+        """The cost (Q_tracks, Q) of giving detection j to predicted track q, and the gate
+        (``cv.association``; the filter holds x_{l|l-1})."""
+        if self.association == "mahalanobis":
+            S = _H @ self.kf.P @ _H.T + np.diag(np.asarray(self.meas_std, dtype=float) ** 2)
+            return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis
+        return np.abs(self.kf.x[:, None, 0] - z[None, :, 0]), self.gate_rad
 
     def _restart(self, q: int, z) -> None:
         var = np.array([self.meas_std[0] ** 2, self.rate_std[0] ** 2, self.meas_std[1] ** 2, self.rate_std[1] ** 2])
@@ -147,5 +161,5 @@ class GenieCVTracker(GatedCVTracker):
     name = "genie_cv"
     uses_truth = True
 
-    def _reference_angles(self, obs: Observation) -> np.ndarray:
-        return np.asarray(obs.truth.angles, dtype=float)
+    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float]:
+        return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[None, :, 0]), self.gate_rad

@@ -18,7 +18,7 @@ from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_
 from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
-from rfstudy.models.sampling import DDPMScheduler, guided_sample
+from rfstudy.models.sampling import DDPMScheduler, guided_sample, needs_unconditional
 from rfstudy.sim.array import illumination
 from rfstudy.trackers.base import Tracker
 from rfstudy.trackers.learned import learned_state, load_learned_state
@@ -296,13 +296,16 @@ def per_target_sample(model: Denoiser, schedule: Schedule, conds: torch.Tensor, 
     r"""K draws for each of G conditioners ``(G, d_c)`` -> ``(K, G, state_dim)``: the one guided
     sampling loop (:func:`rfstudy.models.sampling.guided_sample`, eq:reverese_DDPM with the score
     of eq:ddpm_score) on the rows of all G conditioners at once, row i G + j sample i of
-    conditioner j, through the denoiser's plain forward (each row its own conditioner)."""
+    conditioner j, through the denoiser's planned forward (:meth:`Denoiser.forward_planned_rows`:
+    the time and conditioner embeddings computed once per call, not once per step)."""
     g, d, k = conds.shape[0], model.state_dim, int(n_samples)
-    c = conds.repeat(k, 1)
+    guided = needs_unconditional(guidance_weight)
+    with torch.inference_mode():
+        plan = model.sampling_plan(schedule.n_steps, torch.cat([conds, model.null_cond[None]]) if guided else conds)
 
     def denoise(x, t, unconditional):
-        tt = torch.full((k * g,), t, device=conds.device, dtype=torch.long)
-        return model(x, tt, c), (model(x, tt, None) if unconditional else None)
+        eps_c = model.forward_planned_rows(x, t, plan, n_conds=g)
+        return eps_c, (model.forward_planned_rows(x, t, plan, first=g, n_conds=1) if unconditional else None)
 
     x = guided_sample(denoise, DDPMScheduler(schedule, sigma=sigma), (k * g, d), guidance_weight=guidance_weight,
                       generator=generator, device=conds.device)

@@ -6,6 +6,10 @@ clutter, and never draws from anything else: its trajectories, reflectivities an
 same whatever beams are transmitted (common random numbers, decision 6). Probing symbols and
 noise of block l come from the per-block streams ``[seed, 1, l]`` and ``[seed, 2, l]``
 (:mod:`rfstudy.core.seeds`), drawn in :func:`simulate_block`, the one place a block is simulated.
+:class:`BlockWalk` is the one walk over blocks (Algorithm 1 lines 4-5 and the scene's motion):
+block l under the beams set for it, then the scene moves on to block l+1; the closed loop, the
+pre-training scenes, the per-block bounds of the sweep and the fixed-beam simulations all walk
+their scenes with it.
 
 Mobility (study decision 4), per block of duration :math:`T_\mathrm{blk} = N T_s`:
 
@@ -419,6 +423,60 @@ def simulate_block(scene: Scene, beams, powers, *, seed: int | None = None, bloc
                  target_echo=Rt)
 
 
+class BlockWalk:
+    """The walk over the blocks of one scene: the beams of block l (codebook indices, equal powers
+    P_Tx / M_s) are set with :meth:`steer`, :meth:`next` simulates block l under them
+    (:func:`simulate_block`: symbols ``[seed, 1, l]``, noise ``[seed, 2, l]``), moves the scene to
+    block l+1 and returns block l with the true state of block l+1 (:meth:`simulate` and
+    :meth:`advance` are its two halves, for a caller that reads the scene of block l in between,
+    or skips a block's echo). What chooses the next beams
+    (a tracker's prediction, the noisy truth, a fixed set) is the caller's.
+
+    Parameters
+    ----------
+    params, n_targets, seed : those of the :class:`Scene` (its evolution never depends on the beams).
+    beams : the beams of block 0 (default :func:`initial_beams`).
+    """
+
+    def __init__(self, params, n_targets: int | None = None, *, seed: int, beams=None):
+        self.params = params
+        self.scene = Scene(params, n_targets, seed=seed)
+        self.steer(initial_beams(params) if beams is None else beams)
+
+    @property
+    def block(self) -> int:
+        """l: the block :meth:`next` simulates."""
+        return self.scene.block
+
+    def steer(self, beams) -> None:
+        """Probe the next block with ``beams`` (codebook indices) at equal powers."""
+        self.beams = np.asarray(beams, dtype=int).copy()                 # v_{m,l}
+        self.powers = _echo.equal_powers(self.params, self.beams.size)   # P_{m,l}
+
+    def simulate(self, *, target_echo: bool = False) -> Block:
+        """Block l under the current beams; the scene stays at block l (see :meth:`advance`)."""
+        return simulate_block(self.scene, self.beams, self.powers, target_echo=target_echo)
+
+    def advance(self) -> TargetState:
+        """Move the scene to block l+1 and return its true state."""
+        self.scene.advance()
+        return self.scene.truth()
+
+    def next(self, *, target_echo: bool = False) -> tuple[Block, TargetState]:
+        """:meth:`simulate` then :meth:`advance`: ``(block l, truth of block l+1)``."""
+        blk = self.simulate(target_echo=target_echo)
+        return blk, self.advance()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"beams": [int(b) for b in self.beams], "powers": [float(x) for x in self.powers],
+                "scene": self.scene.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.beams = np.asarray(state["beams"], dtype=int)
+        self.powers = np.asarray(state["powers"], dtype=float)
+        self.scene.load_state_dict(state["scene"])
+
+
 # ---------------------------------------------------------------------- convenience
 def scene_table(params, n_blocks: int, *, seed: int, n_targets: int | None = None) -> pd.DataFrame:
     """A tidy table of a scene over ``n_blocks`` blocks, one row per block x target.
@@ -456,16 +514,13 @@ def simulate_fixed_beams(params, n_blocks: int, *, seed: int, n_targets: int | N
             raise ValueError(f"unknown beams {beams!r}; known: {INITIAL_BEAMS}")
         beams = initial_beams(params.with_overrides(**{"system.initial_beams": beams}),
                               seeds.random_beams_generator(seed))
-    beams = np.asarray(beams, dtype=int)
-    powers = _echo.equal_powers(params, beams.size)
-    scene = Scene(params, n_targets, seed=seed)
-    L = int(n_blocks)
+    walk = BlockWalk(params, n_targets, seed=seed, beams=beams)
+    q, L = walk.scene.n_targets, int(n_blocks)
     out = dict(echoes=np.empty((L, sy.n_rx, sy.n_slots), complex), transmit=np.empty((L, sy.n_tx, sy.n_slots), complex),
-               angles=np.empty((L, scene.n_targets)), distances=np.empty((L, scene.n_targets)))
+               angles=np.empty((L, q)), distances=np.empty((L, q)))
     for l in range(L):                      # sequential in l: block l+1 depends on block l
-        b = simulate_block(scene, beams, powers)
+        b, _ = walk.next()
         out["echoes"][l], out["transmit"][l] = b.echo, b.transmit
         out["angles"][l], out["distances"][l] = b.truth.angles, b.truth.distances
-        scene.advance()
-    out.update(types=scene.types.copy(), beams=beams, powers=powers)
+    out.update(types=walk.scene.types.copy(), beams=walk.beams, powers=walk.powers)
     return out

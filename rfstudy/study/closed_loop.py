@@ -4,10 +4,11 @@ One :class:`ClosedLoop` drives one tracker (DDPM, CNN, KF, MUSIC, ESPRIT, or any
 :class:`~rfstudy.trackers.base.Tracker` registered in :data:`rfstudy.trackers.METHODS`) through
 the blocks of Algorithm 1. Per block l:
 
-1. simulate the block (:func:`rfstudy.sim.scene.simulate_block`): X_l from the current beams and
-   powers (Algorithm 1 line 5; symbols from the stream ``[seed, 1, l]``) and the echo R_l
-   (eq:vector-echo-mono-dopp; noise from ``[seed, 2, l]``),
-2. advance the scene to block l+1 (its evolution never depends on the beams),
+1. simulate the block and advance the scene to block l+1 (:class:`rfstudy.sim.scene.BlockWalk`,
+   the study's one walk over blocks): X_l from the current beams and powers (Algorithm 1 line 5;
+   symbols from the stream ``[seed, 1, l]``) and the echo R_l (eq:vector-echo-mono-dopp; noise from
+   ``[seed, 2, l]``); the scene's evolution never depends on the beams,
+2. (the truth of block l+1 is the walk's second output),
 3. the driver loop (:func:`rfstudy.study.loop.step`): ``tracker.observe`` (R_l; the true state of block
    l only in training blocks l < L_train), ``tracker.predict`` the state of block l+1 (K samples)
    and, in training blocks, ``tracker.learn(truth_{l+1})``,
@@ -38,9 +39,8 @@ from rfstudy.study import loop
 from rfstudy.core import seeds
 from rfstudy.sim.array import illumination, nearest_beam
 from rfstudy.estimators.beams import POLICIES, BeamSelector
-from rfstudy.sim.echo import equal_powers
 from rfstudy.estimators.metrics import SCORE_COLUMNS
-from rfstudy.sim.scene import Scene, initial_beams, simulate_block
+from rfstudy.sim.scene import BlockWalk, initial_beams
 from rfstudy.trackers import make_tracker
 from rfstudy.core.types import TargetState
 
@@ -142,11 +142,9 @@ class ClosedLoop:
         s = params.system
         self.n_blocks, self.n_train = int(s.n_blocks), int(s.n_train_blocks)
         self.selector = BeamSelector(params)
-        self.scene = Scene(params, self.n_targets, seed=self.seed)
-        self.tracker = build_tracker(self.method, params, self.n_targets, seed=self.seed)
         self.initial = np.asarray(initial_beams(params), dtype=int)
-        self.beams = self.initial.copy()                       # v_{m,l}: codebook indices
-        self.powers = equal_powers(params, len(self.beams))   # P_{m,l}
+        self.walk = BlockWalk(params, self.n_targets, seed=self.seed, beams=self.initial)   # v_{m,l}, P_{m,l}
+        self.tracker = build_tracker(self.method, params, self.n_targets, seed=self.seed)
         self.block = 0
         self.rows: list[dict[str, Any]] = []
         # the last block's prediction and beam scores (for notebook 04; transient, not in state_dict)
@@ -155,6 +153,21 @@ class ClosedLoop:
 
     # -- Algorithm 1 ------------------------------------------------------------------------------
     @property
+    def scene(self):
+        """The scene (at block ``self.block``)."""
+        return self.walk.scene
+
+    @property
+    def beams(self) -> np.ndarray:
+        """The codebook beams of block ``self.block``."""
+        return self.walk.beams
+
+    @property
+    def powers(self) -> np.ndarray:
+        """Their powers [W]."""
+        return self.walk.powers
+
+    @property
     def done(self) -> bool:
         return self.block >= self.n_blocks
 
@@ -162,14 +175,12 @@ class ClosedLoop:
         """Run block l = ``self.block`` of Algorithm 1; append and return its result row."""
         if self.done:
             raise RuntimeError(f"all {self.n_blocks} blocks have run")
-        p, l = self.params, self.block
+        l = self.block
         training = l < self.n_train
-        # 1. X_l from v_{m,l}, P_{m,l} and the echo R_l; clutter and noise draws shared by every method
-        blk = simulate_block(self.scene, self.beams, self.powers, target_echo=True)
-        illum = self._illumination(blk.truth, blk.vectors)
-        # 2. advance the scene to block l+1 (never depends on the beams)
-        self.scene.advance()
-        nxt = self.scene.truth()
+        # 1-2. X_l from v_{m,l}, P_{m,l} and the echo R_l (clutter and noise draws shared by every
+        # method), then the scene at block l+1 (never depends on the beams)
+        blk, nxt = self.walk.next(target_echo=True)
+        illum = self._illumination(blk.truth, blk.vectors, blk.beams, blk.powers)
         # 3. observe, predict block l+1, learn from truth_{l+1} in training blocks (Algorithm 1 lines 6-27)
         st = loop.step(self.tracker, blk.observation(training, with_truth=self.tracker.uses_truth), nxt)
         pred = st.prediction
@@ -182,7 +193,7 @@ class ClosedLoop:
         point = pred.point()
         row.update(self._score(nxt, point))
         row.update({
-            "beams": ",".join(str(int(b)) for b in self.beams),
+            "beams": ",".join(str(int(b)) for b in blk.beams),
             "next_beams": ",".join(str(int(b)) for b in next_beams),
             "beam_hit_rate": illum["hit"], "illumination_db": illum["db"],
             "echo_dbm": _dbm(float(np.mean(np.abs(blk.echo) ** 2))),
@@ -195,8 +206,7 @@ class ClosedLoop:
         for k, v in self.tracker.diagnostics().items():
             row[f"diag_{k}"] = float(v)
         self.rows.append(row)
-        self.beams = next_beams
-        self.powers = equal_powers(p, len(next_beams))
+        self.walk.steer(next_beams)
         self.block += 1
         return row
 
@@ -221,12 +231,12 @@ class ClosedLoop:
         beams, self.last_scores = self.selector.next_beams(self.policy, pred, nxt, fixed=self.initial, rng=rng)
         return beams
 
-    def _illumination(self, truth: TargetState, V: np.ndarray) -> dict[str, float]:
+    def _illumination(self, truth: TargetState, V: np.ndarray, beams, powers) -> dict[str, float]:
         """Beam hit rate (the target's best codebook beam was probed) and the mean normalised
         illumination sum_m (P_m/P_Tx)|a_t(theta_q)^H v_m|^2 of the true targets of block l."""
-        illum = illumination(truth.angles, V, self.powers, self.params.tx_power_w)   # (Q,)
+        illum = illumination(truth.angles, V, powers, self.params.tx_power_w)     # (Q,)
         best = nearest_beam(truth.angles, self.selector.codebook.shape[0])        # (Q,)
-        hit = np.isin(best, self.beams).mean()
+        hit = np.isin(best, beams).mean()
         return {"hit": float(hit), "db": float(10 * np.log10(max(illum.mean(), 1e-300)))}
 
     def _score(self, truth: TargetState, est: TargetState) -> dict[str, float]:
@@ -247,10 +257,8 @@ class ClosedLoop:
         scalars only, so ``torch.load(..., weights_only=True)`` reads it)."""
         return {
             "method": self.method, "n_targets": self.n_targets, "seed": self.seed, "policy": self.policy,
-            "block": self.block,
-            "beams": [int(b) for b in self.beams], "powers": [float(x) for x in self.powers],
+            "block": self.block, **self.walk.state_dict(),
             "rows": [dict(r) for r in self.rows],
-            "scene": self.scene.state_dict(),
             "tracker": self.tracker.state_dict(),
         }
 
@@ -260,8 +268,6 @@ class ClosedLoop:
             if state[key] != getattr(self, key):
                 raise ValueError(f"state of {key}={state[key]!r} does not fit this loop ({getattr(self, key)!r})")
         self.block = int(state["block"])
-        self.beams = np.asarray(state["beams"], dtype=int)
-        self.powers = np.asarray(state["powers"], dtype=float)
+        self.walk.load_state_dict(state)
         self.rows = [dict(r) for r in state["rows"]]
-        self.scene.load_state_dict(state["scene"])
         self.tracker.load_state_dict(state["tracker"])

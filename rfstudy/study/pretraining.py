@@ -28,8 +28,7 @@ from rfstudy.core.types import Observation, Prediction
 from rfstudy.estimators.beams import BeamSelector
 from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_bounds
 from rfstudy.models import generator, train_epochs
-from rfstudy.sim.echo import equal_powers
-from rfstudy.sim.scene import Scene, initial_beams, simulate_block
+from rfstudy.sim.scene import BlockWalk, Scene
 from rfstudy.trackers.plus.components import FrozenNorm, assign_truth
 from rfstudy.trackers.plus.history import CVHistory
 from rfstudy.trackers.plus.rows import pack_rows, perturb, sorted_label_rows, training_rows, unpack_rows
@@ -87,24 +86,19 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
         return tuple(np.concatenate([r[i] for r in rows]) for i in range(3))
     conds, targets, bases = [], [], []
     for seed in seeds:
-        scene = Scene(params, n_targets, seed=int(seed))
+        walk = BlockWalk(params, n_targets, seed=int(seed))
         rng = np.random.default_rng([int(seed), 7])
-        beams = np.asarray(initial_beams(params), dtype=int)
-        prev = scene.truth()
+        prev = walk.scene.truth()
         for l in range(n_blocks):
-            truth = scene.truth()
+            truth = walk.scene.truth()
             rho_t = distance_to_rho(truth.distances, **bounds)
             if l > 0:
                 noisy = perturb(rng, truth.angles, rho_t, *m.prior_noise_deg, m.prior_noise_m, d_range, n=1)[0]
                 guess = Prediction(noisy[0], rho_to_distance(noisy[1], **bounds))   # one sample (K = 1)
                 policy = params.beams.policy if m.pretrain_beams == "policy" else m.pretrain_beams
-                beams, _ = selector.next_beams(policy, guess, guess, fixed=beams, rng=rng)
-            powers = equal_powers(params, len(beams))
-            blk = simulate_block(scene, beams, powers, seed=int(seed), block=l)   # streams [seed, 1|2, l]
-            obs = Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
-                              training=True, truth=truth)
-            scene.advance()
-            nxt = scene.truth()
+                walk.steer(selector.next_beams(policy, guess, guess, fixed=walk.beams, rng=rng)[0])
+            blk, nxt = walk.next()                                           # streams [seed, 1|2, l]
+            obs = blk.observation(True)
             c, base, _ = training_rows(params, section, obs, prev, rng)
             x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))
             if not m.recurrent:                       # label of row q: the truth assigned to estimate q
@@ -129,23 +123,19 @@ def history_rows(params, section: str, n_targets: int, seed: int, n_blocks: int)
     policy = params.beams.policy if m.pretrain_beams == "policy" else m.pretrain_beams
     n_train = int(params.system.n_train_blocks)
     hist = CVHistory(params, n_targets, window=m.history_blocks, bounds=bounds, seed=seed)
-    scene = Scene(params, n_targets, seed=seed)
+    walk = BlockWalk(params, n_targets, seed=seed)
     rng = np.random.default_rng([seed, 7])
-    beams = np.asarray(initial_beams(params), dtype=int)
     conds, targets, bases = [], [], []
     for l in range(n_blocks):
-        truth = scene.truth()
-        powers = equal_powers(params, len(beams))
-        blk = simulate_block(scene, beams, powers, seed=seed, block=l)   # streams [seed, 1|2, l]
-        c, base = hist.observe(Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
-                                           training=l < n_train, truth=truth), selector.vectors(beams))
-        scene.advance()
-        nxt = scene.truth()
+        blk, nxt = walk.next()                                           # streams [seed, 1|2, l]
+        obs = Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=blk.beams, powers=blk.powers,
+                          training=l < n_train, truth=blk.truth)
+        c, base = hist.observe(obs, blk.vectors)
         x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))[assign_truth(unpack_rows(base)[0], nxt)]
         conds.append(c)
         targets.append(x - base if m.residual else x)
         bases.append(base)
-        beams, _ = selector.next_beams(policy, hist.prediction(), nxt, fixed=beams, rng=rng)
+        walk.steer(selector.next_beams(policy, hist.prediction(), nxt, fixed=walk.beams, rng=rng)[0])
     return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 
 
@@ -206,26 +196,20 @@ def rollout_rows(tracker: PlusTracker, seeds) -> tuple[np.ndarray, np.ndarray, n
     n_blocks = int(m.pretrain_blocks) if m.pretrain_blocks > 0 else int(params.system.n_blocks)
     conds, targets, bases = [], [], []
     for seed in seeds:
-        scene = Scene(params, tracker.n_targets, seed=int(seed))
+        walk = BlockWalk(params, tracker.n_targets, seed=int(seed))
         rng = np.random.default_rng([int(seed), 8])
-        beams = np.asarray(initial_beams(params), dtype=int)
         tracker.reset_tracks()
         for l in range(n_blocks):
-            truth = scene.truth()
-            powers = equal_powers(params, len(beams))
-            blk = simulate_block(scene, beams, powers, seed=int(seed), block=l)
+            blk, nxt = walk.next()
             first = l == 0                                   # tracks start from the truth of block 0
-            tracker.observe(Observation(block=l, echo=blk.echo, transmit=blk.transmit, beams=beams, powers=powers,
-                                        training=first, truth=truth if first else None))
-            scene.advance()
-            nxt = scene.truth()
+            tracker.observe(blk.observation(first))
             if not first:
                 c, base = tracker.rows()
                 x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))[assign_truth(unpack_rows(base)[0], nxt)]
                 conds.append(c.copy())
                 targets.append(x - base if m.residual else x)
                 bases.append(base.copy())
-            beams, _ = selector.next_beams(params.beams.policy, tracker.predict(), nxt, fixed=beams, rng=rng)
+            walk.steer(selector.next_beams(params.beams.policy, tracker.predict(), nxt, fixed=walk.beams, rng=rng)[0])
     tracker.reset_tracks()
     return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 

@@ -23,7 +23,7 @@ from rfstudy.core import seeds
 from rfstudy.sim.array import codebook_angles, steering
 from rfstudy.estimators.doa import estimate_targets, music_spectrum
 from rfstudy.sim.echo import equal_powers
-from rfstudy.sim.scene import Scene, initial_beams, simulate_block
+from rfstudy.sim.scene import BlockWalk, Scene, initial_beams, simulate_block
 from rfstudy.core.types import Observation, Prediction, TargetState
 
 
@@ -67,7 +67,7 @@ def block_snapshot(params, *, seed: int, block: int = 0, extra_offsets_db=(0.0, 
     """MUSIC pseudo-spectrum and MUSIC/ESPRIT estimates of one block under several reflectivity offsets.
 
     For each extra offset Delta (added to ``system.reflectivity_offset_db``) the same scene (seed),
-    initial beams, probing symbols and noise draws (:func:`rfstudy.sim.scene.simulate_block`) are used,
+    initial beams, probing symbols and noise draws (:class:`rfstudy.sim.scene.BlockWalk`) are used,
     so the views differ only by the target strength. Returns a dict of tidy DataFrames:
 
     * ``spectrum``: case, offset_db, theta_deg, music_db (pseudo-spectrum, dB over its median);
@@ -87,11 +87,11 @@ def block_snapshot(params, *, seed: int, block: int = 0, extra_offsets_db=(0.0, 
         offset = sy.reflectivity_offset_db + float(extra)
         P = params.with_overrides(**{"system.reflectivity_offset_db": offset})
         case = f"offset {offset:+.0f} dB"
-        scene = Scene(P, seed=seed)
+        walk = BlockWalk(P, seed=seed, beams=_block0_beams(P, seed))
+        scene, beams = walk.scene, walk.beams
         for _ in range(int(block)):
-            scene.advance()
-        beams = _block0_beams(P, seed)
-        blk = simulate_block(scene, beams, equal_powers(P, beams.size), target_echo=True)
+            walk.advance()
+        blk = walk.simulate(target_echo=True)
         R, X, truth = blk.echo, blk.transmit, blk.truth
         Q = truth.angles.size
         theta, Pm = music_spectrum(R, Q, grid=grid)

@@ -17,7 +17,7 @@ On top of the runs, per regime, from the blocks' own data (no method is rerun):
 * per inference block of every method (every ``sweep.crb_every``-th one), the CRBs of the angles for the block's actual transmit
   matrix: the scene of the seed is re-simulated (its evolution never depends on the beams) and
   X_l rebuilt from the ``beams`` column by the runner's block simulator
-  (:func:`rfstudy.sim.scene.simulate_block`: equal powers, symbols ``[seed, 1, l]``); then :func:`rfstudy.estimators.bounds.receive_only_crb` and :func:`rfstudy.estimators.bounds.full_crb`, with
+  (:class:`rfstudy.sim.scene.BlockWalk`: equal powers, symbols ``[seed, 1, l]``); then :func:`rfstudy.estimators.bounds.receive_only_crb` and :func:`rfstudy.estimators.bounds.full_crb`, with
   the regime's clutter as known-covariance interference (``crb_rx_deg``, ``crb_full_deg``) and
   with noise only (``crb_rx_noise_deg``, ``crb_full_noise_deg``), each as the root-sum over the
   block's *lit* targets (those whose nearest codebook beam was probed), in degrees: the angle
@@ -46,9 +46,8 @@ from rfstudy.estimators.metrics import band95
 
 from rfstudy.study import diagnostics, runner
 from rfstudy.sim.array import nearest_beam, steering
-from rfstudy.sim.echo import equal_powers
 from rfstudy.study.runner import parse_list
-from rfstudy.sim.scene import Scene, simulate_block
+from rfstudy.sim.scene import BlockWalk
 
 TABLE_NAME = "sensing_regimes"
 REGIME_COLUMNS = ("offset_db", "clutter_dbm")
@@ -101,23 +100,24 @@ def regimes(params, method_list=None) -> list[dict]:
 def _walk(params, n_targets: int, seed: int, beams_of: dict[int, np.ndarray]) -> dict:
     """Re-simulate the scene of ``seed`` (its evolution never depends on the beams) with the
     runner's block simulator: in every block l of ``beams_of`` (block -> the codebook beams the run
-    probed there) :func:`rfstudy.sim.scene.simulate_block` rebuilds X_l with equal powers and the
-    symbols ``[seed, 1, l]``; returns per such block X_l, the targets' angles, coefficients,
-    Dopplers and distances, and the clutter as interference (:meth:`Scene.clutter_powers`)."""
-    scene = Scene(params, n_targets, seed=seed)
+    probed there) the walk (:class:`rfstudy.sim.scene.BlockWalk`) rebuilds X_l with equal powers
+    and the symbols ``[seed, 1, l]``; returns per such block X_l, the targets' angles,
+    coefficients, Dopplers and distances, and the clutter as interference (:meth:`rfstudy.sim.scene.Scene.clutter_powers`)."""
+    walk = BlockWalk(params, n_targets, seed=seed)
+    scene = walk.scene
     blocks = sorted(beams_of)
     out = {k: [] for k in ("X", "angles", "gains", "dopplers", "distances", "c_ang", "c_pow", "c_dop")}
     last = blocks[-1] if blocks else -1
     for l in range(last + 1):
         if l in beams_of:
-            b = np.asarray(beams_of[l], dtype=int)
-            blk = simulate_block(scene, b, equal_powers(params, b.size))
+            walk.steer(beams_of[l])
+            blk = walk.simulate()
             ang, gain, dop = scene.target_scatterers()
             c_ang, c_pow, c_dop = scene.clutter_powers(blk.transmit)
             for k, v in (("X", blk.transmit), ("angles", ang), ("gains", gain), ("dopplers", dop),
                          ("distances", scene.distances), ("c_ang", c_ang), ("c_pow", c_pow), ("c_dop", c_dop)):
                 out[k].append(v)
-        scene.advance()
+        walk.advance()
     return {k: np.stack(v) if v else np.zeros(0) for k, v in out.items()}
 
 

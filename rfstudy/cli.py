@@ -48,8 +48,8 @@ from pathlib import Path
 from rfstudy.study import executor as ex
 from rfstudy.study import notebooks as nbs
 from rfstudy.core import safeio
-from rfstudy.core.params import (ParamsError, load, parse_overrides, results_folder, scheduler_problem, short,
-                                 write_params_record)
+from rfstudy.core.params import (ParamsError, load, output_folder, parse_overrides, results_folder, scheduler_problem,
+                                 short)
 
 REPO = Path(__file__).resolve().parent.parent
 _DESCRIPTION = ("The rfstudy notebooks, run headless: regenerate every table and figure of a profile, "
@@ -311,7 +311,7 @@ def regenerate(args) -> int:
         raise CommandError(f"--scheduler {short(args.scheduler)}: {scheduler_problem(args.scheduler)}")
     overrides = _overrides(args.set)
     params = load(args.params or args.profile, **parse_overrides(overrides))
-    out = Path(args.out) if args.out else results_folder(params)
+    out = Path(args.out) if args.out else results_folder(params)   # recorded once it exists (output_folder)
     nb_params, nb_raw = _notebook_values(args.notebook_param)
     reserved = set(RESERVED) & set(nb_params)
     if reserved:
@@ -321,8 +321,7 @@ def regenerate(args) -> int:
     todo = list(nbs.select(args.only))
     per_notebook = nbs.notebook_parameters(todo, nb_params, nb_raw, reserved=RESERVED)
     _results_folder(out)
-    if not args.out and out.name != params.profile:    # other parameters than the profile's: say which
-        write_params_record(out, params)
+    output_folder(params, args.out)       # the default folder of other parameters than the profile's: its params.yaml
     print(f"regenerate: profile {params.profile} ({params.source}), hash {params.digest()}, "
           f"{len(todo)} notebook(s) -> {out}", flush=True)
     _warn_duration(params)

@@ -207,3 +207,33 @@ def test_simulate_block_is_transmit_then_echo_with_the_named_streams():
     a, b = seeds.block_generators(5, 2)
     assert a.random() == np.random.default_rng([5, 1, 2]).random()
     assert b.random() == np.random.default_rng([5, 2, 2]).random()
+
+
+def test_the_block_walk_is_simulate_block_then_advance_and_resumes():
+    """BlockWalk: block l under the beams steered for it (equal powers), then the scene at l+1;
+    steering changes only the echo, never the scene; its state resumes the walk bit for bit."""
+    from rfstudy.sim.echo import equal_powers
+    from rfstudy.sim.scene import BlockWalk, simulate_block
+
+    P = load("ci")
+    walk, scene = BlockWalk(P, seed=4), Scene(P, seed=4)
+    np.testing.assert_array_equal(walk.beams, initial_beams(P))
+    other = np.array([1, 5, 9, 13])[: len(walk.beams)]
+    for l in range(4):
+        if l == 2:
+            walk.steer(other)
+        assert walk.block == l
+        blk, nxt = walk.next(target_echo=l == 1)
+        want = simulate_block(scene, walk.beams, equal_powers(P, walk.beams.size), target_echo=l == 1)
+        np.testing.assert_array_equal(blk.echo, want.echo)
+        np.testing.assert_array_equal(blk.beams, other if l >= 2 else initial_beams(P))
+        assert (blk.target_echo is None) == (l != 1)
+        scene.advance()
+        np.testing.assert_array_equal(nxt.angles, scene.angles)
+    state = walk.state_dict()
+    again = BlockWalk(P, seed=4)
+    again.load_state_dict(state)
+    a, _ = walk.next()
+    b, _ = again.next()
+    np.testing.assert_array_equal(a.echo, b.echo)
+    np.testing.assert_array_equal(a.beams, b.beams)

@@ -231,6 +231,18 @@ def results_folder(params: "Params", root: Path | None = None) -> Path:
     return root / (params.profile if own else f"{params.profile}-{params.digest()[:8]}")
 
 
+def output_folder(params: "Params", out: str | Path | None = None) -> Path:
+    """The results folder of a run, decided in one place for the CLI and the notebooks: ``out``
+    when given (the caller's folder, left as it is), else :func:`results_folder`, which gets its
+    ``params.yaml`` (:func:`write_params_record`) when it is not the profile's own folder."""
+    if out:
+        return Path(out)
+    folder = results_folder(params)
+    if folder.name != params.profile:
+        write_params_record(folder, params)
+    return folder
+
+
 def write_params_record(folder: Path, params: "Params") -> Path:
     """``<folder>/params.yaml``: the effective parameters of a results folder (loadable with
     ``--params``), written atomically; the same parameters write the same file."""

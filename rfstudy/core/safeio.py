@@ -99,6 +99,22 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
 
 
 @contextlib.contextmanager
+def try_lock(path: str | os.PathLike) -> Iterator[bool]:
+    """Try once, without waiting, for the exclusive ``flock`` on ``path`` (created if missing):
+    yields True while it is held, False when another process holds it (nothing is held then)."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)   # closing the descriptor releases the flock
+
+
+@contextlib.contextmanager
 def lock(path: str | os.PathLike, on_wait: Callable[[str], None] | None = None) -> Iterator[None]:
     """Hold an exclusive ``flock`` on ``path`` (created if missing). If another process holds it,
     ``on_wait(holder)`` is called once (``holder``: the pid it wrote, or ``"?"``) and the call

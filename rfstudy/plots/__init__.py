@@ -25,12 +25,10 @@ TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
 def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
     """The results folder of a run: ``out_dir``, or by default ``results/<profile>/`` (or
     ``results/<profile>-<digest>/`` with a ``params.yaml`` when the parameters are not the
-    profile's own: :func:`rfstudy.core.params.results_folder`), with ``figures/`` and ``tables/``."""
-    from rfstudy.core.params import results_folder, write_params_record
+    profile's own: :func:`rfstudy.core.params.output_folder`), with ``figures/`` and ``tables/``."""
+    from rfstudy.core.params import output_folder
 
-    root = Path(out_dir) if out_dir else results_folder(params)
-    if not out_dir and root.name != params.profile:
-        write_params_record(root, params)
+    root = output_folder(params, out_dir)
     _PROVENANCE[str(root.resolve())] = {"profile": params.profile, "params_digest": params.digest(),
                                         "commit": _commit()}
     for sub in ("figures", "tables"):

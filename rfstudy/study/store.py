@@ -589,7 +589,6 @@ def prune(root, *, statuses=(), methods=()) -> tuple[list[str], list[str]]:
     """Remove the run folders under ``root/runs/`` whose status is in ``statuses`` (``partial``,
     ``empty``, ``finished``) or whose method is in ``methods``; a run another process is working
     on (its ``lock`` held) is left alone. Returns ``(removed, in use)`` folder names."""
-    import fcntl
     import shutil
 
     inv = inventory(root)
@@ -598,17 +597,14 @@ def prune(root, *, statuses=(), methods=()) -> tuple[list[str], list[str]]:
     for name in pick["run"]:
         d = Path(root) / "runs" / name
         lock = d / LOCK_NAME
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644) if not lock.is_symlink() else None
-        try:
-            if fd is not None:
-                try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    busy.append(name)
-                    continue
+        if lock.is_symlink():                 # not ours to open: the folder goes, its link with it
             shutil.rmtree(d)
             removed.append(name)
-        finally:
-            if fd is not None:
-                os.close(fd)
+            continue
+        with safeio.try_lock(lock) as free:
+            if not free:
+                busy.append(name)
+                continue
+            shutil.rmtree(d)
+            removed.append(name)
     return removed, busy

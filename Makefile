@@ -10,7 +10,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 .PHONY: figures test env bench clean
 
 # (Re)create the environment when it is missing or older than the lock.
-$(STAMP): environment.lock pyproject.toml
+$(STAMP): environment.lock pyproject.toml setup.py
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip

@@ -25,7 +25,11 @@ from rfstudy.core.checks import (  # noqa: F401  (public here: rfstudy.core.para
     SCHEDULER_ADDRESS, SCHEDULER_SCHEMES, ParamsError, scheduler_problem, short)
 from rfstudy.core.validation import CHOICES, allowed, leaves, validate  # noqa: F401  (public here too)
 
-PARAMS_DIR = Path(__file__).resolve().parents[2] / "params"
+_CHECKOUT = Path(__file__).resolve().parents[2]
+#: the profiles: the checkout's ``params/`` (a clone, an editable install), else the copy that a
+#: plain ``pip install .`` puts into the package (``rfstudy/profiles/``, setup.py)
+PARAMS_DIR = (_CHECKOUT / "params" if (_CHECKOUT / "params" / "paper.yaml").is_file()
+              else Path(__file__).resolve().parents[1] / "profiles")
 SCHEMA_PROFILE = "paper"
 _META_KEYS = {"inherit"}
 
@@ -216,7 +220,8 @@ class Params(Mapping):
         return math.radians(self._data["system"]["sector_half_width_deg"])
 
 
-RESULTS_DIR = PARAMS_DIR.parent / "results"
+#: the default results root: ``results/`` of the checkout, or of the working directory for an installed package
+RESULTS_DIR = _CHECKOUT / "results" if PARAMS_DIR == _CHECKOUT / "params" else Path.cwd() / "results"
 
 
 def results_folder(params: "Params", root: Path | None = None) -> Path:

@@ -1,0 +1,478 @@
+"""Parameter profiles: loading, inheritance and overrides; the validation of a loaded profile is
+:mod:`rfstudy.core.validation`, the one place every check and range lives.
+
+``params/paper.yaml`` is both the source of every default and the schema: a profile may only
+set keys that exist there, with values of the same type. Other profiles name their parent with
+``inherit: paper`` and override only what they change.
+
+>>> p = load("ci", **{"system.n_blocks": 30})
+>>> p.system.n_blocks
+30
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import yaml
+
+from rfstudy.core.checks import (  # noqa: F401  (public here: rfstudy.core.params.ParamsError, ...)
+    SCHEDULER_ADDRESS, SCHEDULER_SCHEMES, ParamsError, scheduler_problem, short)
+from rfstudy.core.validation import CHOICES, allowed, leaves, validate  # noqa: F401  (public here too)
+
+_CHECKOUT = Path(__file__).resolve().parents[2]
+#: the profiles: the checkout's ``params/`` (a clone, an editable install), else the copy that a
+#: plain ``pip install .`` puts into the package (``rfstudy/profiles/``, setup.py)
+PARAMS_DIR = (_CHECKOUT / "params" if (_CHECKOUT / "params" / "paper.yaml").is_file()
+              else Path(__file__).resolve().parents[1] / "profiles")
+SCHEMA_PROFILE = "paper"
+_META_KEYS = {"inherit"}
+
+
+MAX_FILE_BYTES = 1 << 20        # a parameter file is a page of text: larger files are refused unread
+MAX_YAML_NODES = 10_000         # nodes of a document with every alias expanded (paper.yaml: ~200)
+
+
+class _KeyedYAMLError(yaml.YAMLError):
+    """A YAML document that parses but is refused, with the dotted key where it happens."""
+
+    def __init__(self, path: list[str], message: str):
+        super().__init__(message)
+        self.path, self.message = path, message
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``28e9`` as numbers, and
+    refuses, before anything is constructed:
+
+    - a document of more than :data:`MAX_YAML_NODES` values as written (a list of 10^5 seeds: the
+      message names the longest list or mapping and its length),
+    - a document whose aliases expand to more than :data:`MAX_YAML_NODES` nodes (an "alias bomb":
+      a few hundred bytes that expand to gigabytes once printed or hashed),
+    - a mapping that has a key twice (a section or a leaf written twice: YAML would let the last
+      one silently win); ``<<`` merge keys are YAML's own and may repeat."""
+
+    def compose_document(self):
+        node = super().compose_document()
+        nodes = list(_distinct_nodes(node))
+        if len(nodes) > MAX_YAML_NODES:
+            path, big = max(((p, n) for p, n in nodes if isinstance(n, (yaml.SequenceNode, yaml.MappingNode))),
+                            key=lambda pn: len(pn[1].value), default=([], node))
+            what = "list" if isinstance(big, yaml.SequenceNode) else "mapping"
+            raise _KeyedYAMLError(path, f"a {what} of {len(big.value)} entries (a parameter file holds at most "
+                                        f"{MAX_YAML_NODES} values)")
+        size = _expanded_size(node)
+        if size > MAX_YAML_NODES:
+            raise yaml.YAMLError(f"the document expands to {'more than ' if size == math.inf else ''}"
+                                 f"{size if size != math.inf else MAX_YAML_NODES} nodes with its aliases "
+                                 f"(limit {MAX_YAML_NODES}); aliases may not nest that deep")
+        for path, n in nodes:
+            if not isinstance(n, yaml.MappingNode):
+                continue
+            first: dict = {}
+            for key_node, _ in n.value:
+                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                seen = first.setdefault((key_node.tag, key_node.value), key_node)
+                if seen is not key_node:
+                    a, b = seen.start_mark, key_node.start_mark
+                    where = (f"lines {a.line + 1} and {b.line + 1}" if a.line != b.line
+                             else f"line {a.line + 1}, columns {a.column + 1} and {b.column + 1}")
+                    raise _KeyedYAMLError(path + [str(key_node.value)], f"written twice ({where}); keep one "
+                                                                        "(YAML would silently use the last)")
+        return node
+
+
+def _distinct_nodes(root) -> Iterator[tuple[list[str], Any]]:
+    """``(dotted path as a list, node)`` of every distinct node of a composed YAML graph, each once
+    (an alias is not followed twice), depth first; the path names mapping keys and list indices."""
+    seen: set[int] = set()
+    stack: list[tuple[list[str], Any]] = [([], root)]
+    while stack:
+        path, node = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        yield path, node
+        if isinstance(node, yaml.MappingNode):
+            for k, v in reversed(node.value):
+                name = str(k.value) if isinstance(k, yaml.ScalarNode) else "?"
+                stack.append((path + [name], v))
+                stack.append((path, k))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((path + [f"[{i}]"], v) for i, v in reversed(list(enumerate(node.value))))
+
+
+def _expanded_size(root) -> float:
+    """Node count of a composed YAML graph with every alias expanded, without expanding it (each
+    node's count is computed once); ``inf`` for a recursive anchor or beyond the limit."""
+    sizes: dict[int, float] = {}
+    stack = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        if id(node) in sizes and not done:
+            if sizes[id(node)] < 0:          # still being counted: the node contains itself
+                return math.inf
+            continue
+        children = ([c for pair in node.value for c in pair] if isinstance(node, yaml.MappingNode)
+                    else list(node.value) if isinstance(node, yaml.SequenceNode) else [])
+        if not done:
+            sizes[id(node)] = -1
+            stack.append((node, True))
+            stack.extend((c, False) for c in children if id(c) not in sizes or sizes[id(c)] < 0)
+            continue
+        total = 1 + sum(sizes[id(c)] for c in children)
+        sizes[id(node)] = total if total <= MAX_YAML_NODES else math.inf
+    return sizes[id(root)]
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                  |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                  |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                  |[-+]?\.(?:inf|Inf|INF)
+                  |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+class Params(Mapping):
+    """Read-only nested parameters with attribute access (``p.system.n_tx``)."""
+
+    def __init__(self, data: Mapping[str, Any], source: str = "<dict>", _prefix: str = ""):
+        object.__setattr__(self, "_data", dict(data))
+        object.__setattr__(self, "source", str(source))
+        object.__setattr__(self, "_prefix", _prefix)
+
+    # Mapping protocol -------------------------------------------------------------------------
+    def __getitem__(self, key: str) -> Any:
+        value = self._data[key]
+        if isinstance(value, Mapping):
+            return Params(value, self.source, f"{self._prefix}{key}.")
+        return value
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self[key]
+        except KeyError:
+            raise AttributeError(f"no parameter '{self._prefix}{key}' (from {self.source})") from None
+
+    def __setattr__(self, key, value):
+        raise AttributeError("Params are read-only; use rfstudy.core.params.load(..., **overrides)")
+
+    def __reduce__(self):
+        # picklable (the study's runs travel to Dask workers): rebuilt from its data, not its attributes
+        return (Params, (self._data, self.source, self._prefix))
+
+    def __repr__(self) -> str:
+        return f"Params({self._prefix or 'root'} from {self.source}: {json.dumps(self.to_dict())[:200]}...)"
+
+    def get_path(self, dotted: str) -> Any:
+        node: Any = self
+        for part in dotted.split("."):
+            node = node[part]
+        return node
+
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self._data)
+
+    def digest(self, *, exclude: tuple[str, ...] = ("profile",)) -> str:
+        """Hash of the effective parameters (the profile's name excluded by default)."""
+        data = {k: v for k, v in self._data.items() if k not in exclude}
+        blob = json.dumps(data, sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def with_overrides(self, **overrides: Any) -> "Params":
+        """A validated copy with dotted-key overrides applied."""
+        data = self.to_dict()
+        _apply_overrides(data, overrides, "<overrides>")
+        validate(data, self.source)
+        return Params(data, self.source)
+
+    # Derived quantities used throughout the library (SI units) ---------------------------------
+    @property
+    def wavelength(self) -> float:
+        """lambda = c / f in metres."""
+        return 299_792_458.0 / self._data["system"]["carrier_hz"]
+
+    @property
+    def tx_power_w(self) -> float:
+        return dbm_to_w(self._data["system"]["tx_power_dbm"])
+
+    @property
+    def noise_power_w(self) -> float:
+        return dbm_to_w(self._data["system"]["noise_power_dbm"])
+
+    @property
+    def sector_half_width(self) -> float:
+        """Half width of the sector in radians (pi/3 for the paper)."""
+        return math.radians(self._data["system"]["sector_half_width_deg"])
+
+
+#: the default results root: ``results/`` of the checkout, or of the working directory for an installed package
+RESULTS_DIR = _CHECKOUT / "results" if PARAMS_DIR == _CHECKOUT / "params" else Path.cwd() / "results"
+
+
+def results_folder(params: "Params", root: Path | None = None) -> Path:
+    """Where a run of ``params`` writes by default: ``results/<profile>/`` when the parameters are
+    exactly those of the profile file they were loaded from (``params.source``), else ``results/<profile>-<digest>/`` (an override, a changed file),
+    so runs with other parameters never overwrite each other (:func:`write_params_record`)."""
+    root = RESULTS_DIR if root is None else Path(root)
+    try:                     # the file the parameters came from, without overrides
+        own = load(params.source).digest() == params.digest()
+    except ParamsError:      # no such file any more (a dict, a deleted file): its digest
+        own = False
+    return root / (params.profile if own else f"{params.profile}-{params.digest()[:8]}")
+
+
+def output_folder(params: "Params", out: str | Path | None = None) -> Path:
+    """The results folder of a run, decided in one place for the CLI and the notebooks: ``out``
+    when given (the caller's folder, left as it is), else :func:`results_folder`, which gets its
+    ``params.yaml`` (:func:`write_params_record`) when it is not the profile's own folder."""
+    if out:
+        return Path(out)
+    folder = results_folder(params)
+    if folder.name != params.profile:
+        write_params_record(folder, params)
+    return folder
+
+
+def write_params_record(folder: Path, params: "Params") -> Path:
+    """``<folder>/params.yaml``: the effective parameters of a results folder (loadable with
+    ``--params``), written atomically; the same parameters write the same file."""
+    from rfstudy.core import safeio
+
+    text = (f"# the effective parameters of this results folder: profile {params.profile}, hash "
+            f"{params.digest()} (from {params.source})\n"
+            + yaml.safe_dump(params.to_dict(), sort_keys=True, default_flow_style=None))
+    path = Path(folder) / "params.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    safeio.atomic_write(path, lambda f: f.write(text), mode="w")
+    return path
+
+
+def dbm_to_w(dbm: float) -> float:
+    return 10.0 ** ((dbm - 30.0) / 10.0)
+
+
+# Loading ---------------------------------------------------------------------------------------
+def _resolve(source: str | Path) -> Path:
+    s = str(source)
+    if s.endswith((".yaml", ".yml")) or "/" in s:
+        return Path(s)
+    return PARAMS_DIR / f"{s}.yaml"
+
+
+def _read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
+        raise ParamsError(path, None, f"no such parameter file (profiles in params/: {known})")
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ParamsError(path, None, f"{size} bytes: not a parameter file (limit {MAX_FILE_BYTES})")
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParamsError(path, None, f"not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at "
+                                      f"offset {exc.start})") from None
+    except OSError as exc:
+        raise ParamsError(path, None, f"cannot read the file ({exc.strerror or exc})") from None
+    data = _yaml(text, path)
+    if data is None:
+        raise ParamsError(path, None, "empty parameter file (start it with 'inherit: paper', or a profile "
+                                      "name, to change only some parameters)")
+    if not isinstance(data, dict):
+        raise ParamsError(path, None, f"a parameter file must be a YAML mapping, got {short(data)}")
+    if not data:
+        raise ParamsError(path, None, "no parameters in the file (start it with 'inherit: paper')")
+    return data
+
+
+def _yaml(text: str, source: str | Path, key: str | None = None) -> Any:
+    """``text`` parsed with :class:`_Loader`; a :class:`ParamsError` with the position otherwise."""
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except _KeyedYAMLError as exc:
+        dotted = ".".join(filter(None, [key or ""] + [p for p in exc.path if not p.startswith("[")]))
+        raise ParamsError(source, dotted or None, exc.message) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ParamsError(source, key, f"invalid YAML{at}: {str(problem)[:200]}") from None
+    except RecursionError:
+        raise ParamsError(source, key, "invalid YAML: nested too deeply") from None
+
+
+def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """The merged raw mapping of ``path`` and its ``inherit`` chain."""
+    if path.resolve() in seen:
+        raise ParamsError(path, "inherit", "inheritance cycle")
+    data = _read_yaml(path)
+    parent = data.pop("inherit", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str) or not parent:
+        raise ParamsError(path, "inherit", "must name a profile or a file")
+    if parent.endswith((".yaml", ".yml")) or "/" in parent:
+        ppath = Path(parent) if Path(parent).is_absolute() else path.parent / parent
+    else:
+        ppath = PARAMS_DIR / f"{parent}.yaml"
+    base = _load_raw(ppath, seen + (path.resolve(),))
+    _merge(base, data, path, schema=_schema())
+    return base
+
+
+_SCHEMA_CACHE: dict | None = None
+
+
+def _schema() -> dict:
+    global _SCHEMA_CACHE
+    if _SCHEMA_CACHE is None:
+        _SCHEMA_CACHE = _read_yaml(PARAMS_DIR / f"{SCHEMA_PROFILE}.yaml")
+    return _SCHEMA_CACHE
+
+
+def _type_ok(default: Any, value: Any) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, int):
+        return isinstance(value, int)
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            return False
+        if default:
+            return all(_type_ok(default[0], v) for v in value)
+        return True
+    return isinstance(value, type(default))
+
+
+def _type_name(default: Any) -> str:
+    if isinstance(default, list):
+        return f"a list of {_type_name(default[0]) if default else 'values'}"
+    return {bool: "true/false", int: "an integer", float: "a number", str: "a string"}.get(
+        type(default), type(default).__name__)
+
+
+def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, prefix: str = "") -> None:
+    """Merge ``update`` into ``base`` in place, checking keys and types against ``schema``."""
+    for key, value in update.items():
+        dotted = f"{prefix}{key}"
+        if not isinstance(key, str):
+            raise ParamsError(source, short(dotted), "a parameter name must be text")
+        if key not in schema:
+            close = [k for k in schema if k.lower()[:4] == str(key).lower()[:4]]
+            hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
+            raise ParamsError(source, dotted, f"unknown parameter{hint}")
+        default = schema[key]
+        if isinstance(default, dict):
+            if not isinstance(value, Mapping):
+                raise ParamsError(source, dotted, "must be a mapping of parameters")
+            _merge(base.setdefault(key, {}), value, source, default, dotted + ".")
+            continue
+        if not _type_ok(default, value):
+            raise ParamsError(source, dotted, f"must be {_type_name(default)}, got {short(value)}")
+        numbers = value if isinstance(value, list) else [value]
+        if (isinstance(default, float) or (isinstance(default, list) and default
+                                           and isinstance(default[0], float))):
+            if not all(_finite(v) for v in numbers):
+                raise ParamsError(source, dotted, f"must be a finite number, got {short(value)}")
+        base[key] = float(value) if isinstance(default, float) else copy.deepcopy(value)
+
+
+def _finite(value: Any) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:        # an integer too large for a float
+        return False
+
+
+def _apply_overrides(data: dict, overrides: Mapping[str, Any], source: str) -> None:
+    nested: dict = {}
+    for dotted, value in overrides.items():
+        parts = dotted.replace("__", ".").split(".")
+        node = nested
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    _merge(data, nested, source, _schema())
+
+
+def load(source: str | Path = "paper", **overrides: Any) -> Params:
+    """Load a profile name (``"paper"``, ``"quick"``, ``"ci"``) or a YAML path, with overrides.
+
+    Overrides are dotted keys (``**{"system.n_blocks": 100}``) or double-underscore keys
+    (``system__n_blocks=100``). Raises :class:`ParamsError` naming the file and the key on a
+    missing file, invalid YAML, an unknown key, a wrong type or a value out of range.
+    """
+    path = _resolve(source)
+    data = _load_raw(path)
+    # Every profile is a full tree: start from the schema, so a file that does not inherit
+    # still gets the defaults, and then re-merge (keys were already checked above).
+    full = copy.deepcopy(_schema())
+    _merge(full, data, path, _schema())
+    # The profile's name is the file's own `profile:`, else the file's name: never a parent's,
+    # so a file without `profile:` cannot write into its parent's results/<profile>/ folder.
+    full["profile"] = _read_yaml(path).get("profile", path.stem)
+    _apply_overrides(full, overrides, f"{path} (overrides)")
+    validate(full, f"{path} (overrides)" if overrides else path)
+    return Params(full, str(path))
+
+
+def parse_overrides(spec: str | Mapping[str, Any] | None, source: str = "<overrides>") -> dict[str, Any]:
+    """Overrides from a notebook or command line: a mapping, or ``"a.b=1; c.d=[3, 9]"``.
+
+    Values are parsed as YAML scalars/lists. A YAML flow mapping (``"{a.b: 1}"``) works too.
+    """
+    if not spec:
+        return {}
+    if isinstance(spec, Mapping):
+        return dict(spec)
+    if not isinstance(spec, str):
+        raise ParamsError(source, None, f"overrides must be text or a mapping, got {short(spec)}")
+    if len(spec) > MAX_FILE_BYTES:
+        raise ParamsError(source, None, f"{len(spec)} characters of overrides (limit {MAX_FILE_BYTES})")
+    text = spec.strip()
+    if text.startswith("{"):
+        parsed = _yaml(text, source)
+        if not isinstance(parsed, dict):
+            raise ParamsError(source, None, f"cannot parse {short(spec)} as a mapping")
+        bad = [k for k in parsed if not isinstance(k, str)]
+        if bad:
+            raise ParamsError(source, short(bad[0]), "a parameter name must be text")
+        return parsed
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(";"))):
+        if "=" not in item:
+            raise ParamsError(source, item, "an override must read key=value")
+        key, value = item.split("=", 1)
+        out[key.strip()] = _yaml(value, source, key.strip())
+    return out
+
+
+def from_notebook(profile: str, params_file: str = "", overrides: Any = None) -> Params:
+    """What every notebook's validation cell calls after papermill injects its parameters.
+
+    A positive ``run.torch_threads`` also sets the kernel's own torch threads (the notebooks'
+    in-kernel training, notebooks 02-04), as the runner does for every closed-loop run: a 2-thread
+    torch process stalls as soon as anything else runs on a 2-core machine (measured: 30 online
+    VAE updates at the quick sizes 2.4 s with 1 thread, 20 s with 2, under one other process)."""
+    from rfstudy.core.runtime import apply_torch_threads, pin_arithmetic
+
+    pin_arithmetic()   # torch reads its variables at its first operation (NumPy's at import)
+    params = load(params_file or profile, **parse_overrides(overrides))
+    apply_torch_threads(params)
+    return params

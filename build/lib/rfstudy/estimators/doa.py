@@ -1,0 +1,324 @@
+r"""Classical direction finding and ranging: MUSIC, ESPRIT, least-squares amplitudes, distance.
+
+Benchmarks (i) and (ii) of Section IV. Everything works on one block's echo matrix
+:math:`\mathbf R_l = [\mathbf r_l[1], \dots, \mathbf r_l[N]] \in \mathbb C^{N_r\times N}` of
+eq:vector-echo-mono-dopp. Angles are in radians, inside :math:`(-\pi/2, \pi/2)`.
+
+The receive array is a :math:`\lambda/2` ULA, so the natural coordinate is the electrical angle
+:math:`u = \sin\theta \in (-1, 1]`, in which :math:`\mathbf a_r` is periodic with period 2. Both
+estimators work in :math:`u` and map back with :math:`\theta = \arcsin u`.
+
+* :func:`music`: the MUSIC null spectrum :math:`D(u) = \mathbf a_r(u)^H \mathbf E_n\mathbf E_n^H
+  \mathbf a_r(u)` is a trigonometric polynomial of degree :math:`N_r - 1` whose coefficients are
+  the diagonal sums of the noise projector; it is evaluated on the whole grid with one FFT, its
+  minima (pseudo-spectrum peaks) are picked on the grid and refined by Newton steps on the exact
+  analytic derivatives, so the accuracy is not limited by the grid.
+* :func:`esprit`: rotational invariance of the two :math:`N_r - 1` element subarrays, solved by
+  total least squares (default) or least squares.
+* :func:`ls_amplitudes` and :func:`distance_from_amplitude`: distance from the least-squares
+  amplitude (docs/decisions.md, distance of the set estimators).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from rfstudy.sim.array import steering
+from rfstudy.core.types import TargetState
+
+ESPRIT_METHODS = ("tls", "ls")     # doa.esprit: total or ordinary least squares
+DOA_METHODS = ("music", "esprit")  # estimate_targets(method=...)
+_U_EDGE = 1.0 - 1e-9          # keep arcsin(u) strictly inside (-pi/2, pi/2)
+
+
+# Covariance and subspaces -----------------------------------------------------------------------
+def sample_covariance(echo, *, forward_backward: bool = False) -> np.ndarray:
+    r"""Sample covariance :math:`\hat{\mathbf R} = \tfrac1N \mathbf R_l \mathbf R_l^H` of the echo.
+
+    With ``forward_backward`` the persymmetric average :math:`\tfrac12(\hat{\mathbf R} +
+    \mathbf J\hat{\mathbf R}^*\mathbf J)` is returned (decorrelates coherent scatterers).
+    """
+    Y = np.asarray(echo)
+    if Y.ndim != 2:
+        raise ValueError(f"echo must be (N_r, N), got shape {Y.shape}")
+    R = Y @ Y.conj().T / Y.shape[1]
+    if forward_backward:
+        R = 0.5 * (R + R[::-1, ::-1].conj())
+    return R
+
+
+def subspaces(R, n_sources: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Signal subspace E_s ``(Nr, K)``, noise subspace E_n ``(Nr, Nr-K)`` and eigenvalues (descending)."""
+    w, V = np.linalg.eigh(R)                    # ascending eigenvalues
+    w, V = w[::-1], V[:, ::-1]
+    return V[:, :n_sources], V[:, n_sources:], w
+
+
+def _check_sources(echo, n_sources: int) -> int:
+    n_rx = np.shape(echo)[0]
+    if not (0 <= int(n_sources) < n_rx):
+        raise ValueError(f"n_sources = {n_sources} must be in [0, N_r) = [0, {n_rx})")
+    return int(n_sources)
+
+
+def _u_limit(sector) -> float:
+    """Largest |u| searched: sin(sector) if a sector half width [rad] is given, else the full field."""
+    if sector is None:
+        return _U_EDGE
+    if not 0 < sector <= np.pi / 2:
+        raise ValueError(f"sector half width {sector} must be in (0, pi/2]")
+    return min(np.sin(sector), _U_EDGE)
+
+
+# MUSIC ------------------------------------------------------------------------------------------
+def _null_poly(En: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""Coefficients of :math:`D(u) = \tfrac1{N_r}\sum_m c_m e^{j\pi m u}`, :math:`m = -(N_r-1)..N_r-1`.
+
+    :math:`c_m = \sum_k [\mathbf E_n\mathbf E_n^H]_{k,k+m}` (diagonal sums of the noise projector).
+    """
+    n = En.shape[0]
+    Pn = En @ En.conj().T
+    k, l = np.indices((n, n))
+    m = (l - k).ravel() + (n - 1)                                # offset of each entry's diagonal
+    c = (np.bincount(m, Pn.real.ravel(), 2 * n - 1)
+         + 1j * np.bincount(m, Pn.imag.ravel(), 2 * n - 1))
+    return np.arange(-(n - 1), n), c
+
+
+def _null_spectrum_grid(orders, c, n: int, grid: int) -> np.ndarray:
+    """D(u_g) on u_g = -1 + 2g/G, g = 0..G-1, with one inverse FFT (exact for any G)."""
+    h = np.zeros(grid, dtype=complex)
+    # e^{j pi m u_g} = (-1)^m e^{j 2 pi m g / G}: fold the coefficients modulo G
+    np.add.at(h, orders % grid, c * (-1.0) ** orders)
+    return np.fft.ifft(h).real * grid / n
+
+
+def _null_spectrum_at(orders, c, n: int, u, deriv: int = 0) -> np.ndarray:
+    """D(u) or its first/second derivative in u at arbitrary points ``u`` (K,)."""
+    phase = np.exp(1j * np.pi * np.outer(u, orders))              # (K, 2n-1)
+    return (phase * (c * (1j * np.pi * orders) ** deriv)).sum(-1).real / n
+
+
+def music_spectrum(echo, n_sources: int, *, grid: int = 2048, forward_backward: bool = False):
+    r"""MUSIC pseudo-spectrum :math:`P(\theta) = 1/\|\mathbf E_n^H\mathbf a_r(\theta)\|^2` on a grid.
+
+    Returns ``(theta, P)``: angles [rad] of the grid uniform in :math:`u = \sin\theta` over
+    [-1, 1) (ascending) and the pseudo-spectrum there (linear scale, :math:`\ge 1`).
+    """
+    n_sources = _check_sources(echo, n_sources)
+    _, En, _ = subspaces(sample_covariance(echo, forward_backward=forward_backward), n_sources)
+    orders, c = _null_poly(En)
+    D = _null_spectrum_grid(orders, c, En.shape[0], int(grid))
+    u = -1.0 + 2.0 * np.arange(grid) / grid
+    return np.arcsin(u), 1.0 / np.maximum(D, 1e-300)
+
+
+def music(echo, n_sources: int, *, grid: int = 2048, refine_steps: int = 5, sector: float | None = None,
+          forward_backward: bool = False) -> np.ndarray:
+    r"""MUSIC angle estimates (Schmidt 1986): ``n_sources`` angles [rad], sorted ascending.
+
+    .. math:: \hat\theta = \arg\max_\theta\, 1/\big(\mathbf a_r(\theta)^H\mathbf E_n
+              \mathbf E_n^H\mathbf a_r(\theta)\big)
+
+    1. :math:`\hat{\mathbf R} = \mathbf R_l\mathbf R_l^H/N`; its :math:`N_r - K` smallest
+       eigenvectors span the noise subspace :math:`\mathbf E_n`.
+    2. Null spectrum :math:`D(u)` on ``grid`` points uniform in :math:`u=\sin\theta` (one FFT).
+    3. The K deepest local minima of D (circular in u) inside the searched field.
+    4. ``refine_steps`` Newton steps :math:`u \leftarrow u - D'(u)/D''(u)` on the analytic
+       derivatives, each step clamped to one grid spacing (so a refined peak stays its own).
+
+    Parameters
+    ----------
+    echo : (N_r, N) complex echo matrix R_l.
+    n_sources : K, with 0 <= K < N_r.
+    grid : grid size G over u in [-1, 1).
+    refine_steps : Newton steps after peak picking (0 = grid-limited).
+    sector : half width [rad] of the searched field |theta| <= sector; None = (-pi/2, pi/2).
+    forward_backward : forward-backward averaged covariance.
+
+    Returns
+    -------
+    (K,) angles in (-pi/2, pi/2), ascending. When D has fewer than K local minima in the field
+    (pure noise, small N_r) the remainder is filled deterministically with the grid points of
+    largest pseudo-spectrum not yet chosen (then, if the grid is too coarse, evenly spaced angles),
+    so exactly K finite angles always come back.
+    """
+    n_sources = _check_sources(echo, n_sources)
+    if n_sources == 0:
+        return np.zeros(0)
+    grid = int(grid)
+    if grid < 4:
+        raise ValueError(f"MUSIC grid {grid} too small")
+    u_max = _u_limit(sector)
+    _, En, _ = subspaces(sample_covariance(echo, forward_backward=forward_backward), n_sources)
+    n = En.shape[0]
+    orders, c = _null_poly(En)
+    D = _null_spectrum_grid(orders, c, n, grid)                   # step 2
+    u = -1.0 + 2.0 * np.arange(grid) / grid
+    inside = np.abs(u) <= u_max
+    # step 3: circular local minima of D (peaks of P) inside the field, deepest first
+    is_min = (D < np.roll(D, 1)) & (D <= np.roll(D, -1)) & inside
+    cand = np.flatnonzero(is_min)
+    cand = cand[np.argsort(D[cand], kind="stable")][:n_sources]
+    picked = u[cand]
+    if cand.size < n_sources:                                     # deterministic fill
+        rest = np.flatnonzero(inside & ~np.isin(np.arange(grid), cand))
+        rest = rest[np.argsort(D[rest], kind="stable")][: n_sources - cand.size]
+        fill = u[rest]
+        short = n_sources - cand.size - fill.size               # a grid too coarse for K points
+        fill = np.concatenate([fill, np.linspace(-u_max, u_max, short + 2)[1:-1]])
+    else:
+        fill = np.zeros(0)
+    # step 4: Newton refinement of the picked minima on the exact trigonometric polynomial
+    du = 2.0 / grid
+    for _ in range(int(refine_steps)):
+        d1 = _null_spectrum_at(orders, c, n, picked, 1)
+        d2 = _null_spectrum_at(orders, c, n, picked, 2)
+        step = np.where(d2 > 0, -d1 / np.where(d2 > 0, d2, 1.0), 0.0)
+        picked = picked + np.clip(step, -du, du)
+    u_hat = np.clip(np.concatenate([picked, fill]), -u_max, u_max)
+    return np.sort(np.arcsin(u_hat))
+
+
+# ESPRIT -----------------------------------------------------------------------------------------
+def esprit(echo, n_sources: int, *, method: str = "tls", sector: float | None = None,
+           forward_backward: bool = False) -> np.ndarray:
+    r"""ESPRIT angle estimates (Roy & Kailath 1989): ``n_sources`` angles [rad], sorted ascending.
+
+    With :math:`\mathbf E_1, \mathbf E_2` the first and last :math:`N_r-1` rows of the signal
+    subspace, rotational invariance gives :math:`\mathbf E_1\boldsymbol\Psi \approx \mathbf E_2`
+    and the eigenvalues of :math:`\boldsymbol\Psi` are :math:`e^{j\pi\sin\theta_q}`.
+
+    ``method="tls"`` (default): total least squares, :math:`\boldsymbol\Psi = -\mathbf V_{12}
+    \mathbf V_{22}^{-1}` from the right singular vectors of :math:`[\mathbf E_1\;\mathbf E_2]`;
+    ``method="ls"``: :math:`\boldsymbol\Psi = \mathbf E_1^{+}\mathbf E_2`.
+    ``sector`` (half width [rad]) clips the estimates into :math:`|\theta|\le` sector.
+    Always returns K finite angles in (-pi/2, pi/2).
+    """
+    if method not in ESPRIT_METHODS:
+        raise ValueError(f"unknown ESPRIT method {method!r}; known: {ESPRIT_METHODS}")
+    n_sources = _check_sources(echo, n_sources)
+    if n_sources == 0:
+        return np.zeros(0)
+    u_max = _u_limit(sector)
+    Es, _, _ = subspaces(sample_covariance(echo, forward_backward=forward_backward), n_sources)
+    E1, E2 = Es[:-1], Es[1:]                                      # two N_r - 1 subarrays
+    K = n_sources
+    if method == "ls":
+        Psi = np.linalg.lstsq(E1, E2, rcond=None)[0]
+    else:
+        V = np.linalg.svd(np.hstack([E1, E2]))[2].conj().T        # (2K, 2K) right singular vectors
+        V12, V22 = V[:K, K:], V[K:, K:]
+        # Psi = -V12 V22^{-1}, i.e. Psi V22 = -V12 (lstsq tolerates a singular V22)
+        Psi = -np.linalg.lstsq(V22.T, V12.T, rcond=None)[0].T
+    phi = np.linalg.eigvals(Psi)                                  # e^{j pi sin(theta_q)}
+    u_hat = np.angle(phi) / np.pi
+    u_hat = np.where(np.isfinite(u_hat), u_hat, 0.0)
+    return np.sort(np.arcsin(np.clip(u_hat, -u_max, u_max)))
+
+
+# Least-squares amplitudes and distance (study decision 7) ---------------------------------------
+class Amplitudes(NamedTuple):
+    per_slot: np.ndarray      # b_q[n] = beta_q e^{j 2 pi f'_q t_n}, (K, N) complex (nan where unilluminated)
+    magnitude: np.ndarray     # |beta_q| estimate, (K,)
+
+
+def ls_amplitudes(echo, transmit, angles, *, noise_power: float = 0.0) -> Amplitudes:
+    r"""Least-squares complex amplitudes of scatterers at known ``angles`` (study decision 7).
+
+    The echo model eq:vector-echo-mono-dopp at slot n reads
+    :math:`\mathbf r[n] = \mathbf A_r\,\mathrm{diag}(\mathbf c[n])\,\mathbf b[n] + \mathbf z[n]`
+    with :math:`\mathbf A_r = [\mathbf a_r(\theta_q)]_q`, the illumination
+    :math:`c_q[n] = \mathbf a_t(\theta_q)^H\mathbf s[n]` (known transmit matrix) and
+    :math:`b_q[n] = \beta_q e^{j2\pi f'_q t_n}`. The Doppler is unknown and aliased at
+    :math:`T_s` = 1 ms (a car's :math:`2v/\lambda` is about 2.8 kHz), so b is solved per slot, for
+    all slots at once: :math:`\mathbf y = \mathbf A_r^{+}\mathbf R`, :math:`b_q[n] = y_q[n]/c_q[n]`.
+    Its modulus is constant over slots; :math:`|\beta_q|` is their RMS weighted by the illumination
+    power (the least-squares fit of :math:`|y_q[n]|^2 \approx |\beta_q|^2|c_q[n]|^2`), debiased by
+    the known noise: :math:`|\hat\beta_q|^2 = \max(0, \sum_n |y_q[n]|^2 - N\sigma_r^2
+    [(\mathbf A_r^H\mathbf A_r)^{-1}]_{qq}) / \sum_n |c_q[n]|^2`. The weighting keeps slots where
+    a target is barely illuminated from dominating.
+
+    Parameters
+    ----------
+    echo : (N_r, N) echo; transmit : (N_t, N) transmit matrix X; angles : (K,) [rad].
+    noise_power : sigma_r^2 [W] for the debiasing (0 = none).
+    """
+    R = np.asarray(echo)
+    X = np.asarray(transmit)
+    angles = np.atleast_1d(np.asarray(angles, dtype=float))
+    n_rx, n_slots = R.shape
+    Ar = steering(angles, n_rx).T                                 # (Nr, K)
+    c = steering(angles, X.shape[0]).conj() @ X                   # a_t(theta_q)^H s[n]: (K, N)
+    Ar_pinv = np.linalg.pinv(Ar, rcond=1e-10)
+    y = Ar_pinv @ R                                               # per-slot LS, all slots at once
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b = np.where(np.abs(c) > 0, y / c, np.nan)
+    noise_gain = np.sum(np.abs(Ar_pinv) ** 2, axis=1)             # [(A^H A)^{-1}]_qq = ||row q of A^+||^2
+    num = np.maximum(np.sum(np.abs(y) ** 2, axis=1) - n_slots * noise_power * noise_gain, 0.0)
+    den = np.sum(np.abs(c) ** 2, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mag = np.where(den > 0, np.sqrt(num / den), 0.0)
+    return Amplitudes(b, mag)
+
+
+def distance_from_amplitude(magnitude, *, wavelength: float, r_min: float, r_max: float,
+                            offset_db: float = 0.0) -> np.ndarray:
+    r"""Distance from :math:`|\beta| = (\lambda/4\pi d)^2\,10^{\mathrm{offset}/20}` (decision 7).
+
+    Inverts the two-way free-space attenuation :math:`g = (\lambda/4\pi d)^2` under unit mean
+    reflectivity power :math:`\mathbb E|\tilde\beta|^2 = 1`, i.e. :math:`|\tilde\beta| = 1`,
+    including the study's reflectivity offset (``system.reflectivity_offset_db``):
+    :math:`d = \tfrac{\lambda}{4\pi}\sqrt{10^{\mathrm{offset}/20}/|\beta|}`, clipped to
+    [r_min, r_max] (a zero amplitude maps to r_max).
+    """
+    mag = np.asarray(magnitude, dtype=float)
+    with np.errstate(divide="ignore"):
+        d = wavelength / (4 * np.pi) * np.sqrt(10.0 ** (offset_db / 20.0) / mag)
+    return np.clip(np.where(np.isnan(d), r_max, d), r_min, r_max)
+
+
+# What the trackers call -------------------------------------------------------------------------
+CLUTTER_SUPPRESSIONS = ("none", "cancel")   # doa.clutter_suppression
+
+
+def cancel_static(echo, transmit, doppler_bins: int = 3) -> np.ndarray:
+    r"""The echo minus its least-squares fit on the known probing near zero Doppler: the regressors
+    are the rows of X modulated by :math:`e^{j2\pi k n/N}` for :math:`|k| \le K` (``doppler_bins``;
+    bins of :math:`1/(N T_s)`), so the clutter patches (static, or slowly varying within the block)
+    are removed, while a target whose Doppler is several bins away keeps its echo, less the
+    fraction its random symbols share with the regressors (about :math:`(2K+1) M_s / N`).
+    ``echo`` (N_r, N), ``transmit`` X (N_t, N) -> (N_r, N)."""
+    Y, X = np.asarray(echo), np.asarray(transmit)
+    n = X.shape[1]
+    k = np.arange(-int(doppler_bins), int(doppler_bins) + 1)
+    regressors = (X[None, :, :] * np.exp(2j * np.pi * np.outer(k, np.arange(n)) / n)[:, None, :]).reshape(-1, n)
+    _, sv, Wh = np.linalg.svd(regressors, full_matrices=False)
+    W = Wh[sv > sv[0] * 1e-10].conj().T                 # (N, r): the regressors' row space
+    return Y - (Y @ W) @ W.conj().T
+
+
+def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music"):
+    """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings.
+
+    Uses ``doa.music_grid``, ``doa.esprit``, ``doa.restrict_to_sector`` (search only the sector
+    |theta| <= system.sector_half_width_deg where targets live), ``doa.clutter_suppression``
+    (``cancel``: the angles from :func:`cancel_static` of the echo; the LS distances from the echo
+    itself) and the link budget of ``params``.
+    Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle.
+    """
+    sector = params.sector_half_width if params.doa.restrict_to_sector else None
+    # doa.clutter_suppression (beyond the paper): the angles from the echo without its near-zero-Doppler part
+    y = echo if params.doa.clutter_suppression == "none" else cancel_static(echo, transmit, params.doa.cancel_doppler_bins)
+    if method == "music":
+        angles = music(y, n_sources, grid=params.doa.music_grid, sector=sector)
+    elif method == "esprit":
+        angles = esprit(y, n_sources, method=params.doa.esprit, sector=sector)
+    else:
+        raise ValueError(f"unknown DOA method {method!r}; known: {DOA_METHODS}")
+    amp = ls_amplitudes(echo, transmit, angles, noise_power=params.noise_power_w)
+    d = distance_from_amplitude(amp.magnitude, wavelength=params.wavelength,
+                                r_min=params.system.r_min_m, r_max=params.system.r_cell_m,
+                                offset_db=params.system.reflectivity_offset_db)
+    return TargetState(angles, d)

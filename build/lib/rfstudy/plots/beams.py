@@ -1,0 +1,127 @@
+"""Figures of notebook 04 (beam selection, eq:beam-score): functions of beam scores and of the
+tidy closed-loop table of :func:`rfstudy.study.runner.run_study`."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import matplotlib.pyplot as plt
+
+from rfstudy.sim.array import codebook_angles
+from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
+from rfstudy.study.closed_loop import parse_list
+
+POLICY_COLORS = {"predicted": "C3", "fixed": "C7", "random": "C8", "oracle": "C9"}
+
+
+def score_panel(scores, chosen, *, true_angles=None, sample_angles=None, title: str | None = None):
+    """Beam scores over the codebook (eq:beam-score averaged over K samples), normalised to their
+    maximum, with the chosen top-M_s beams highlighted, the predicted samples as a rug and the true
+    target angles of the block as dashed lines. Angles in degrees; beams drawn at their direction."""
+    scores = np.asarray(scores, dtype=float)
+    n_s = scores.size
+    ang = np.degrees(codebook_angles(n_s))
+    order = np.argsort(ang)
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    norm = scores / scores.max() if scores.max() > 0 else scores
+    is_chosen = np.isin(np.arange(n_s), np.asarray(chosen))
+    width = np.gradient(ang[order]) * 0.8
+    ax.bar(ang[order], norm[order], width=width, color=np.where(is_chosen[order], "C3", "C7"),
+           alpha=0.85, label="score (chosen beams in red)")
+    if sample_angles is not None:
+        sa = np.degrees(np.ravel(sample_angles))
+        ax.plot(sa, np.full(sa.shape, -0.04), "|", color="k", alpha=0.3, ms=8, label="predicted samples")
+    if true_angles is not None:
+        for i, t in enumerate(np.degrees(np.ravel(true_angles))):
+            ax.axvline(t, color="C0", ls="--", lw=1, label="true angle" if i == 0 else None)
+    ax.set(xlabel="beam direction / angle [deg]", ylabel="normalised score", xlim=(-90, 90), ylim=(-0.1, 1.05))
+    ax.legend(fontsize="small", loc="upper right")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def beams_over_time(table: pd.DataFrame, *, methods, n_codebook: int, n_train: int, seed=None,
+                    max_targets: int | None = None):
+    """The beams chosen for block l+1 (dots at their codebook direction) against the true target
+    angles of block l+1 (lines), one panel per method."""
+    methods = list(methods)
+    fig, axes = plt.subplots(len(methods), 1, figsize=(8, 2.8 * len(methods)), sharex=True, squeeze=False)
+    ang = np.degrees(codebook_angles(n_codebook))
+    for ax, m in zip(axes[:, 0], methods):
+        t = table[(table["method"] == m)]
+        if seed is not None:
+            t = t[t["seed"] == seed]
+        t = t.sort_values("block")
+        truth = parse_list(t["true_angles_deg"])
+        beams = parse_list(t["next_beams"], dtype=int)
+        blocks = t["block"].to_numpy() + 1                  # chosen for, and truth of, block l+1
+        q = truth.shape[1] if max_targets is None else min(max_targets, truth.shape[1])
+        ax.plot(np.repeat(blocks[:, None], beams.shape[1], 1).ravel(), ang[beams].ravel(), ".",
+                color=METHOD_COLORS.get(m, "k"), ms=2.5, alpha=0.6, label="chosen beams")
+        ax.plot(blocks, truth[:, :q], color="k", lw=0.9, alpha=0.8)
+        ax.plot([], [], color="k", lw=0.9, label="true angles")
+        ax.axvline(n_train - 0.5, color="k", ls="--", lw=1)
+        ax.set(ylabel="angle [deg]", ylim=(-90, 90), title=f"{METHOD_LABELS.get(m, m)}")
+        ax.legend(fontsize="small", loc="upper right", ncol=2)
+    axes[-1, 0].set_xlabel("block")
+    fig.tight_layout()
+    return fig
+
+
+def echo_energy(table: pd.DataFrame, *, by: str = "method", n_train: int | None = None, window: int = 10):
+    """Received target echo power (target part of R_l alone) and the beam hit rate over blocks,
+    one line per ``by`` value (``method`` or ``policy``), rolling mean of ``window`` blocks, mean
+    over seeds."""
+    if by not in ("method", "policy"):
+        raise ValueError(f"unknown grouping {by!r}")
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5.2), sharex=True)
+    colors = METHOD_COLORS if by == "method" else POLICY_COLORS
+    for key, t in table.groupby(by, observed=True, sort=False):
+        g = t.groupby("block")[["target_echo_dbm", "beam_hit_rate"]].mean().sort_index()
+        r = g.rolling(window, min_periods=1, center=True).mean()
+        label = METHOD_LABELS.get(key, key) if by == "method" else key
+        a.plot(r.index, r["target_echo_dbm"], color=colors.get(key), lw=1.2, label=label)
+        b.plot(r.index, r["beam_hit_rate"], color=colors.get(key), lw=1.2, label=label)
+    for ax in (a, b):
+        if n_train is not None:
+            ax.axvline(n_train - 0.5, color="k", ls="--", lw=1)
+    a.set_ylabel("target echo [dBm]\nper rx antenna, slot")
+    b.set(ylabel="beam hit rate", xlabel="block l", ylim=(-0.02, 1.02))
+    a.legend(fontsize="small", ncol=4)
+    fig.tight_layout()
+    return fig
+
+
+def policy_summary(table: pd.DataFrame, *, phase: str = "inference") -> pd.DataFrame:
+    """Mean over the blocks of ``phase`` (and seeds) of the beam and error metrics per
+    (method, policy)."""
+    t = table[table["phase"].astype(str) == phase] if phase != "all" else table
+    cols = ["beam_hit_rate", "illumination_db", "target_echo_dbm", "rsse_angle_deg", "rsse_distance_m"]
+    return t.groupby(["method", "policy"], observed=True)[cols].mean().reset_index()
+
+
+def policy_comparison(summary: pd.DataFrame, *, policies=("predicted", "fixed", "random", "oracle")):
+    """Bars per method and beam policy: hit rate, mean illumination of the targets, target echo
+    power and angle RSSE (dB quantities drawn up from the lowest value, so longer = more)."""
+    methods = list(dict.fromkeys(summary["method"]))
+    policies = [p for p in policies if p in set(summary["policy"])]
+    cols = [("beam_hit_rate", "beam hit rate"), ("illumination_db", "illumination of targets [dB]"),
+            ("target_echo_dbm", "target echo [dBm]"), ("rsse_angle_deg", "RSSE of angles [deg]")]
+    fig, axes = plt.subplots(1, len(cols), figsize=(14, 3.2))
+    x = np.arange(len(methods))
+    w = 0.8 / max(len(policies), 1)
+    for ax, (col, label) in zip(axes, cols):
+        in_db = col.endswith(("_db", "_dbm"))
+        base = np.floor(np.nanmin(summary[col]) - 2) if in_db else 0.0
+        for i, p in enumerate(policies):
+            d = summary[summary["policy"] == p].set_index("method").reindex(methods)
+            ax.bar(x + (i - (len(policies) - 1) / 2) * w, d[col] - base, bottom=base, width=w,
+                   color=POLICY_COLORS.get(p), label=p)
+        ax.set_xticks(x, [METHOD_LABELS.get(m, m) for m in methods])
+        ax.set_ylabel(label)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, ncol=len(labels), fontsize="small", title="beam policy",
+               loc="upper center", bbox_to_anchor=(0.5, 1.0), frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.84))
+    return fig

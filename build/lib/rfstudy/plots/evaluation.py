@@ -1,0 +1,129 @@
+"""Figures of notebook 05 (Section IV, Figs. 2-3): functions of the tidy closed-loop table of
+:func:`rfstudy.study.runner.run_study`."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import matplotlib.pyplot as plt
+
+from rfstudy.estimators.metrics import band95
+from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
+
+METRIC_LABELS = {
+    "rsse_angle_deg": "RSSE of angles [deg]",
+    "rsse_distance_m": "RSSE of distances [m]",
+    "gospa": "GOSPA",
+    "rsse_angle_deg_assign": "RSSE of angles, by assignment on angle [deg]",
+    "rsse_distance_m_assign": "RSSE of distances, by assignment on distance [m]",
+}
+
+
+def _methods(table: pd.DataFrame, methods=None) -> list[str]:
+    present = list(dict.fromkeys(table["method"].astype(str)))
+    order = [m for m in METHOD_COLORS if m in present] + [m for m in present if m not in METHOD_COLORS]
+    return [m for m in (methods or order) if m in present]
+
+
+def smoothed_over_blocks(table: pd.DataFrame, metric: str, *, window: int = 1) -> pd.DataFrame:
+    """Per (method, block): mean over seeds of ``metric`` (after a centred rolling mean of
+    ``window`` blocks within each seed) and the half-width of a 95 % band over seeds
+    (the Student t interval, :func:`rfstudy.estimators.metrics.band95`; 0 with one seed)."""
+    if window < 1:
+        raise ValueError("window must be at least 1")
+    t = table.sort_values(["method", "seed", "block"])
+    vals = t.groupby(["method", "seed"], observed=True)[metric].transform(
+        lambda s: s.rolling(window, center=True, min_periods=1).mean())
+    t = t.assign(_v=vals)
+    g = t.groupby(["method", "block"], observed=True)["_v"]
+    res = pd.DataFrame({"mean": g.mean(), "sd": g.std(ddof=1), "n": g.size()}).reset_index()
+    res["band"] = band95(res["sd"].fillna(0.0), res["n"])
+    return res
+
+
+def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m"), n_train: int,
+                methods=None, window: int = 1, logy: bool = True, title: str | None = None):
+    """RSSE (or any metric) over blocks, one panel per metric, one line per method with a 95 %
+    band over seeds, and the training/inference boundary L_train marked (Fig. 2 of the paper)."""
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(7.5, 2.8 * len(metrics)), sharex=True, squeeze=False)
+    for ax, metric in zip(axes[:, 0], metrics):
+        s = smoothed_over_blocks(table, metric, window=window)
+        for m in _methods(table, methods):
+            d = s[s["method"] == m]
+            c = METHOD_COLORS.get(m)
+            ax.plot(d["block"], d["mean"], color=c, lw=1.2, label=METHOD_LABELS.get(m, m))
+            ax.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.2, lw=0)
+        ax.axvline(n_train - 0.5, color="k", ls="--", lw=1)
+        ax.text(n_train, 1.0, "  inference", transform=ax.get_xaxis_transform(), va="top", fontsize="small")
+        ax.text(n_train, 1.0, "training  ", transform=ax.get_xaxis_transform(), va="top", ha="right",
+                fontsize="small")
+        if logy:
+            ax.set_yscale("log")
+            # a band reaching down to 0 runs off the bottom of the axis instead of spiking to 1e-3
+            positive = s.loc[s["mean"] > 0, "mean"]
+            if len(positive):
+                ax.set_ylim(bottom=0.5 * positive.min())
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+    axes[-1, 0].set_xlabel("block l")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, ncol=len(labels), fontsize="small", loc="upper center",
+               bbox_to_anchor=(0.5, 1.0), frameon=False)
+    if title:
+        axes[0, 0].set_title(title, pad=22)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    return fig
+
+
+def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m"), methods=None,
+             logy: bool = True, title: str | None = None):
+    """Average inference metric against Q, one panel per metric, error bars = 95 % over seeds
+    (Fig. 3 of the paper). ``summary`` is :func:`rfstudy.study.runner.summarise`'s table."""
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(6.5, 3.0 * len(metrics)), sharex=True, squeeze=False)
+    for ax, metric in zip(axes[:, 0], metrics):
+        for m in _methods(summary, methods):
+            d = summary[summary["method"] == m].sort_values("Q")
+            ax.errorbar(d["Q"], d[metric], yerr=d[f"{metric}_ci95"], marker="o", ms=4, capsize=3,
+                        color=METHOD_COLORS.get(m), label=METHOD_LABELS.get(m, m))
+        if logy:
+            ax.set_yscale("log")
+        ax.set_ylabel("inference mean\n" + METRIC_LABELS.get(metric, metric))
+    axes[-1, 0].set_xlabel("number of targets Q")
+    axes[-1, 0].set_xticks(sorted(summary["Q"].unique()))
+    axes[0, 0].legend(fontsize="small", ncol=2)
+    if title:
+        axes[0, 0].set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def gospa_panels(table: pd.DataFrame, summary: pd.DataFrame, *, n_q: int, n_train: int, methods=None,
+                 window: int = 1):
+    """GOSPA over blocks for Q = ``n_q`` (left) and its mean over the inference blocks against Q
+    (right), to set next to the RSSE figures."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.2))
+    s = smoothed_over_blocks(table[table["Q"] == n_q], "gospa", window=window)
+    for m in _methods(table, methods):
+        d = s[s["method"] == m]
+        c = METHOD_COLORS.get(m)
+        a.plot(d["block"], d["mean"], color=c, lw=1.2, label=METHOD_LABELS.get(m, m))
+        a.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.2, lw=0)
+        e = summary[summary["method"] == m].sort_values("Q")
+        b.errorbar(e["Q"], e["gospa"], yerr=e["gospa_ci95"], marker="o", ms=4, capsize=3, color=c,
+                   label=METHOD_LABELS.get(m, m))
+    a.axvline(n_train - 0.5, color="k", ls="--", lw=1)
+    a.set(xlabel="block l", ylabel="GOSPA", title=f"GOSPA over blocks, Q = {n_q}")
+    b.set(xlabel="number of targets Q", ylabel="mean inference GOSPA", title="GOSPA against Q")
+    b.set_xticks(sorted(summary["Q"].unique()))
+    a.legend(fontsize="small", ncol=2)
+    fig.tight_layout()
+    return fig
+
+
+def summary_table(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m", "gospa"),
+                  digits: int = 2) -> pd.DataFrame:
+    """The table of averages as printed by notebook 05: "mean +- half-width of the 95 % t interval" per (method, Q)."""
+    out = summary[["method", "Q"]].copy()
+    for metric in metrics:
+        out[metric] = [f"{m:.{digits}f} ± {s:.{digits}f}" for m, s in
+                       zip(summary[metric], summary[f"{metric}_ci95"])]
+    out["method"] = out["method"].map(lambda m: METHOD_LABELS.get(m, m))
+    return out.set_index(["method", "Q"])

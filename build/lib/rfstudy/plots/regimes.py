@@ -1,0 +1,125 @@
+"""Figures of notebook 06 (the sensing-regime map): functions of the tables of :mod:`rfstudy.study.sweep`."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import matplotlib.pyplot as plt
+
+from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
+from rfstudy.plots.evaluation import METRIC_LABELS
+
+REFERENCE_STYLE = {"train-mean": ("0.45", "train-mean (echo-free, by index)"),
+                   "grid": ("0.75", "grid (echo-free, by assignment)")}
+BOUND_STYLE = {"crb_full_deg": ("k", "-", "CRB, full (known X)"),
+               "crb_rx_deg": ("k", "--", "CRB, receive-only")}
+
+
+def _methods(summary: pd.DataFrame) -> list[str]:
+    present = [m for m in dict.fromkeys(summary["method"].astype(str)) if m not in REFERENCE_STYLE]
+    return [m for m in METHOD_COLORS if m in present] + [m for m in present if m not in METHOD_COLORS]
+
+
+def _color(m: str, i: int) -> str:
+    return METHOD_COLORS.get(m, f"C{(5 + i) % 10}")
+
+
+def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_angle_deg_assign",
+               "rsse_distance_m_assign", "gospa"), bounds=("crb_full_deg", "crb_rx_deg"), logy=(True, False, False),
+               title: str | None = None):
+    """Inference averages against the reflectivity offset: one row of panels per metric, one
+    column per clutter power; one line per method with its 95 % band over seeds, the echo-free
+    references as horizontal bands, and on the angle panels the CRBs (root-sum over the lit
+    targets, mean over every method's inference blocks).
+
+    ``summary`` is :func:`rfstudy.study.sweep.summarise`'s table; ``clutter_labels`` maps each
+    ``clutter_dbm`` to its panel title.
+    """
+    clutters = sorted(summary["clutter_dbm"].unique(), reverse=True)
+    fig, axes = plt.subplots(len(metrics), len(clutters), figsize=(5.2 * len(clutters), 3.1 * len(metrics)),
+                             sharex=True, sharey="row", squeeze=False)
+    methods = _methods(summary)
+    for j, c in enumerate(clutters):
+        s = summary[summary["clutter_dbm"] == c]
+        for i, metric in enumerate(metrics):
+            ax = axes[i, j]
+            if logy[i]:
+                ax.set_yscale("log")
+            for ref, (col, lab) in REFERENCE_STYLE.items():
+                r = s[s["method"] == ref]
+                if len(r):
+                    mean, band = r[metric].mean(), r[f"{metric}_band"].mean()
+                    ax.axhspan(mean - band, mean + band, color=col, alpha=0.3, lw=0)
+                    ax.axhline(mean, color=col, ls=(0, (4, 2)), lw=1.6, label=lab)
+            for k, m in enumerate(methods):
+                d = s[s["method"] == m].sort_values("offset_db")
+                col = _color(m, k)
+                ax.plot(d["offset_db"], d[metric], marker="o", ms=3.5, lw=1.3, color=col,
+                        label=METHOD_LABELS.get(m, m))
+                ax.fill_between(d["offset_db"], d[metric] - d[f"{metric}_band"], d[metric] + d[f"{metric}_band"],
+                                color=col, alpha=0.18, lw=0)
+            if i == 0:
+                top = s[s["method"].isin(methods)][metric].max()
+                for b in bounds:
+                    if b not in s.columns:
+                        continue
+                    d = s[s["method"].isin(methods)].groupby("offset_db")[b].mean().dropna()
+                    col, ls, lab = BOUND_STYLE.get(b, ("k", ":", b))
+                    ax.plot(d.index, d.to_numpy(), color=col, ls=ls, lw=1.2, label=lab)
+                if logy[i] and np.isfinite(top) and top > 0:
+                    ax.set_ylim(top=3 * top)
+            if j == 0:
+                ax.set_ylabel(METRIC_LABELS.get(metric, metric).replace(", by assignment", "\nby assignment"))
+            if i == 0:
+                ax.set_title(f"clutter: {clutter_labels.get(c, c)}")
+            if i == len(metrics) - 1:
+                ax.set_xlabel("reflectivity offset [dB]")
+    handles, labels = {}, {}
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=4, fontsize="small",
+               bbox_to_anchor=(0.5, 0.0), frameon=False)
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    n_rows = int(np.ceil(len(handles) / 4))
+    fig.tight_layout(rect=(0, 0.035 * n_rows + 0.01, 1, 0.97 if title else 1))
+    return fig
+
+
+def detection_vs_snr(curve: pd.DataFrame, *, clutter_labels: dict, tol_deg: float, title: str | None = None):
+    """Detection probability (an estimate within ``tol_deg`` of the target) against the per-target
+    post-integration SNR, one panel per clutter power, one colour per method, lit targets solid
+    and unlit dashed, with the chance level of random angles. ``curve`` is
+    :func:`rfstudy.study.sweep.detection_curve`'s table."""
+    clutters = sorted(curve["clutter_dbm"].unique(), reverse=True)
+    fig, axes = plt.subplots(1, len(clutters), figsize=(5.6 * len(clutters), 3.6), sharey=True, squeeze=False)
+    methods = _methods(curve)
+    for j, c in enumerate(clutters):
+        ax = axes[0, j]
+        s = curve[curve["clutter_dbm"] == c]
+        for k, m in enumerate(methods):
+            for lit, ls in ((True, "-"), (False, "--")):
+                d = s[(s["method"] == m) & (s["lit"] == lit)].sort_values("snr_db")
+                if not len(d):
+                    continue
+                col = _color(m, k)
+                ax.plot(d["snr_db"], d["p"], ls=ls, marker="o", ms=3, lw=1.2, color=col,
+                        label=f"{METHOD_LABELS.get(m, m)}, {'lit' if lit else 'unlit'}")
+                ax.fill_between(d["snr_db"], (d["p"] - d["band"]).clip(0), (d["p"] + d["band"]).clip(upper=1),
+                                color=col, alpha=0.12, lw=0)
+        if len(s):
+            ax.axhline(float(s["chance"].iloc[0]), color="0.4", ls=":", lw=1, label="chance (random angles)")
+        ax.set(xlabel="per-target SNR after integration [dB]", ylim=(-0.02, 1.02),
+               title=f"clutter: {clutter_labels.get(c, c)}")
+        if j == 0:
+            ax.set_ylabel(f"P(estimate within {tol_deg:g}°)")
+    handles = {}
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles.keys()), loc="center left", bbox_to_anchor=(1.0, 0.5),
+               fontsize="small", frameon=False)
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    fig.tight_layout()
+    return fig

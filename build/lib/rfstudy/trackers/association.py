@@ -1,0 +1,32 @@
+"""Association of measurements to tracks, shared by the trackers that associate on angle
+(``cv``, ``ddpm_plus``/``cnn_plus``)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+
+def assign(cost, gate: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal one-to-one assignment (Hungarian) of measurements (columns of ``cost``) to tracks
+    (rows). Returns ``index`` (Q_tracks,) of the measurement given to each track and ``ok``
+    (Q_tracks,) True where that pair's cost is below ``gate``."""
+    cost = np.asarray(cost, dtype=float)
+    rows, cols = linear_sum_assignment(cost)
+    index = np.zeros(cost.shape[0], dtype=int)
+    index[rows] = cols
+    ok = cost[np.arange(cost.shape[0]), index] < gate
+    return index, ok
+
+
+def associate(track_angles, meas_angles, gate_rad: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`assign` on |delta theta|: the pair is kept when closer than ``gate_rad``."""
+    return assign(np.abs(np.asarray(track_angles)[:, None] - np.asarray(meas_angles)[None, :]), gate_rad)
+
+
+def mahalanobis_cost(z_pred, S, z) -> np.ndarray:
+    r"""Squared Mahalanobis distances :math:`(\mathbf z_j - \hat{\mathbf z}_q)^T \mathbf S_q^{-1}
+    (\mathbf z_j - \hat{\mathbf z}_q)` of every measurement ``z`` (M, 2) to every predicted
+    track ``z_pred`` (Q, 2) with innovation covariance ``S`` (Q, 2, 2): the cost matrix (Q, M)."""
+    nu = np.asarray(z, dtype=float)[None, :, :] - np.asarray(z_pred, dtype=float)[:, None, :]   # (Q, M, 2)
+    Sinv = np.linalg.inv(np.asarray(S, dtype=float))                                            # (Q, 2, 2)
+    return np.einsum("qmi,qij,qmj->qm", nu, Sinv, nu)

@@ -1,0 +1,165 @@
+r"""Beyond the paper: ``cv``, the plain tracker a radar engineer would start from. One
+constant-velocity Kalman filter per target in (theta, d) (the KF of
+:mod:`rfstudy.trackers.kalman`, :class:`~rfstudy.trackers.kalman.ConstantVelocityKF`) on the
+block's subspace estimates (``cv.detector``: ESPRIT or MUSIC angles with LS distances), with:
+
+* **association** (``cv.association``): the optimal one-to-one assignment (Hungarian) of the
+  estimates to the predicted tracks, on |delta theta| with a pair kept only inside ``cv.gate_deg``
+  (``angle``), or on the squared Mahalanobis distance of the innovation in (theta, d) under the
+  track's innovation covariance S = H P H^T + R, a pair kept inside the chi^2_2 gate of
+  probability ``cv.gate_prob`` (``mahalanobis``, as Stone Soup's GNN); a track with no estimate
+  coasts on its prediction;
+* **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
+  restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
+  (its range kept where the LS distance is the only measurement, as for every other update);
+* training blocks corrected with the truth (measurement std ``cv.truth_meas_std_*``), as the
+  study's ``kf`` is, so the filter starts inference with each target's rates.
+
+Track q starts as target q (the training blocks), but restarts and crossings swap identities, so
+``cv`` is scored by assignment (``keeps_identity = False``); the by-index RSSE is in the table too
+and says how much identity survives.
+Its parameters (section ``cv:`` of params/paper.yaml) were tuned on the tuning seeds 100-104 only.
+:class:`GenieCVTracker` (``genie_cv``) is the same filter with association by the truth.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from scipy.stats import chi2
+
+from rfstudy.estimators import doa
+from rfstudy.trackers.base import Observation, Prediction, Tracker
+from rfstudy.trackers.kalman import _H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
+from rfstudy.trackers.association import assign, mahalanobis_cost
+
+DETECTORS = ("esprit", "music")           # cv.detector
+ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
+
+
+class GatedCVTracker(Tracker):
+    """``cv``: gated, associating, restarting constant-velocity tracker (module docstring)."""
+
+    name = "cv"
+    keeps_identity = False
+    sections = frozenset({"cv"})
+
+    def __init__(self, params, n_targets: int, *, seed: int):
+        super().__init__(params, n_targets, seed=seed)
+        c, s = params.cv, params.system
+        if c.detector not in DETECTORS:
+            raise ValueError(f"unknown cv.detector {c.detector!r}; known: {DETECTORS}")
+        if c.association not in ASSOCIATIONS:
+            raise ValueError(f"unknown cv.association {c.association!r}; known: {ASSOCIATIONS}")
+        self.detector = c.detector
+        self.association = c.association
+        self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(c, s)
+        self.gate_rad = float(np.radians(c.gate_deg))
+        self.gate_nis = float(chi2.ppf(c.gate_prob, 2)) if c.gate_prob < 1 else np.inf
+        self.restart_misses = int(c.restart_misses)
+        self.missed = np.zeros(self.n_targets, dtype=np.int64)
+        self.n_restarts = 0
+        self._associated = float("nan")
+
+    def estimates(self, obs: Observation) -> np.ndarray:
+        """The block's detections ``(Q, 2)``: (angle [rad], LS distance [m]) of ``cv.detector``."""
+        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector)
+        return np.stack([est.angles, est.distances], axis=1)           # (Q, 2)
+
+    def observe(self, obs: Observation) -> None:
+        if obs.truth is not None and (obs.training or not self.kf.initialised):   # training blocks
+            z = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
+            if not self.kf.initialised:
+                self.kf.initialise(z, self.truth_std, self.rate_std)
+            else:
+                self.kf.predict()
+                self.kf.update(z, self.truth_std)
+            return
+        self.track(self.estimates(obs), obs)
+
+    def track(self, z: np.ndarray, obs: Observation) -> None:
+        """One block on detections ``z`` ``(Q, 2)``: time update, gated association, update, restarts
+        (the first block starts the filter on them). What happened stays readable until the next
+        block: ``prior`` (x_{l|l-1}, ``(Q, 4)``; None on a start), ``assigned`` (the detection each
+        track was given) and ``associated`` (inside the gate), ``restarted`` (Q,) flags."""
+        if not self.kf.initialised:                                   # no training block: start on the estimates
+            self.start(z, self.meas_std)
+            return
+        self._new_step()
+        self.kf.predict()                                             # x_{l|l-1}
+        self.prior = self.kf.x.copy()
+        idx, ok = assign(*self._association_cost(z, obs))
+        self.assigned, self.associated = idx, ok
+        self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
+        self.missed = np.where(ok, 0, self.missed + 1)
+        self._associated = float(ok.mean())
+        free = np.ones(len(z), bool)
+        free[idx[ok]] = False
+        for q in np.flatnonzero(self.missed >= self.restart_misses):
+            if not free.any():
+                break
+            cand = np.flatnonzero(free)
+            j = cand[np.argmin(np.abs(z[cand, 0] - self.kf.x[q, 0]))]
+            self._restart(q, z[j])
+            self.restarted[q] = True
+            free[j] = False
+
+    def _new_step(self) -> None:
+        self.prior = None
+        self.assigned = np.zeros(self.n_targets, dtype=int)
+        self.associated = np.zeros(self.n_targets, dtype=bool)
+        self.restarted = np.zeros(self.n_targets, dtype=bool)
+
+    def start(self, z: np.ndarray, meas_std) -> None:
+        """Start the filter on ``z`` ``(Q, 2)`` (std ``meas_std``, zero rates of std
+        ``cv.init_rate_std_*``), with an empty record of the step (:meth:`track`)."""
+        self._new_step()
+        self.kf.initialise(z, meas_std, self.rate_std)
+
+    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float]:
+        """The cost (Q_tracks, Q) of giving detection j to predicted track q, and the gate
+        (``cv.association``; the filter holds x_{l|l-1})."""
+        if self.association == "mahalanobis":
+            S = _H @ self.kf.P @ _H.T + np.diag(np.asarray(self.meas_std, dtype=float) ** 2)
+            return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis
+        return np.abs(self.kf.x[:, None, 0] - z[None, :, 0]), self.gate_rad
+
+    def _restart(self, q: int, z) -> None:
+        var = np.array([self.meas_std[0] ** 2, self.rate_std[0] ** 2, self.meas_std[1] ** 2, self.rate_std[1] ** 2])
+        self.kf.x[q] = [z[0], 0.0, z[1], 0.0]
+        self.kf.P[q] = np.diag(var)
+        self.missed[q] = 0
+        self.n_restarts += 1
+
+    def predict(self) -> Prediction:
+        if not self.kf.initialised:
+            return _fallback(self.params, self.n_targets)
+        return clipped_prediction(self.kf, self.params)
+
+    def diagnostics(self) -> dict[str, float]:
+        return {"associated": self._associated, "restarts": float(self.n_restarts)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
+                "n_restarts": self.n_restarts, "associated": self._associated}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.missed = state["missed"].numpy().astype(np.int64).copy()
+        self.n_restarts = int(state["n_restarts"])
+        self._associated = float(state["associated"])
+        load_filter_state(self.kf, state)
+
+class GenieCVTracker(GatedCVTracker):
+    """``genie_cv``, a reference, not a method one could field: the ``cv`` filter with association
+    by the truth. In every block it is given the block's true state (``uses_truth``), and each
+    estimate is assigned (on angle) to a true target, kept within ``cv.gate_deg`` of it; a target
+    without one coasts. What a constant-velocity tracker on these estimates attains when it never
+    associates wrongly."""
+
+    name = "genie_cv"
+    uses_truth = True
+
+    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float]:
+        return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[None, :, 0]), self.gate_rad

@@ -1,0 +1,240 @@
+r"""Benchmark (iv): a Kalman filter per target, constant velocity in (theta, d) (docs/decisions.md, decision 8).
+
+State of target q in block l: :math:`\mathbf x_q = [\theta_q, \dot\theta_q, d_q, \dot d_q]^T`,
+block period :math:`T = T_\mathrm{blk} = N T_s`,
+
+.. math:: \mathbf x_{l+1} = \mathbf F\mathbf x_l + \mathbf w_l,\quad
+          \mathbf F = \mathrm{blkdiag}(\mathbf F_1, \mathbf F_1),\
+          \mathbf F_1 = \begin{bmatrix}1 & T\\ 0 & 1\end{bmatrix},\quad
+          \mathbf w_l\sim\mathcal N(\mathbf 0, \mathrm{blkdiag}(\sigma_{\ddot\theta}^2\mathbf G,
+          \sigma_{\ddot d}^2\mathbf G)),\ \mathbf G = \begin{bmatrix}T^4/4 & T^3/2\\ T^3/2 & T^2
+          \end{bmatrix}
+
+(piecewise-constant white acceleration), measured as :math:`\mathbf z = \mathbf H\mathbf x +
+\mathbf v`, :math:`\mathbf H` picking :math:`(\theta, d)`, :math:`\mathbf v\sim\mathcal N(\mathbf 0,
+\mathrm{diag}(\sigma_\theta^2, \sigma_d^2))`. Everything is vectorised over the Q targets
+(batched ``(Q, 4, 4)`` covariances).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from rfstudy.estimators import doa
+from rfstudy.trackers.base import Observation, Prediction, Tracker
+
+_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+MODES = ("correct", "predict")    # kf.mode
+
+
+class ConstantVelocityKF:
+    """Q independent constant-velocity Kalman filters in (theta, d), vectorised over targets.
+
+    Parameters
+    ----------
+    dt : block period T [s].
+    accel_std : (sigma_theta_ddot [rad/s²], sigma_d_ddot [m/s²]), the process noise.
+    """
+
+    def __init__(self, dt: float, accel_std):
+        self.dt = float(dt)
+        T = self.dt
+        F1 = np.array([[1.0, T], [0.0, 1.0]])
+        G = np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
+        qa, qd = (float(s) for s in accel_std)
+        self.F = np.zeros((4, 4))
+        self.F[:2, :2] = self.F[2:, 2:] = F1
+        self.Qw = np.zeros((4, 4))
+        self.Qw[:2, :2], self.Qw[2:, 2:] = qa ** 2 * G, qd ** 2 * G
+        self.x: np.ndarray | None = None     # (Q, 4) state mean
+        self.P: np.ndarray | None = None     # (Q, 4, 4) state covariance
+
+    @property
+    def initialised(self) -> bool:
+        return self.x is not None
+
+    def initialise(self, z, meas_std, rate_std) -> None:
+        """Start from a measurement z (Q, 2) = (theta, d), zero rates with std ``rate_std``."""
+        z = np.asarray(z, dtype=float)
+        q = z.shape[0]
+        self.x = np.zeros((q, 4))
+        self.x[:, 0], self.x[:, 2] = z[:, 0], z[:, 1]
+        var = np.array([meas_std[0] ** 2, rate_std[0] ** 2, meas_std[1] ** 2, rate_std[1] ** 2])
+        self.P = np.broadcast_to(np.diag(var), (q, 4, 4)).copy()
+
+    def predicted(self) -> tuple[np.ndarray, np.ndarray]:
+        """Time update without changing the filter: x_{l+1|l} = F x, P_{l+1|l} = F P F^T + Q_w."""
+        return self.x @ self.F.T, self.F @ self.P @ self.F.T + self.Qw
+
+    def predict(self) -> None:
+        """Advance the filter one block (time update in place)."""
+        self.x, self.P = self.predicted()
+
+    def update(self, z, meas_std, mask=None) -> None:
+        r"""Measurement update with z (Q, 2), std (sigma_theta, sigma_d); ``mask`` (Q,) picks targets.
+
+        .. math:: \mathbf K = \mathbf P\mathbf H^T(\mathbf H\mathbf P\mathbf H^T + \mathbf R)^{-1},\
+                  \mathbf x \leftarrow \mathbf x + \mathbf K(\mathbf z - \mathbf H\mathbf x),\
+                  \mathbf P \leftarrow (\mathbf I-\mathbf K\mathbf H)\mathbf P(\mathbf I-\mathbf K
+                  \mathbf H)^T + \mathbf K\mathbf R\mathbf K^T\ \text{(Joseph form)}
+        """
+        z = np.asarray(z, dtype=float)
+        Rm = np.diag(np.asarray(meas_std, dtype=float) ** 2)
+        PHt = self.P @ _H.T                                          # (Q, 4, 2)
+        S = _H @ PHt + Rm                                            # innovation covariance (Q, 2, 2)
+        K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)   # P H^T S^{-1}
+        innov = z - self.x @ _H.T                                    # (Q, 2)
+        x_new = self.x + np.einsum("qij,qj->qi", K, innov)
+        IKH = np.eye(4) - K @ _H
+        P_new = IKH @ self.P @ IKH.transpose(0, 2, 1) + K @ Rm @ K.transpose(0, 2, 1)
+        if mask is None:
+            self.x, self.P = x_new, P_new
+        else:
+            m = np.asarray(mask, dtype=bool)
+            self.x = np.where(m[:, None], x_new, self.x)
+            self.P = np.where(m[:, None, None], P_new, self.P)
+
+    def innovation_nis(self, z, meas_std) -> np.ndarray:
+        """Squared Mahalanobis distance of the innovation z - H x under S = H P H^T + R, per target (Q,)."""
+        Rm = np.diag(np.asarray(meas_std, dtype=float) ** 2)
+        S = _H @ self.P @ _H.T + Rm
+        innov = np.asarray(z, dtype=float) - self.x @ _H.T
+        return np.einsum("qi,qi->q", innov, np.linalg.solve(S, innov[..., None])[..., 0])
+
+    def nees(self, x_true) -> np.ndarray:
+        """Normalised estimation error squared (x - x_true)^T P^{-1} (x - x_true) per target, (Q,)."""
+        e = self.x - np.asarray(x_true, dtype=float)
+        return np.einsum("qi,qi->q", e, np.linalg.solve(self.P, e[..., None])[..., 0])
+
+
+def filter_from(section, system):
+    """The constant-velocity filter of a parameter section (``kf:``, ``cv:``) and its three noise
+    settings in radians and metres: ``(filter, meas_std, truth_std, rate_std)``."""
+    kf = ConstantVelocityKF(system.n_slots * system.slot_duration_s,
+                            (np.radians(section.accel_std_angle_deg_s2), section.accel_std_distance_mps2))
+    return (kf, (np.radians(section.meas_std_angle_deg), section.meas_std_distance_m),
+            (np.radians(section.truth_meas_std_angle_deg), section.truth_meas_std_distance_m),
+            (np.radians(section.init_rate_std_angle_deg_s), section.init_rate_std_distance_mps))
+
+
+def clipped_prediction(kf: ConstantVelocityKF, params) -> Prediction:
+    """:math:`\\mathbf H\\mathbf F\\mathbf x_{l|l}` clipped into the sector and [r_min, R_cell] (the filter itself is not)."""
+    x, _ = kf.predicted()                                             # x_{l+1|l}
+    hw = params.sector_half_width
+    s = params.system
+    return Prediction(np.clip(x[:, 0], -hw, hw)[None], np.clip(x[:, 2], s.r_min_m, s.r_cell_m)[None])
+
+
+def filter_state(kf: ConstantVelocityKF) -> dict[str, Any]:
+    """The filter's part of a tracker's ``state_dict`` (tensors and Python scalars)."""
+    state: dict[str, Any] = {"initialised": kf.initialised}
+    if kf.initialised:
+        state["x"] = torch.from_numpy(kf.x.copy())
+        state["P"] = torch.from_numpy(kf.P.copy())
+    return state
+
+
+def load_filter_state(kf: ConstantVelocityKF, state: dict[str, Any]) -> None:
+    """Inverse of :func:`filter_state`."""
+    if state["initialised"]:
+        kf.x = state["x"].numpy().astype(float).copy()
+        kf.P = state["P"].numpy().astype(float).copy()
+    else:
+        kf.x = kf.P = None
+
+
+class KalmanTracker(Tracker):
+    """The KF benchmark: one constant-velocity filter per target (``keeps_identity``: output q is track q).
+
+    * Training blocks: corrected with the true state of block l (measurement std
+      ``kf.truth_meas_std_*``), so the filter learns each target's rates.
+    * Inference blocks, ``kf.mode == "correct"``: corrected with the block's MUSIC angles and LS
+      distances (:func:`rfstudy.estimators.doa.estimate_targets`), matched to the predicted tracks by the
+      optimal assignment (scipy ``linear_sum_assignment``) under eq:per-target-loss-split with
+      ``metrics.eta``; measurement std ``kf.meas_std_*``.
+    * ``kf.gate_prob`` > 0 (beyond the paper; default 0 = no gate): in inference a matched estimate
+      corrects its track only if its squared Mahalanobis innovation is below the
+      :math:`\\chi^2_2` quantile of ``gate_prob``; a gated-out track coasts on its prediction.
+    * ``kf.mode == "predict"``: the paper's other reading; no correction in inference, the filter
+      coasts on its training-phase state.
+
+    The first observation initialises the tracks (truth if given, else MUSIC+LS) with zero rates
+    of std ``kf.init_rate_std_*``. :meth:`predict` returns :math:`\\mathbf H\\mathbf F\\mathbf x_{l|l}`
+    clipped into the sector and [r_min, R_cell] (the filter itself is not clipped).
+    """
+
+    name = "kf"
+    keeps_identity = True
+    sections = frozenset({"kf"})
+
+    def __init__(self, params, n_targets: int, *, seed: int):
+        super().__init__(params, n_targets, seed=seed)
+        k, s = params.kf, params.system
+        if k.mode not in MODES:
+            raise ValueError(f"unknown kf.mode {k.mode!r}; known: {MODES}")
+        self.mode = k.mode
+        self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(k, s)
+        self.eta = float(params.metrics.eta)
+        self.gate = None                       # chi2_2 quantile on the squared innovation distance
+        if k.gate_prob > 0:
+            from scipy.stats import chi2
+
+            self.gate = float(chi2.ppf(k.gate_prob, 2))
+        self.n_corrections = 0                # diagnostics: blocks corrected so far
+
+    def _measure(self, obs: Observation) -> tuple[np.ndarray, tuple[float, float]]:
+        """This block's measurement (Q, 2) and its std: the truth, or matched MUSIC + LS."""
+        if obs.truth is not None:
+            return np.stack([obs.truth.angles, obs.truth.distances], axis=1), self.truth_std
+        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method="music")
+        z = np.stack([est.angles, est.distances], axis=1)
+        if self.kf.initialised:
+            prior = self.kf.x @ _H.T                                  # H x_{l|l-1}: (Q, 2)
+            # per-target loss eq:per-target-loss-split between track q and estimate k
+            cost = (prior[:, None, 0] - z[None, :, 0]) ** 2 + self.eta * (prior[:, None, 1] - z[None, :, 1]) ** 2
+            z = z[linear_sum_assignment(cost)[1]]
+        return z, self.meas_std
+
+    def observe(self, obs: Observation) -> None:
+        if self.kf.initialised:
+            self.kf.predict()                                         # x_{l|l-1}
+        if not obs.training and self.mode == "predict" and self.kf.initialised:
+            return                                                    # prediction only
+        z, std = self._measure(obs)
+        if not self.kf.initialised:
+            self.kf.initialise(z, std, self.rate_std)
+            return
+        if self.gate is not None and not obs.training:
+            self.kf.update(z, std, mask=self.kf.innovation_nis(z, std) <= self.gate)   # gated x_{l|l}
+        else:
+            self.kf.update(z, std)                                    # x_{l|l}
+        self.n_corrections += 1
+
+    def predict(self) -> Prediction:
+        if not self.kf.initialised:
+            return _fallback(self.params, self.n_targets)
+        return clipped_prediction(self.kf, self.params)
+
+    def diagnostics(self) -> dict[str, float]:
+        if not self.kf.initialised:
+            return {}
+        return {"kf_angle_std_deg": float(np.degrees(np.sqrt(self.kf.P[:, 0, 0]).mean())),
+                "kf_distance_std_m": float(np.sqrt(self.kf.P[:, 2, 2]).mean())}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**filter_state(self.kf), "n_corrections": self.n_corrections}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.n_corrections = int(state["n_corrections"])
+        load_filter_state(self.kf, state)
+
+
+def _fallback(params, n_targets: int) -> Prediction:
+    """Before any observation: targets evenly spread over the sector at mid range (deterministic)."""
+    hw = params.sector_half_width
+    s = params.system
+    angles = np.linspace(-hw, hw, n_targets + 2)[1:-1]
+    return Prediction(angles[None], np.full((1, n_targets), 0.5 * (s.r_min_m + s.r_cell_m)))

@@ -134,7 +134,7 @@ kf:
 
 cv:                         # BEYOND THE PAPER: method cv, a gated constant-velocity tracker on the subspace estimates (rfstudy.trackers.cv); tuned on the tuning seeds 100-104 only
   detector: esprit          # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (esprit | music)
-  association: angle        # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): cost of the Hungarian assignment of estimates to tracks: angle = |delta theta| inside gate_deg | mahalanobis = squared Mahalanobis distance of the (theta, d) innovation inside the chi2_2 gate of gate_prob
+  association: mahalanobis  # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): assignment of estimates to tracks: mahalanobis = global nearest neighbour on the squared Mahalanobis distance of the (theta, d) innovation with a missed-detection hypothesis per track at the chi2_2 gate of gate_prob (Stone Soup GNN's) | angle = Hungarian on |delta theta|, pairs kept inside gate_deg
   gate_deg: 4.0             # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): association angle: an estimate updates the track it is assigned to only within this many degrees
   gate_prob: 0.9999         # STUDY DECISION: association mahalanobis: gate probability P_G, the pair kept inside sqrt(chi2_2(P_G)) (1.0 = no gate)
   restart_misses: 3         # STUDY DECISION: a track that many blocks in a row without an estimate restarts on the nearest free estimate

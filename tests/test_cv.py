@@ -107,13 +107,29 @@ def test_mahalanobis_association_is_the_hungarian_on_the_innovation_nis(loud):
     tr.start(np.column_stack([[-0.3, 0.1, 0.5], [20.0, 30.0, 40.0]]), tr.meas_std)
     tr.kf.predict()
     z = np.column_stack([rng.uniform(-0.6, 0.6, 3), rng.uniform(10, 50, 3)])
-    cost, gate = tr._association_cost(z, None)
-    assert np.isclose(gate, chi2.ppf(0.9999, 2))
+    cost, gate, misses = tr._association_cost(z, None)
+    assert np.isclose(gate, chi2.ppf(0.9999, 2)) and misses
     for j in range(3):                                          # column j: every track's NIS of detection j
         np.testing.assert_allclose(cost[:, j], tr.kf.innovation_nis(np.repeat(z[j:j + 1], 3, 0), tr.meas_std), rtol=1e-10)
     idx, ok = assign(cost, gate)
     r, c = linear_sum_assignment(cost)
     assert list(idx[r]) == list(c) and list(ok) == list(cost[np.arange(3), idx] < gate)
+    # with missed-detection hypotheses: the optimum over pairs and misses (brute force over every
+    # partial one-to-one assignment), on a case where the forced assignment takes a far pair
+    import itertools
+    hard = np.array([[1.0, 2.0, 50.0], [1.5, 40.0, 60.0], [70.0, 80.0, 3.0]])
+    for cm, g in ((hard, 10.0), (cost, gate), (rng.uniform(0, 30, (4, 4)), 12.0)):
+        idx, ok = assign(cm, g, misses=True)
+        q = cm.shape[0]
+        got = sum(cm[i, idx[i]] if ok[i] else g for i in range(q))
+        best = min(sum(cm[i, p[i]] if p[i] is not None and cm[i, p[i]] < g else g for i in range(q))
+                   for p in itertools.permutations(list(range(cm.shape[1])) + [None] * q, q)
+                   if len({x for x in p if x is not None}) == sum(x is not None for x in p))
+        assert np.isclose(got, best)
+    idx, ok = assign(hard, 10.0, misses=True)
+    assert list(ok) == [True, True, True] and list(idx) == [1, 0, 2]       # track 1 takes 0, track 0 takes 1
+    idx, ok = assign(hard, 1.2, misses=True)
+    assert list(ok) == [True, False, False]                                # the others are missed
     np.testing.assert_allclose(mahalanobis_cost(np.zeros((1, 2)), np.eye(2)[None] * 4.0, [[2.0, 0.0], [0.0, 4.0]]),
                                [[1.0, 4.0]])
     # it runs in the closed loop and scores like a tracker (regime (a), ci)

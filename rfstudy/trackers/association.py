@@ -6,11 +6,28 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 
-def assign(cost, gate: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def assign(cost, gate: float = np.inf, *, misses: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Optimal one-to-one assignment (Hungarian) of measurements (columns of ``cost``) to tracks
     (rows). Returns ``index`` (Q_tracks,) of the measurement given to each track and ``ok``
-    (Q_tracks,) True where that pair's cost is below ``gate``."""
+    (Q_tracks,) True where that pair's cost is below ``gate``.
+
+    ``misses=False``: every track is given a measurement (as many as there are), then the pairs
+    outside the gate are dropped. ``misses=True``: global nearest neighbour with missed-detection
+    hypotheses (as Stone Soup's ``GNNWith2DAssignment``): each track may instead be *missed* at a
+    cost of ``gate``, so the assignment is optimal over pairs and misses together and a track
+    never takes a far measurement that a nearer track needs. ``index`` of a missed track is 0."""
     cost = np.asarray(cost, dtype=float)
+    if misses and np.isfinite(gate):
+        q, m = cost.shape
+        big = 1e12                                       # a pair no solution takes when a miss is possible
+        miss = np.full((q, q), big)
+        np.fill_diagonal(miss, gate)                     # track q's own miss hypothesis
+        rows, cols = linear_sum_assignment(np.concatenate([np.minimum(cost, big), miss], axis=1))
+        index, ok = np.zeros(q, dtype=int), np.zeros(q, dtype=bool)
+        paired = cols < m
+        index[rows[paired]] = cols[paired]
+        ok[rows[paired]] = cost[rows[paired], cols[paired]] < gate
+        return index, ok
     rows, cols = linear_sum_assignment(cost)
     index = np.zeros(cost.shape[0], dtype=int)
     index[rows] = cols

@@ -5,10 +5,11 @@ block's subspace estimates (``cv.detector``: ESPRIT or MUSIC angles with LS dist
 
 * **association** (``cv.association``): the optimal one-to-one assignment (Hungarian) of the
   estimates to the predicted tracks, on |delta theta| with a pair kept only inside ``cv.gate_deg``
-  (``angle``), or on the squared Mahalanobis distance of the innovation in (theta, d) under the
-  track's innovation covariance S = H P H^T + R, a pair kept inside the chi^2_2 gate of
-  probability ``cv.gate_prob`` (``mahalanobis``, as Stone Soup's GNN); a track with no estimate
-  coasts on its prediction;
+  (``angle``), or, as Stone Soup's GNN, on the squared Mahalanobis distance of the innovation in
+  (theta, d) under the track's innovation covariance S = H P H^T + R with a missed-detection
+  hypothesis per track at the chi^2_2 gate of probability ``cv.gate_prob`` (``mahalanobis``:
+  :func:`rfstudy.trackers.association.assign` with ``misses``); a track with no estimate coasts
+  on its prediction;
 * **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
   restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
   (its range kept where the LS distance is the only measurement, as for every other update);
@@ -90,7 +91,8 @@ class GatedCVTracker(Tracker):
         self._new_step()
         self.kf.predict()                                             # x_{l|l-1}
         self.prior = self.kf.x.copy()
-        idx, ok = assign(*self._association_cost(z, obs))
+        cost, gate, misses = self._association_cost(z, obs)
+        idx, ok = assign(cost, gate, misses=misses)
         self.assigned, self.associated = idx, ok
         self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
         self.missed = np.where(ok, 0, self.missed + 1)
@@ -118,13 +120,14 @@ class GatedCVTracker(Tracker):
         self._new_step()
         self.kf.initialise(z, meas_std, self.rate_std)
 
-    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float]:
-        """The cost (Q_tracks, Q) of giving detection j to predicted track q, and the gate
-        (``cv.association``; the filter holds x_{l|l-1})."""
+    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float, bool]:
+        """What :func:`~rfstudy.trackers.association.assign` solves (``cv.association``; the filter
+        holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q, the
+        gate, and whether a track may be missed instead."""
         if self.association == "mahalanobis":
             S = _H @ self.kf.P @ _H.T + np.diag(np.asarray(self.meas_std, dtype=float) ** 2)
-            return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis
-        return np.abs(self.kf.x[:, None, 0] - z[None, :, 0]), self.gate_rad
+            return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis, True
+        return np.abs(self.kf.x[:, None, 0] - z[None, :, 0]), self.gate_rad, False
 
     def _restart(self, q: int, z) -> None:
         var = np.array([self.meas_std[0] ** 2, self.rate_std[0] ** 2, self.meas_std[1] ** 2, self.rate_std[1] ** 2])
@@ -161,5 +164,5 @@ class GenieCVTracker(GatedCVTracker):
     name = "genie_cv"
     uses_truth = True
 
-    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float]:
-        return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[None, :, 0]), self.gate_rad
+    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float, bool]:
+        return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[None, :, 0]), self.gate_rad, False

@@ -232,10 +232,17 @@ def test_two_processes_on_one_run_wait_and_reuse(ci, tmp_path):
     assert not temps(tmp_path)
 
 
+def _default_stop_signals() -> None:
+    """The child starts with the default SIGINT and SIGHUP whatever this test runs under (a
+    background job ignores SIGINT, `nohup` SIGHUP, and the CLI keeps an ignored signal ignored)."""
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def regenerate(out, *extra) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "rfstudy", "regenerate", "--out", str(out), *SMALL, *extra],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            preexec_fn=_default_stop_signals)
 
 
 def check_tables(out: Path, reference: pd.DataFrame) -> None:

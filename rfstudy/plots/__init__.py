@@ -22,6 +22,32 @@ METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "
 TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
 
 
+#: how figure titles say a parameter override in words: dotted key -> (words, unit format)
+_OVERRIDE_WORDS = {"system.reflectivity_offset_db": ("reflectivity offset", "{:+g} dB"),
+                   "clutter.total_power_dbm": ("clutter", "{:g} dBm"),
+                   "scene.n_targets": ("Q =", "{:g}")}
+
+
+def describe(overrides) -> str:
+    """An override mapping (a dict, or its YAML text as the notebooks' parameters hold it) in words
+    for a figure title: ``{system.reflectivity_offset_db: 100}`` -> ``reflectivity offset +100 dB``;
+    a clutter power of -150 dBm or less reads ``no clutter``; other keys are written as
+    ``key = value``."""
+    from rfstudy.core.params import parse_overrides
+
+    items = parse_overrides(overrides) if isinstance(overrides, str) else dict(overrides or {})
+    words = []
+    for key, value in items.items():
+        if key == "clutter.total_power_dbm" and float(value) <= -150:
+            words.append("no clutter")
+        elif key in _OVERRIDE_WORDS and isinstance(value, (int, float)):
+            name, fmt = _OVERRIDE_WORDS[key]
+            words.append(f"{name} {fmt.format(float(value))}")
+        else:
+            words.append(f"{key} = {value}")
+    return ", ".join(words) if words else "the profile's parameters"
+
+
 def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
     """The results folder of a run: ``out_dir``, or by default ``results/<profile>/`` (or
     ``results/<profile>-<digest>/`` with a ``params.yaml`` when the parameters are not the

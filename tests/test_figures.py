@@ -50,3 +50,30 @@ def test_regimes_has_one_axis_per_score_and_the_display_names():
 def test_one_display_name_per_method(method):
     assert figs.label(method) == plots.METHOD_LABELS[method]
     assert figs.label("+ guidance w = 1") == "+ guidance w = 1"
+
+
+def test_beam_policies_are_points_with_t_intervals_over_the_seeds():
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from rfstudy.estimators.metrics import band95
+    from rfstudy.plots import beams
+
+    rng = np.random.default_rng(1)
+    t = pd.DataFrame([dict(method=m, policy=p, seed=s, phase=ph, beam_hit_rate=rng.uniform(), illumination_db=rng.normal(-12),
+                           target_echo_dbm=rng.normal(-150), rsse_angle_deg=rng.uniform(1, 9), rsse_distance_m=rng.uniform(1, 9))
+                      for m in ("ddpm", "kf") for p in ("predicted", "fixed") for s in (0, 1, 2) for ph in ("training", "inference")
+                      for _ in range(4)])
+    s = beams.policy_summary(t)
+    inf = t[t["phase"] == "inference"]
+    pooled = inf.groupby(["method", "policy"])["rsse_angle_deg"].mean().to_numpy()
+    np.testing.assert_array_equal(s["rsse_angle_deg"].to_numpy(), pooled)          # the means as before
+    per_seed = inf[(inf.method == "kf") & (inf.policy == "fixed")].groupby("seed")["rsse_angle_deg"].mean()
+    row = s[(s.method == "kf") & (s.policy == "fixed")].iloc[0]
+    assert np.isclose(row["rsse_angle_deg_ci95"], band95(per_seed.std(ddof=1), 3)) and row["n_seeds"] == 3
+    fig = beams.policy_comparison(s)
+    try:
+        assert not [p for ax in fig.axes for p in ax.patches if isinstance(p, Rectangle)]   # no bars
+        assert fig.axes[0].get_ylim()[0] == 0
+    finally:
+        plt.close(fig)

@@ -95,33 +95,48 @@ def echo_energy(table: pd.DataFrame, *, by: str = "method", n_train: int | None 
 
 def policy_summary(table: pd.DataFrame, *, phase: str = "inference") -> pd.DataFrame:
     """Mean over the blocks of ``phase`` (and seeds) of the beam and error metrics per
-    (method, policy)."""
+    (method, policy), with ``<metric>_ci95``: the 95 % Student t half-width over the seeds' own
+    means (:func:`rfstudy.estimators.metrics.band95`; 0 with one seed) and ``n_seeds``."""
+    from rfstudy.estimators.metrics import band95
+
     t = table[table["phase"].astype(str) == phase] if phase != "all" else table
     cols = ["beam_hit_rate", "illumination_db", "target_echo_dbm", "rsse_angle_deg", "rsse_distance_m"]
-    return t.groupby(["method", "policy"], observed=True)[cols].mean().reset_index()
+    out = t.groupby(["method", "policy"], observed=True)[cols].mean()
+    per_seed = t.groupby(["method", "policy", "seed"], observed=True)[cols].mean()
+    sd = per_seed.groupby(level=["method", "policy"], observed=True).std(ddof=1).fillna(0.0)
+    n = per_seed.groupby(level=["method", "policy"], observed=True).size()
+    for c in cols:
+        out[f"{c}_ci95"] = band95(sd[c], n)
+    out["n_seeds"] = n
+    return out.reset_index()
 
 
 def policy_comparison(summary: pd.DataFrame, *, policies=("predicted", "fixed", "random", "oracle")):
-    """Bars per method and beam policy: hit rate, mean illumination of the targets, target echo
-    power and angle RSSE (dB quantities drawn up from the lowest value, so longer = more)."""
+    """Per method and beam policy, the mean of each beam and error metric with its 95 % Student t
+    interval over the seeds (points, so no quantity in dB is drawn as a bar from an arbitrary
+    baseline): hit rate, mean illumination of the targets, target echo power, angle RSSE."""
     methods = list(dict.fromkeys(summary["method"]))
     policies = [p for p in policies if p in set(summary["policy"])]
     cols = [("beam_hit_rate", "beam hit rate"), ("illumination_db", "illumination of targets [dB]"),
             ("target_echo_dbm", "target echo [dBm]"), ("rsse_angle_deg", "RSSE of angles [deg]")]
-    fig, axes = plt.subplots(1, len(cols), figsize=(14, 3.2))
+    fig, axes = plt.subplots(1, len(cols), figsize=(14, 3.4))
     x = np.arange(len(methods))
-    w = 0.8 / max(len(policies), 1)
+    w = 0.7 / max(len(policies), 1)
     for ax, (col, label) in zip(axes, cols):
-        in_db = col.endswith(("_db", "_dbm"))
-        base = np.floor(np.nanmin(summary[col]) - 2) if in_db else 0.0
         for i, p in enumerate(policies):
             d = summary[summary["policy"] == p].set_index("method").reindex(methods)
-            ax.bar(x + (i - (len(policies) - 1) / 2) * w, d[col] - base, bottom=base, width=w,
-                   color=POLICY_COLORS.get(p), label=p)
+            err = d[f"{col}_ci95"] if f"{col}_ci95" in d else None
+            ax.errorbar(x + (i - (len(policies) - 1) / 2) * w, d[col], yerr=err, fmt="o", capsize=3,
+                        color=POLICY_COLORS.get(p), label=p)
         ax.set_xticks(x, [METHOD_LABELS.get(m, m) for m in methods])
+        ax.set_xlim(-0.5, len(methods) - 0.5)
         ax.set_ylabel(label)
+        if col in ("beam_hit_rate", "rsse_angle_deg"):
+            ax.set_ylim(bottom=0)
+    n = int(summary["n_seeds"].max()) if "n_seeds" in summary else None
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, ncol=len(labels), fontsize="small", title="beam policy",
+    fig.legend(handles, labels, ncol=len(labels), fontsize="small",
+               title="beam policy" + (f" (inference blocks; 95 % t interval over {n} seed{'s' if n != 1 else ''})" if n else ""),
                loc="upper center", bbox_to_anchor=(0.5, 1.0), frameon=False)
-    fig.tight_layout(rect=(0, 0, 1, 0.84))
+    fig.tight_layout(rect=(0, 0, 1, 0.82))
     return fig

@@ -77,3 +77,19 @@ def test_beam_policies_are_points_with_t_intervals_over_the_seeds():
         assert fig.axes[0].get_ylim()[0] == 0
     finally:
         plt.close(fig)
+
+
+def test_detection_is_small_multiples_with_a_three_entry_legend():
+    import matplotlib.pyplot as plt
+
+    from rfstudy.plots import regimes as rg
+
+    rows = [dict(clutter_dbm=c, method=m, lit=lit, snr_db=x, p=0.5, n=8, band=0.1, chance=0.1)
+            for c in (-200.0, -55.0) for m in ("music", "esprit", "ddpm_plus") for lit in (True, False) for x in (0.0, 20.0)]
+    fig = rg.detection_vs_snr(pd.DataFrame(rows), clutter_labels={-200.0: "none", -55.0: "-55 dBm"}, tol_deg=2.0)
+    try:
+        assert len(fig.axes) == 6
+        assert [t.get_text() for t in fig.legends[0].get_texts()] == ["lit targets", "unlit targets", "chance (random angles)"]
+        assert [ax.get_title() for ax in fig.axes[:3]] == ["MUSIC", "ESPRIT", "DDPM+"]
+    finally:
+        plt.close(fig)

@@ -162,24 +162,29 @@ def sampler_tradeoff(sweep: pd.DataFrame):
                                             "spread_ratio_angle", "rsse_angle_deg"]].mean().reset_index()
         ddim, full = m[m["sampler"] == "ddim"].sort_values("S"), m[m["sampler"] == "ddpm"]
         ax0.plot(ddim["seconds"] * 1e3, ddim["mean_err_angle_deg"], "-o", color=f"C{j}", label=f"{scen}: DDIM")
-        for _, r in ddim.iterrows():
+        for i, (_, r) in enumerate(ddim.iterrows()):      # alternate above / below: neighbours may coincide
             ax0.annotate(f"S={int(r['S'])}", (r["seconds"] * 1e3, r["mean_err_angle_deg"]), fontsize="x-small",
-                         xytext=(3, 3), textcoords="offset points")
+                         xytext=(3, 4 if i % 2 == 0 else -10), textcoords="offset points")
         ax0.axvline(float(full["seconds"].iloc[0]) * 1e3, color=f"C{j}", ls=":",
                     label=f"{scen}: full sampler (T_d = {int(full['S'].iloc[0])})")
         ax1.plot(ddim["S"], ddim["spread_ratio_angle"], "-o", color=f"C{j}", label=f"{scen}: spread / full")
         ax1.plot(ddim["S"], ddim["rsse_angle_deg"] / float(full["rsse_angle_deg"].iloc[0]), "--s", color=f"C{j}",
                  label=f"{scen}: RSSE / full")
-    ax0.set_xscale("log")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     ax0.set_xlabel("time per sampling call [ms]")
-    ax0.set_ylabel("sample-mean angle error vs full sampler [deg]")
+    ax0.set_ylabel("sample-mean angle error\nvs the full sampler [deg]")
     ax0.set_title("accuracy against cost")
     ax1.axhline(1.0, color="0.5", lw=0.8)
     ax1.set_xscale("log")
+    steps = sorted(int(x) for x in sweep.loc[sweep["sampler"] == "ddim", "S"].unique())
+    ax1.set_xticks(steps)
     ax1.set_xlabel("DDIM steps S")
     ax1.set_ylabel("ratio to the full sampler (angle)")
     ax1.set_title("spread and RSSE relative to the full sampler")
-    ax0.legend(fontsize="x-small")
-    ax1.legend(fontsize="x-small")
+    ax1.xaxis.set_major_formatter(ScalarFormatter())   # plain numbers on the log axis, no overprinted minor labels
+    ax1.xaxis.set_minor_formatter(NullFormatter())
+    for ax in (ax0, ax1):
+        ax.legend(fontsize="x-small", loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
     fig.tight_layout()
     return fig

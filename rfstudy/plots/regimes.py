@@ -88,38 +88,41 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
 
 def detection_vs_snr(curve: pd.DataFrame, *, clutter_labels: dict, tol_deg: float, title: str | None = None):
     """Detection probability (an estimate within ``tol_deg`` of the target) against the per-target
-    post-integration SNR, one panel per clutter power, one colour per method, lit targets solid
-    and unlit dashed, with the chance level of random angles. ``curve`` is
-    :func:`rfstudy.study.sweep.detection_curve`'s table."""
+    post-integration SNR as small multiples: one column per method, one row per clutter power,
+    lit targets solid and unlit dashed with their 95 % bands, and the chance level of random
+    angles; a three-entry legend. ``curve`` is :func:`rfstudy.study.sweep.detection_curve`'s table."""
+    from matplotlib.lines import Line2D
+
     clutters = sorted(curve["clutter_dbm"].unique(), reverse=True)
-    fig, axes = plt.subplots(1, len(clutters), figsize=(5.6 * len(clutters), 3.6), sharey=True, squeeze=False)
     methods = _methods(curve)
-    for j, c in enumerate(clutters):
-        ax = axes[0, j]
+    fig, axes = plt.subplots(len(clutters), len(methods), figsize=(2.1 * len(methods) + 0.8, 2.2 * len(clutters) + 0.9),
+                             sharex=True, sharey=True, squeeze=False)
+    for i, c in enumerate(clutters):
         s = curve[curve["clutter_dbm"] == c]
         for k, m in enumerate(methods):
+            ax = axes[i, k]
+            col = _color(m, k)
             for lit, ls in ((True, "-"), (False, "--")):
                 d = s[(s["method"] == m) & (s["lit"] == lit)].sort_values("snr_db")
                 if not len(d):
                     continue
-                col = _color(m, k)
-                ax.plot(d["snr_db"], d["p"], ls=ls, marker="o", ms=3, lw=1.2, color=col,
-                        label=f"{METHOD_LABELS.get(m, m)}, {'lit' if lit else 'unlit'}")
+                ax.plot(d["snr_db"], d["p"], ls=ls, marker="o", ms=2.5, lw=1.2, color=col)
                 ax.fill_between(d["snr_db"], (d["p"] - d["band"]).clip(0), (d["p"] + d["band"]).clip(upper=1),
                                 color=col, alpha=0.12, lw=0)
-        if len(s):
-            ax.axhline(float(s["chance"].iloc[0]), color="0.4", ls=":", lw=1, label="chance (random angles)")
-        ax.set(xlabel="per-target SNR after integration [dB]", ylim=(-0.02, 1.02),
-               title=f"clutter: {clutter_labels.get(c, c)}")
-        if j == 0:
-            ax.set_ylabel(f"P(estimate within {tol_deg:g}°)")
-    handles = {}
-    for ax in axes.ravel():
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            handles.setdefault(lab, h)
-    fig.legend(list(handles.values()), list(handles.keys()), loc="center left", bbox_to_anchor=(1.0, 0.5),
-               fontsize="small", frameon=False)
-    if title:
-        fig.suptitle(title, fontsize="medium")
-    fig.tight_layout()
+            if len(s):
+                ax.axhline(float(s["chance"].iloc[0]), color="0.4", ls=":", lw=1)
+            ax.set_ylim(-0.02, 1.02)
+            if i == 0:
+                ax.set_title(METHOD_LABELS.get(m, m), fontsize="small")
+            if k == 0:
+                ax.set_ylabel(f"clutter: {clutter_labels.get(c, c)}\nP(within {tol_deg:g}°)", fontsize="small")
+            if i == len(clutters) - 1:
+                ax.set_xlabel("SNR [dB]", fontsize="small")
+            ax.tick_params(labelsize="x-small")
+    keys = [Line2D([], [], color="0.2", ls="-", marker="o", ms=3, label="lit targets"),
+            Line2D([], [], color="0.2", ls="--", marker="o", ms=3, label="unlit targets"),
+            Line2D([], [], color="0.4", ls=":", label="chance (random angles)")]
+    fig.legend(handles=keys, loc="lower center", ncol=3, fontsize="small", frameon=False)
+    fig.suptitle((title + "; " if title else "") + "per-target SNR after integration", fontsize="medium")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return fig

@@ -93,3 +93,22 @@ def test_detection_is_small_multiples_with_a_three_entry_legend():
         assert [ax.get_title() for ax in fig.axes[:3]] == ["MUSIC", "ESPRIT", "DDPM+"]
     finally:
         plt.close(fig)
+
+
+def test_vae_reconstructions_show_the_reconstruction_on_its_own_scale_too():
+    import matplotlib.pyplot as plt
+
+    from rfstudy.plots import models
+
+    rng = np.random.default_rng(0)
+    e, r = rng.normal(size=(3, 2, 4, 5)), 0.01 * rng.normal(size=(3, 2, 4, 5))
+    fig = models.echo_reconstructions(e, r, blocks=[0, 2])
+    try:
+        images = [ax for ax in fig.axes if ax.images]
+        assert len(images) == 6
+        titles = [ax.get_title() for ax in images]
+        assert titles[:2] == ["block 0: echo", "block 2: echo"] and titles[4].startswith("reconstruction x")
+        own = images[4].images[0].get_clim()[1]
+        assert np.isclose(own, np.abs(r[0, 0]).max()) and images[2].images[0].get_clim()[1] > 10 * own
+    finally:
+        plt.close(fig)

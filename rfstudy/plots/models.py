@@ -10,19 +10,30 @@ DEG = 180.0 / np.pi
 
 
 def echo_reconstructions(echo_tilde, recon, *, blocks=None):
-    """Real channel of R~_l (top) and of its VAE reconstruction D(mu(R~_l)) (bottom) for a few blocks."""
+    """Real channel of R~_l (top), of its VAE reconstruction D(mu(R~_l)) on the same colour scale
+    (middle: how much of the echo it keeps) and of the reconstruction on its own scale (bottom:
+    what it keeps, magnified by the factor in its title) for a few blocks; axis labels on the
+    outer panels only."""
     echo_tilde, recon = np.asarray(echo_tilde), np.asarray(recon)
     blocks = list(range(min(3, len(echo_tilde)))) if blocks is None else list(blocks)
-    fig, axes = plt.subplots(2, len(blocks), figsize=(3.2 * len(blocks), 5.2), squeeze=False)
+    fig, axes = plt.subplots(3, len(blocks), figsize=(3.0 * len(blocks) + 1.2, 7.4), squeeze=False,
+                             sharex=True, sharey=True, layout="constrained")
     vmax = np.abs(echo_tilde[blocks, 0]).max()
     for j, b in enumerate(blocks):
-        for i, (img, what) in enumerate(((echo_tilde[b, 0], "echo"), (recon[b, 0], "reconstruction"))):
+        own = max(float(np.abs(recon[b, 0]).max()), 1e-30)
+        rows = ((echo_tilde[b, 0], vmax, f"block {b}: echo"), (recon[b, 0], vmax, f"block {b}: reconstruction"),
+                (recon[b, 0], own, f"reconstruction x{vmax / own:.3g}"))
+        for i, (img, v, title) in enumerate(rows):
             ax = axes[i, j]
-            im = ax.imshow(img, aspect="auto", cmap="RdBu_r", vmin=-vmax, vmax=vmax, origin="lower")
-            ax.set_title(f"block {b}: {what}")
-            ax.set_xlabel("slot n")
-            ax.set_ylabel("rx antenna i")
-    fig.colorbar(im, ax=axes, shrink=0.8, label=r"Re $\widetilde{R}$")
+            im = ax.imshow(img, aspect="auto", cmap="RdBu_r", vmin=-v, vmax=v, origin="lower")
+            ax.grid(False)
+            ax.set_title(title, fontsize="small")
+            if i == 2:
+                ax.set_xlabel("slot n")
+            if j == 0:
+                ax.set_ylabel("rx antenna i")
+            if i == 1 and j == len(blocks) - 1:
+                fig.colorbar(im, ax=axes[:2, :], shrink=0.8, label=r"Re $\widetilde{R}$ (top two rows)")
     return fig
 
 

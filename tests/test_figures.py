@@ -112,3 +112,19 @@ def test_vae_reconstructions_show_the_reconstruction_on_its_own_scale_too():
         assert np.isclose(own, np.abs(r[0, 0]).max()) and images[2].images[0].get_clim()[1] > 10 * own
     finally:
         plt.close(fig)
+
+
+def test_energy_figure_shows_the_rise_in_the_same_scene():
+    import matplotlib.pyplot as plt
+
+    from rfstudy.plots import models
+
+    rows = [dict(offset_db=o, seed=s, distance_m=10.0 + 10 * s + 0.1 * k, energy_db=-90.0 + s + (3.0 - s if o else 0.0))
+            for o in (0.0, 100.0) for s in (0, 1, 2) for k in range(4)]
+    fig = models.energy_vs_distance(pd.DataFrame(rows))
+    try:
+        rise = fig.axes[1].collections[0].get_offsets()
+        np.testing.assert_allclose(np.asarray(rise)[:, 1], np.repeat([3.0, 2.0, 1.0], 4))
+        assert fig.axes[1].get_xscale() == "log"
+    finally:
+        plt.close(fig)

@@ -71,14 +71,38 @@ def latent_projection(latents: pd.DataFrame):
 
 
 def energy_vs_distance(table: pd.DataFrame):
-    """The energy feature E_l (eq:echo_energy) against the target distance, one colour per
-    reflectivity offset (columns distance_m, energy_db, offset_db)."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    """The energy feature E_l (eq:echo_energy) against the target distance (columns distance_m,
+    energy_db, offset_db, seed). Left: E_l, one colour per reflectivity offset. Right: what the
+    offset adds, the rise of E_l from the lowest offset in the same scene and block (the clutter
+    and noise are the same draws at every offset, so the rise is the target's share), on a
+    logarithmic distance axis."""
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10.5, 3.8))
     for off, grp in table.groupby("offset_db"):
-        ax.scatter(grp["distance_m"], grp["energy_db"], s=8, label=f"offset {off:+.0f} dB")
-    ax.set_xlabel("target distance d [m]")
-    ax.set_ylabel(r"$E_l$ [dB]")
-    ax.legend()
+        ax0.scatter(grp["distance_m"], grp["energy_db"], s=10, alpha=0.6, label=f"offset {off:+.0f} dB")
+    ax0.set_xlabel("target distance d [m]")
+    ax0.set_ylabel(r"$E_l$ [dB]")
+    ax0.set_title("the feature")
+    ax0.legend(fontsize="small")
+    offsets = sorted(table["offset_db"].unique())
+    low = table[table["offset_db"] == offsets[0]]
+    base = low.set_index(["seed", low.groupby("seed").cumcount()])["energy_db"]
+    for j, off in enumerate(offsets[1:], start=1):
+        hi = table[table["offset_db"] == off]
+        rise = hi.set_index(["seed", hi.groupby("seed").cumcount()])["energy_db"] - base
+        ax1.scatter(hi["distance_m"].to_numpy(), rise.to_numpy(), s=8, color=f"C{j}",
+                    label=f"offset {off:+.0f} dB minus {offsets[0]:+.0f} dB")
+    ax1.axhline(0.0, color="0.5", lw=0.8)
+    from matplotlib.ticker import ScalarFormatter
+
+    ax1.set_xscale("log")
+    ax1.xaxis.set_major_formatter(ScalarFormatter())
+    ax1.xaxis.set_minor_formatter(ScalarFormatter())
+    ax1.tick_params(axis="x", which="minor", labelsize="x-small")
+    ax1.set_xlabel("target distance d [m]")
+    ax1.set_ylabel(r"rise of $E_l$ [dB]")
+    ax1.set_title("what the target adds (same scene and noise)")
+    if len(offsets) > 1:
+        ax1.legend(fontsize="small")
     fig.tight_layout()
     return fig
 

@@ -128,3 +128,26 @@ def test_energy_figure_shows_the_rise_in_the_same_scene():
         assert fig.axes[1].get_xscale() == "log"
     finally:
         plt.close(fig)
+
+
+def test_rsse_over_blocks_is_small_multiples_by_default():
+    import matplotlib.pyplot as plt
+
+    from rfstudy.plots import evaluation as ev
+
+    rng = np.random.default_rng(2)
+    t = pd.DataFrame([dict(method=m, seed=s, block=b, rsse_angle_deg=rng.uniform(1, 10), rsse_distance_m=rng.uniform(1, 5))
+                      for m in ("ddpm", "kf", "music") for s in (0, 1) for b in range(6)])
+    fig = ev.over_blocks(t, n_train=3, title="Q = 3")
+    try:
+        assert len(fig.axes) == 6 and [ax.get_title() for ax in fig.axes[:3]] == ["C-DDPM", "KF", "MUSIC"]
+        assert len(fig.axes[0].lines) == 3 + 1          # the method, the two others in grey, L_train
+    finally:
+        plt.close(fig)
+    fig = ev.over_blocks(t, n_train=3, layout="overlay")
+    try:
+        assert len(fig.axes) == 2
+    finally:
+        plt.close(fig)
+    with pytest.raises(ValueError, match="layout"):
+        ev.over_blocks(t, n_train=3, layout="grid")

@@ -41,9 +41,18 @@ def smoothed_over_blocks(table: pd.DataFrame, metric: str, *, window: int = 1) -
 
 
 def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m"), n_train: int,
-                methods=None, window: int = 1, logy: bool = True, title: str | None = None):
-    """RSSE (or any metric) over blocks, one panel per metric, one line per method with a 95 %
-    band over seeds, and the training/inference boundary L_train marked (Fig. 2 of the paper)."""
+                methods=None, window: int = 1, logy: bool = True, title: str | None = None,
+                layout: str = "multiples"):
+    """RSSE (or any metric) over blocks with a 95 % band over seeds and the training/inference
+    boundary L_train marked (Fig. 2 of the paper). ``layout="multiples"`` (default): small
+    multiples, one column per method (the other methods in light grey behind it) and one row per
+    metric, so nine methods do not overlap in one panel; ``"overlay"``: the paper's layout, one
+    panel per metric with every method in it."""
+    if layout == "multiples":
+        return _over_blocks_multiples(table, metrics=metrics, n_train=n_train, methods=methods, window=window,
+                                      logy=logy, title=title)
+    if layout != "overlay":
+        raise ValueError(f"unknown layout {layout!r}; known: multiples, overlay")
     fig, axes = plt.subplots(len(metrics), 1, figsize=(7.5, 2.8 * len(metrics)), sharex=True, squeeze=False)
     for ax, metric in zip(axes[:, 0], metrics):
         s = smoothed_over_blocks(table, metric, window=window)
@@ -70,6 +79,41 @@ def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distanc
     if title:
         axes[0, 0].set_title(title, pad=22)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
+    return fig
+
+
+def _over_blocks_multiples(table, *, metrics, n_train, methods, window, logy, title):
+    ms = _methods(table, methods)
+    fig, axes = plt.subplots(len(metrics), len(ms), figsize=(2.3 * len(ms) + 1.0, 2.3 * len(metrics) + 0.8),
+                             sharex=True, sharey="row", squeeze=False)
+    for i, metric in enumerate(metrics):
+        s = smoothed_over_blocks(table, metric, window=window)
+        positive = s.loc[s["mean"] > 0, "mean"]
+        for j, m in enumerate(ms):
+            ax = axes[i, j]
+            for other in ms:                                   # the others as context
+                if other != m:
+                    d = s[s["method"] == other]
+                    ax.plot(d["block"], d["mean"], color="0.82", lw=0.8)
+            d = s[s["method"] == m]
+            c = METHOD_COLORS.get(m, f"C{j}")
+            ax.plot(d["block"], d["mean"], color=c, lw=1.4)
+            ax.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.25, lw=0)
+            ax.axvline(n_train - 0.5, color="k", ls="--", lw=0.8)
+            if logy:
+                ax.set_yscale("log")
+                if len(positive):
+                    ax.set_ylim(bottom=0.5 * positive.min())
+            if i == 0:
+                ax.set_title(METHOD_LABELS.get(m, m), fontsize="small")
+            if j == 0:
+                ax.set_ylabel(METRIC_LABELS.get(metric, metric), fontsize="small")
+            if i == len(metrics) - 1:
+                ax.set_xlabel("block l", fontsize="small")
+            ax.tick_params(labelsize="x-small")
+    sub = "dashed: L_train (training | inference); grey: the other methods; band: 95 % Student t over seeds"
+    fig.suptitle((f"{title}\n" if title else "") + sub, fontsize="small")
+    fig.tight_layout()
     return fig
 
 

@@ -154,10 +154,11 @@ def gospa_panels(table: pd.DataFrame, summary: pd.DataFrame, *, n_q: int, n_trai
         b.errorbar(e["Q"], e["gospa"], yerr=e["gospa_ci95"], marker="o", ms=4, capsize=3, color=c,
                    label=METHOD_LABELS.get(m, m))
     a.axvline(n_train - 0.5, color="k", ls="--", lw=1)
-    a.set(xlabel="block l", ylabel="GOSPA", title=f"GOSPA over blocks, Q = {n_q}")
-    b.set(xlabel="number of targets Q", ylabel="mean inference GOSPA", title="GOSPA against Q")
+    a.set(xlabel="block l", ylabel="GOSPA [loss in deg]", title=f"GOSPA over blocks, Q = {n_q}")
+    b.set(xlabel="number of targets Q", ylabel="mean inference GOSPA [loss in deg]", title="GOSPA against Q (95 % t)")
     b.set_xticks(sorted(summary["Q"].unique()))
-    a.legend(fontsize="small", ncol=2)
+    handles, labels = a.get_legend_handles_labels()          # one legend, off the data
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize="small", frameon=False)
     fig.tight_layout()
     return fig
 

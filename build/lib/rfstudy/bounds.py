@@ -1,7 +1,0 @@
-"""``rfstudy.bounds`` is ``rfstudy.estimators.bounds``: the stable import path that code outside the repository uses
-(the same module object, so every name and every patch is shared)."""
-import sys
-
-from rfstudy.estimators import bounds as _module
-
-sys.modules[__name__] = _module

@@ -1,7 +1,0 @@
-"""``rfstudy.params`` is ``rfstudy.core.params``: the stable import path that code outside the repository uses
-(the same module object, so every name and every patch is shared)."""
-import sys
-
-from rfstudy.core import params as _module
-
-sys.modules[__name__] = _module

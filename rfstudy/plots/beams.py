@@ -136,7 +136,8 @@ def policy_comparison(summary: pd.DataFrame, *, policies=("predicted", "fixed", 
     n = int(summary["n_seeds"].max()) if "n_seeds" in summary else None
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, ncol=len(labels), fontsize="small",
-               title="beam policy" + (f" (inference blocks; 95 % t interval over {n} seed{'s' if n != 1 else ''})" if n else ""),
+               title="beam policy" + ("" if not n else " (inference blocks; one seed: no interval)" if n == 1
+                                      else f" (inference blocks; 95 % t interval over {n} seeds)"),
                loc="upper center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     fig.tight_layout(rect=(0, 0, 1, 0.82))
     return fig

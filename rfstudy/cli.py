@@ -362,6 +362,8 @@ def regenerate(args) -> int:
         watcher.__enter__()
     try:
         if args.notebook_jobs > 1 and len(todo) > 1:
+            if watcher is not None:
+                watcher.live = False    # several notebooks print at once: one line per run, no bar
             return _regenerate_concurrently(todo, args, params, out, executor, address, per_notebook, children)
         for nb in todo:
             target = out / "notebooks" / f"{nb.name}.ipynb"
@@ -396,6 +398,8 @@ def regenerate(args) -> int:
                 return 1
             _kill_kernels()   # papermill shut it down already; this only makes sure
             os.replace(tmp, target)
+            if watcher is not None:
+                watcher.newline()   # end a live bar's line first
             print(f"  {nb.name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     finally:
         if watcher is not None:

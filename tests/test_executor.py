@@ -125,3 +125,27 @@ def test_the_run_watcher_prints_one_line_per_finished_run():
     c = "rfstudy-run-esprit-Q9-s1-0123abcd"
     assert w.poll({a: "memory", c: "processing"}) == []  # a (counted before) is not counted again
     assert "run 1/1 done: esprit Q=9 seed=1" in w.poll({c: "memory"})[0]
+
+
+def test_the_run_watcher_draws_a_live_bar_on_a_terminal():
+    import io
+
+    from rfstudy.study.executor import RunWatcher
+
+    out = io.StringIO()
+    w = RunWatcher("tcp://127.0.0.1:1", stream=out, live=True)
+    a, b = "rfstudy-run-kf-Q3-s0-0123abcd", "rfstudy-run-cv-Q3-s1-0123abcd"
+    w.emit(w.poll({a: "memory", b: "processing"}))
+    w.emit(w.poll({b: "memory"}))
+    text = out.getvalue()
+    assert "\n" not in text and text.count("\r") == 2                    # redrawn in place, one line
+    assert "[##########..........] 1/2 runs, last done: kf Q=3 seed=0" in text
+    assert "[####################] 2/2 runs, last done: cv Q=3 seed=1" in text
+    w.newline()
+    w.newline()                                                          # once only
+    assert out.getvalue().endswith("\x1b[K\n")
+    plain = io.StringIO()
+    w = RunWatcher("tcp://127.0.0.1:1", stream=plain)                    # StringIO is no TTY: lines
+    assert not w.live
+    w.emit(w.poll({a: "memory"}))
+    assert plain.getvalue().startswith("    run 1/1 done: kf Q=3 seed=0")

@@ -319,12 +319,21 @@ class RunWatcher:
     notebooks' own progress stays inside the executed notebooks): a thread that asks the scheduler
     every ``interval`` seconds which study runs it holds and prints one line per run that
     finished, ``run i/n done: <method> Q=<q> seed=<s> (elapsed, ETA)``. ``n`` counts every run
-    the scheduler has been given so far (a notebook submits all of its runs before it waits)."""
+    the scheduler has been given so far (a notebook submits all of its runs before it waits).
+    On a terminal (``live``: default, when the stream is a TTY) the lines become one live bar,
+    redrawn in place (``[#####.....] i/n runs, last: ...``); :meth:`newline` ends it before
+    anything else is printed."""
 
-    def __init__(self, address: str, stream=None, interval: float = 2.0):
+    def __init__(self, address: str, stream=None, interval: float = 2.0, live: bool | None = None):
         import threading
 
         self.address, self.stream, self.interval = address, stream or sys.stdout, float(interval)
+        if live is None:
+            isatty = getattr(self.stream, "isatty", None)
+            live = bool(isatty and isatty())
+        self.live = bool(live)
+        self._open = False                      # a live bar is on the current line
+        self.last: tuple | None = None          # (i, n, what, run, elapsed, eta) of the last finished run
         self.seen: dict[str, str] = {}
         self.finished: set[str] = set()
         self._lock = threading.Lock()
@@ -339,9 +348,37 @@ class RunWatcher:
     def __exit__(self, *exc) -> None:
         self._stop.set()
         self._thread.join(timeout=10)
+        self.newline()
+
+    def newline(self) -> None:
+        """End the live bar's line (nothing when no bar is showing), so the next print starts clean."""
+        with self._lock:
+            if self._open:
+                self.stream.write("\n")
+                self.stream.flush()
+                self._open = False
+
+    def emit(self, lines: list[str]) -> None:
+        """Show what :meth:`poll` found: the lines, or on a terminal the live bar redrawn in place."""
+        if not lines:
+            return
+        if not self.live:
+            for line in lines:
+                print(line, file=self.stream, flush=True)
+            return
+        from rfstudy.core.progress import hms
+
+        i, n, what, run, elapsed, eta = self.last
+        k = int(round(20 * i / max(n, 1)))
+        with self._lock:
+            self.stream.write(f"\r    [{'#' * k}{'.' * (20 - k)}] {i}/{n} runs, last {what}: {run} "
+                              f"({hms(elapsed)} elapsed, ETA {hms(eta)})\x1b[K")
+            self.stream.flush()
+            self._open = True
 
     def reset(self) -> None:
         """Count from here (a new notebook): runs already finished are not counted again."""
+        self.newline()
         with self._lock:
             self.finished |= set(self.seen)
             self.seen = {}
@@ -372,6 +409,7 @@ class RunWatcher:
                 elapsed = time.monotonic() - self.t0
                 eta = elapsed / i * (n - i)
                 what = "failed" if states.get(k) == "erred" else "done"
+                self.last = (i, n, what, self.describe(k), elapsed, eta)
                 lines.append(f"    run {i}/{n} {what}: {self.describe(k)} ({hms(elapsed)} elapsed, ETA {hms(eta)})")
         return lines
 
@@ -388,8 +426,7 @@ class RunWatcher:
                     states = c.run_on_scheduler(_run_states)
                 except Exception:
                     continue
-                for line in self.poll(states):
-                    print(line, file=self.stream, flush=True)
+                self.emit(self.poll(states))
         finally:
             c.close()
 

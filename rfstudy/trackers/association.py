@@ -1,9 +1,19 @@
-"""Association of measurements to tracks, shared by the trackers that associate on angle
-(``cv``, ``ddpm_plus``/``cnn_plus``)."""
+"""Association of measurements to tracks, shared by the trackers: the optimal assignment with or
+without missed-detection hypotheses (``cv``, ``ddpm_plus``/``cnn_plus``), its two costs (angle,
+Mahalanobis) and the chi-square gate on the squared innovation distance (``kf``, ``cv``, the Stone
+Soup trackers)."""
 from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+
+def nis_gate(prob: float, dof: int = 2) -> float:
+    """The gate on the squared Mahalanobis distance (NIS) of a ``dof``-dimensional innovation that
+    a correct measurement passes with probability ``prob``: the chi-square quantile; ``prob`` >= 1
+    means no gate (infinity)."""
+    return float(chi2.ppf(prob, dof)) if prob < 1 else float("inf")
 
 
 def assign(cost, gate: float = np.inf, *, misses: bool = False) -> tuple[np.ndarray, np.ndarray]:

@@ -29,12 +29,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from scipy.stats import chi2
-
 from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 from rfstudy.trackers.kalman import _H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
-from rfstudy.trackers.association import assign, mahalanobis_cost
+from rfstudy.trackers.association import assign, mahalanobis_cost, nis_gate
 
 DETECTORS = ("esprit", "music")           # cv.detector
 ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
@@ -58,7 +56,7 @@ class GatedCVTracker(Tracker):
         self.association = c.association
         self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(c, s)
         self.gate_rad = float(np.radians(c.gate_deg))
-        self.gate_nis = float(chi2.ppf(c.gate_prob, 2)) if c.gate_prob < 1 else np.inf
+        self.gate_nis = nis_gate(c.gate_prob)
         self.restart_misses = int(c.restart_misses)
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
         self.n_restarts = 0
@@ -125,7 +123,7 @@ class GatedCVTracker(Tracker):
         holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q, the
         gate, and whether a track may be missed instead."""
         if self.association == "mahalanobis":
-            S = _H @ self.kf.P @ _H.T + np.diag(np.asarray(self.meas_std, dtype=float) ** 2)
+            S = self.kf.innovation_covariance(self.meas_std)
             return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis, True
         return np.abs(self.kf.x[:, None, 0] - z[None, :, 0]), self.gate_rad, False
 

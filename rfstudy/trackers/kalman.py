@@ -24,6 +24,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from rfstudy.estimators import doa
+from rfstudy.trackers.association import nis_gate
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -97,10 +98,13 @@ class ConstantVelocityKF:
             self.x = np.where(m[:, None], x_new, self.x)
             self.P = np.where(m[:, None, None], P_new, self.P)
 
+    def innovation_covariance(self, meas_std) -> np.ndarray:
+        """S = H P H^T + R of every target (Q, 2, 2), R = diag(sigma_theta^2, sigma_d^2)."""
+        return _H @ self.P @ _H.T + np.diag(np.asarray(meas_std, dtype=float) ** 2)
+
     def innovation_nis(self, z, meas_std) -> np.ndarray:
         """Squared Mahalanobis distance of the innovation z - H x under S = H P H^T + R, per target (Q,)."""
-        Rm = np.diag(np.asarray(meas_std, dtype=float) ** 2)
-        S = _H @ self.P @ _H.T + Rm
+        S = self.innovation_covariance(meas_std)
         innov = np.asarray(z, dtype=float) - self.x @ _H.T
         return np.einsum("qi,qi->q", innov, np.linalg.solve(S, innov[..., None])[..., 0])
 
@@ -178,11 +182,8 @@ class KalmanTracker(Tracker):
         self.mode = k.mode
         self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(k, s)
         self.eta = float(params.metrics.eta)
-        self.gate = None                       # chi2_2 quantile on the squared innovation distance
-        if k.gate_prob > 0:
-            from scipy.stats import chi2
-
-            self.gate = float(chi2.ppf(k.gate_prob, 2))
+        # chi2_2 quantile on the squared innovation distance; kf.gate_prob = 0: no gate
+        self.gate = nis_gate(k.gate_prob) if k.gate_prob > 0 else None
         self.n_corrections = 0                # diagnostics: blocks corrected so far
 
     def _measure(self, obs: Observation) -> tuple[np.ndarray, tuple[float, float]]:

@@ -60,6 +60,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from rfstudy.estimators import doa
+from rfstudy.trackers.association import nis_gate
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 COORDINATES = ("polar", "cartesian")
@@ -104,7 +105,6 @@ class _StoneSoupTracker(Tracker):
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
         from ordered_set import OrderedSet
-        from scipy.stats import chi2
         from stonesoup.dataassociator.neighbour import GNNWith2DAssignment
         from stonesoup.dataassociator.probability import JPDAwithEHM
         from stonesoup.deleter.time import UpdateTimeStepsDeleter
@@ -153,7 +153,7 @@ class _StoneSoupTracker(Tracker):
         self.updater = updater
         prior = GaussianState(np.zeros((4, 1)), np.diag([0.0, rates[0] ** 2, 0.0, rates[1] ** 2]))
         self.truth_initiator = SimpleMeasurementInitiator(prior, self.truth_model)
-        gate = float(np.sqrt(chi2.ppf(ss.gate_prob, 2))) if ss.gate_prob < 1 else np.inf
+        gate = float(np.sqrt(nis_gate(ss.gate_prob)))        # Stone Soup gates on the distance, not its square
         self.gate = gate
         dist = DistanceHypothesiser(self.predictor, updater, measure=Mahalanobis(),
                                     missed_distance=gate if np.isfinite(gate) else _BIG)

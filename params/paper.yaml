@@ -183,6 +183,7 @@ metrics:
 beams:                      # beam selection (Section III-C, eq:beam-score; Algorithm 1 lines 15-16)
   weight: d4                # varrho_q of eq:beam-score: d4 = d_q^4 (Section IV) | none (varrho_q = 1)
   policy: predicted         # beams probed in block l+1: predicted (eq:beam-score on the tracker's own K samples, Algorithm 1) | fixed (the initial beams, never changed) | random (M_s distinct random codebook beams per block) | oracle (eq:beam-score on the true next state: an upper bound); STUDY DECISION: the non-predicted policies exist only for the comparison of notebook 04
+  score_over: samples       # what eq:beam-score averages over: samples (the K predicted samples, as the paper) | point (their point estimate only, Prediction.point()); STUDY DECISION: point exists for notebook 07's test of what the predictive spread gives the beams
 
 # Beyond the paper (notebook 07, rfstudy.trackers.plus): a learned tracker whose conditioner the echo can
 # identify. Evaluation seeds are the profile's `seeds` (quick: [0, 1] plus 2 for the 3-seed claim, fixed

@@ -106,6 +106,27 @@ def test_next_beams_follows_each_policy(ci_params):
         sel.next_beams("nope", pred, truth, fixed=[0], rng=None)
 
 
+def test_score_over_point_scores_the_sample_mean_not_the_samples(ci_params):
+    """beams.score_over: samples (the paper) averages eq:beam-score over the K samples; point
+    scores the point estimate alone, so two spread-out samples light the beam between them."""
+    from rfstudy.core.types import Prediction, TargetState
+    spread = Prediction(np.array([[-0.6], [0.6]]), np.array([[20.0], [20.0]]))   # K = 2 samples of one target
+    truth = TargetState(np.zeros(1), np.array([20.0]))
+    on_samples = BeamSelector(ci_params)
+    on_point = BeamSelector(ci_params.with_overrides(**{"beams.score_over": "point"}))
+    _, s_samples = on_samples.next_beams("predicted", spread, truth, fixed=[0], rng=None)
+    _, s_point = on_point.next_beams("predicted", spread, truth, fixed=[0], rng=None)
+    np.testing.assert_allclose(s_samples, on_samples.scores(spread.angles, spread.distances))
+    mean = spread.point()
+    np.testing.assert_allclose(s_point, on_point.scores(mean.angles[None], mean.distances[None]))
+    # the mean of +-0.6 rad is broadside: the point rule's best beam is the broadside one, the
+    # samples' rule favours the beams towards the samples
+    broadside = np.argmax(on_point.scores(np.zeros((1, 1)), np.array([[20.0]])))
+    assert np.argmax(s_point) == broadside != np.argmax(s_samples)
+    with pytest.raises(ValueError, match="score_over"):
+        BeamSelector(ci_params.with_overrides(**{"beams.score_over": "nope"}))
+
+
 def test_a_tie_within_rounding_goes_to_the_lower_index():
     """Scores equal up to the last bits of a product are a tie (beams.TIE_RTOL), broken by index,
     so the beams do not depend on a BLAS kernel's rounding; a real difference still ranks."""

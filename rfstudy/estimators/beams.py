@@ -11,11 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rfstudy.core.types import Prediction
 from rfstudy.sim.array import codebook, steering
 from rfstudy.sim.echo import equal_powers  # P_{m,l+1} = P_Tx / M_s (Algorithm 1, line 16)
 
 WEIGHTS = ("d4", "none")
 POLICIES = ("predicted", "fixed", "random", "oracle")   # params.beams.policy (used by rfstudy.study.runner)
+#: params.beams.score_over: what eq:beam-score averages over, the K predicted ``samples`` (paper)
+#: or only their ``point`` estimate (Prediction.point(): the predictive distribution unused)
+SCORE_OVER = ("samples", "point")
 
 
 def random_beams(n_beams: int, codebook_size: int, rng: np.random.Generator) -> np.ndarray:
@@ -104,6 +108,9 @@ class BeamSelector:
         weight = params.beams.weight if weight is None else weight
         path_loss_weight(np.ones(1), weight=weight)            # validates the option
         self.weight = weight
+        self.score_over = params.beams.score_over
+        if self.score_over not in SCORE_OVER:
+            raise ValueError(f"unknown beams.score_over {self.score_over!r}; known: {SCORE_OVER}")
         self.n_beams = int(params.system.n_beams)
         self.params = params
         # C_s: the N_s DFT directions (study decision 1) steered with the N_t-element array
@@ -120,9 +127,13 @@ class BeamSelector:
 
     def next_beams(self, policy: str, predicted, next_truth, *, fixed, rng) -> tuple[np.ndarray, np.ndarray]:
         """The beams of block l+1 under ``beams.policy`` (:data:`POLICIES`) and the eq:beam-score
-        of the ``predicted`` samples (``.angles``, ``.distances``): ``predicted`` top-M_s on those
-        scores (Algorithm 1 lines 15-16), ``oracle`` the same rule on ``next_truth``, ``fixed`` the
-        beams ``fixed``, ``random`` M_s distinct codebook beams from ``rng``."""
+        of the ``predicted`` samples (``.angles``, ``.distances``; with ``beams.score_over: point``
+        of their point estimate only): ``predicted`` top-M_s on those scores (Algorithm 1 lines
+        15-16), ``oracle`` the same rule on ``next_truth``, ``fixed`` the beams ``fixed``,
+        ``random`` M_s distinct codebook beams from ``rng``."""
+        if self.score_over == "point" and hasattr(predicted, "point"):
+            point = predicted.point()
+            predicted = Prediction(point.angles, point.distances)
         scores = self.scores(predicted.angles, predicted.distances)
         if policy == "predicted":
             return top_beams(scores, self.n_beams), scores

@@ -23,6 +23,10 @@ METRICS = ("rsse_angle_deg_assign", "rsse_angle_deg_index", "rsse_distance_m_ass
 ALWAYS_ECHO = [("ddpm_plus, echo always used", "ddpm_plus", {"ddpm_plus.validate_echo": False})]
 #: the step of the ablation that is ddpm_plus itself (the only one run with ``ablation: final``)
 FINAL_STEP = "+ rows on the cv tracks with their history (ddpm_plus)"
+#: what the generative part gives: ddpm_plus with its K samples kept from the beams (the beams
+#: scored on the point estimate only), and with one sample (K = 1, no spread at all)
+SPREAD_STEPS = (("beams on the point estimate, not the K samples", "ddpm_plus", {"beams.score_over": "point"}),
+                ("one sample per target (K = 1)", "ddpm_plus", {"ddpm_plus.n_samples": 1}))
 DECISION_COLUMNS = ["diag_echo_used", "diag_fallback_scene", "diag_validation_rsse_subspace_deg",
                     "diag_validation_rsse_fallback_deg"]
 
@@ -37,8 +41,9 @@ def method_lists(params) -> tuple[list[str], list[str]]:
 
 def ablation_steps(params, guidance_weights, steps: str) -> list[tuple[str, str, dict]]:
     """(label, method, overrides) of every ablation step: the paper's model, then ddpm_plus built
-    up, then the alternatives (recurrent tracks, rollouts, guidance weights other than the
-    profile's). ``steps``: ``all`` | ``final`` (ddpm_plus only)."""
+    up, then the alternatives (recurrent tracks, rollouts, the K samples kept from the beams or
+    K = 1: :data:`SPREAD_STEPS`, guidance weights other than the profile's).
+    ``steps``: ``all`` | ``final`` (ddpm_plus only)."""
     sorted_rows = {"ddpm_plus.base_tracker": "none"}
     out = [
         ("paper ddpm", "ddpm", {}),
@@ -49,7 +54,7 @@ def ablation_steps(params, guidance_weights, steps: str) -> list[tuple[str, str,
         ("recurrent tracks of its own instead", "ddpm_plus", {**sorted_rows, "ddpm_plus.recurrent": True}),
         ("recurrent + rollout pre-training", "ddpm_plus", {**sorted_rows, "ddpm_plus.recurrent": True,
                                                            "ddpm_plus.pretrain_rollouts": 1}),
-    ] + [(f"+ guidance w = {w:g}", "ddpm_plus", {"ddpm_plus.guidance_weight": float(w)})
+    ] + list(SPREAD_STEPS) + [(f"+ guidance w = {w:g}", "ddpm_plus", {"ddpm_plus.guidance_weight": float(w)})
          for w in guidance_weights if float(w) != float(params.ddpm_plus.guidance_weight)]
     return [a for a in out if a[0] == FINAL_STEP] if steps == "final" else out
 

@@ -1,17 +1,17 @@
-"""Validation of a parameter tree, in one place: every range (:data:`SIZE_RANGES`,
-:data:`LIST_RANGES`, :data:`FLOAT_RANGES`), every relation between keys (:func:`_checks`), the
-allowed values of every option, read from the module that uses them (:data:`CHOICES`), and the
-memory estimate (:mod:`rfstudy.core.budget`). :func:`validate` raises
+"""The rules of a parameter tree, in one place: every range (:data:`SIZE_RANGES`,
+:data:`LIST_RANGES`, :data:`FLOAT_RANGES`), every relation between keys, section by section
+(:data:`SECTION_CHECKS`), the allowed values of every option, read from the module that uses them
+(:data:`CHOICES`), and the memory estimate (:mod:`rfstudy.core.budget`). Each typed section of
+:mod:`rfstudy.core.settings` checks itself with :func:`section_problems`;
+:func:`rfstudy.core.settings.validate` builds them all and raises
 :class:`~rfstudy.core.checks.ParamsError` naming the file and the key.
 """
 from __future__ import annotations
 
-import itertools
 import re
-from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
-from rfstudy.core.checks import ParamsError, scheduler_problem, short
+from rfstudy.core.checks import scheduler_problem, short
 
 # Allowed values of the options -------------------------------------------------------------------
 # Each option's allowed values are exported once, by the module that uses them; validation reads
@@ -29,6 +29,7 @@ CHOICES: dict[str, str] = {
     "cnn.device": "rfstudy.models:DEVICES",
     "beams.weight": "rfstudy.estimators.beams:WEIGHTS",
     "beams.policy": "rfstudy.estimators.beams:POLICIES",
+    "beams.score_over": "rfstudy.estimators.beams:SCORE_OVER",
     "kf.mode": "rfstudy.trackers.kalman:MODES",
     "doa.esprit": "rfstudy.estimators.doa:ESPRIT_METHODS",
     "doa.clutter_suppression": "rfstudy.estimators.doa:CLUTTER_SUPPRESSIONS",
@@ -71,20 +72,23 @@ def _get(d: dict, dotted: str):
     return d
 
 
-# Validation of ranges and relations -------------------------------------------------------------
+# Validation of ranges and relations, section by section -------------------------------------------
+# SECTION_CHECKS[name](name, m, d) yields (dotted key, ok, message) for section ``m`` of the full
+# tree ``d`` (a relation to another section reads it from ``d``). Each typed section of
+# rfstudy.core.settings runs its own when it is built; :func:`section_problems` is what it calls.
+SECTION_CHECKS: dict[str, Callable[[str, dict, dict], Iterator[tuple[str, bool, str]]]] = {}
 
-def _diffusion_checks(sec: str, m: dict):
-    """Checks shared by the two diffusion sections (``ddpm``, ``ddpm_plus``)."""
-    yield f"{sec}.n_steps", m["n_steps"] >= 1, "T_d must be at least 1"
-    yield f"{sec}.n_samples", m["n_samples"] >= 1, "K must be at least 1"
-    yield f"{sec}.guidance_weight", 0 <= m["guidance_weight"] <= 1e6, "w must be in [0, 1e6]"
-    yield f"{sec}.tau_start", 0 < m["tau_start"] < 1, "must be in (0, 1)"
-    yield f"{sec}.tau_end", m["tau_start"] <= m["tau_end"] < 1, "must be in [tau_start, 1)"
-    yield f"{sec}.p_drop", 0 <= m["p_drop"] <= 1, "must be in [0, 1]"
-    yield f"{sec}.hidden", m["hidden"] >= 2 ** m["n_levels"], "too small for n_levels halvings"
 
-def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
-    s, sc, cl = d["system"], d["scene"], d["clutter"]
+def _section(*names: str):
+    def register(check):
+        for name in names:
+            SECTION_CHECKS[name] = check
+        return check
+    return register
+
+
+@_section("system")
+def _system(_, s: dict, d: dict):
     yield "system.n_tx", s["n_tx"] >= 2, "must be at least 2"
     yield "system.n_rx", s["n_rx"] >= 2, "must be at least 2"
     yield "system.n_slots", s["n_slots"] >= 1, "must be at least 1"
@@ -101,10 +105,14 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     yield "system.r_min_m", s["r_min_m"] < s["r_cell_m"], \
         f"r_min = {s['r_min_m']} m must be below R_cell = system.r_cell_m = {s['r_cell_m']} m"
     yield "system.sector_half_width_deg", 0 < s["sector_half_width_deg"] < 90, "must be in (0, 90)"
+
+
+@_section("scene")
+def _scene(_, sc: dict, d: dict):
     yield "scene.n_targets", sc["n_targets"] >= 1, "Q must be at least 1"
     yield "scene.q_values", len(sc["q_values"]) >= 1 and all(q >= 1 for q in sc["q_values"]), \
         "every Q must be at least 1"
-    yield "scene.q_values", all(q < s["n_rx"] for q in sc["q_values"] + [sc["n_targets"]]), \
+    yield "scene.q_values", all(q < d["system"]["n_rx"] for q in sc["q_values"] + [sc["n_targets"]]), \
         "subspace methods need Q < n_rx"
     yield "scene.log_amp_ar", 0 <= sc["log_amp_ar"] < 1, "must be in [0, 1)"
     yield "scene.turn_duration_blocks", sc["turn_duration_blocks"] >= 1, "must be at least 1"
@@ -115,20 +123,71 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         yield f"scene.types.{name}.phase_ar", 0 <= t["phase_ar"] < 1, "must be in [0, 1)"
         for key in ("speed_mps", "turn_std_deg", "log_amp_std_db", "phase_velocity_std_deg"):
             yield f"scene.types.{name}.{key}", t[key] >= 0, "must not be negative"
+
+
+@_section("clutter")
+def _clutter(_, cl: dict, d: dict):
     yield "clutter.n_patches", cl["n_patches"] >= 0, "must not be negative"
     yield "clutter.ar_coef", 0 <= cl["ar_coef"] < 1, "must be in [0, 1)"
     yield "clutter.doppler_std_hz", cl["doppler_std_hz"] >= 0, "must not be negative"
-    yield "features.ema_rate", 0 < d["features"]["ema_rate"] <= 1, "must be in (0, 1]"
-    for model in ("vae", "ddpm", "cnn", "ddpm_plus", "cnn_plus"):
-        m = d[model]
-        yield f"{model}.lr", m["lr"] > 0, "must be positive"
-        yield f"{model}.epochs_per_block", m["epochs_per_block"] >= 0, "must not be negative"
-        yield f"{model}.buffer_size", m["buffer_size"] >= 1, "must be at least 1"
-        yield f"{model}.batch_size", m["batch_size"] >= 1, "must be at least 1"
-    yield "vae.latent_dim", d["vae"]["latent_dim"] >= 1, "must be at least 1"
-    yield from _diffusion_checks("ddpm", d["ddpm"])
-    yield "kf.gate_prob", 0 <= d["kf"]["gate_prob"] < 1, "must be in [0, 1) (0 = no gate)"
-    st = d["stonesoup"]
+
+
+@_section("features")
+def _features(_, f: dict, d: dict):
+    yield "features.ema_rate", 0 < f["ema_rate"] <= 1, "must be in (0, 1]"
+
+
+def _training(sec: str, m: dict):
+    """Checks of every trained model's section (``vae``, ``ddpm``, ``cnn``, ``ddpm_plus``, ``cnn_plus``)."""
+    yield f"{sec}.lr", m["lr"] > 0, "must be positive"
+    yield f"{sec}.epochs_per_block", m["epochs_per_block"] >= 0, "must not be negative"
+    yield f"{sec}.buffer_size", m["buffer_size"] >= 1, "must be at least 1"
+    yield f"{sec}.batch_size", m["batch_size"] >= 1, "must be at least 1"
+
+
+def _diffusion(sec: str, m: dict):
+    """Checks shared by the two diffusion sections (``ddpm``, ``ddpm_plus``)."""
+    yield f"{sec}.n_steps", m["n_steps"] >= 1, "T_d must be at least 1"
+    yield f"{sec}.n_samples", m["n_samples"] >= 1, "K must be at least 1"
+    yield f"{sec}.guidance_weight", 0 <= m["guidance_weight"] <= 1e6, "w must be in [0, 1e6]"
+    yield f"{sec}.tau_start", 0 < m["tau_start"] < 1, "must be in (0, 1)"
+    yield f"{sec}.tau_end", m["tau_start"] <= m["tau_end"] < 1, "must be in [tau_start, 1)"
+    yield f"{sec}.p_drop", 0 <= m["p_drop"] <= 1, "must be in [0, 1]"
+    yield f"{sec}.hidden", m["hidden"] >= 2 ** m["n_levels"], "too small for n_levels halvings"
+
+
+@_section("vae")
+def _vae(sec: str, m: dict, d: dict):
+    yield from _training(sec, m)
+    yield "vae.latent_dim", m["latent_dim"] >= 1, "must be at least 1"
+
+
+@_section("ddpm")
+def _ddpm(sec: str, m: dict, d: dict):
+    yield from _training(sec, m)
+    yield from _diffusion(sec, m)
+    yield "ddpm.sample_steps", 0 <= m["sample_steps"] <= m["n_steps"], "must be in 0..ddpm.n_steps (0 = T_d)"
+    yield "ddpm.ddim_eta", 0 <= m["ddim_eta"] <= 1, "must be in [0, 1]"
+
+
+@_section("cnn")
+def _cnn(sec: str, m: dict, d: dict):
+    yield from _training(sec, m)
+    yield "cnn.kernel_size", m["kernel_size"] % 2 == 1, "must be odd ('same' padding)"
+
+
+@_section("kf")
+def _kf(_, k: dict, d: dict):
+    yield "kf.gate_prob", 0 <= k["gate_prob"] < 1, "must be in [0, 1) (0 = no gate)"
+
+
+@_section("cv")
+def _cv(_, c: dict, d: dict):
+    yield "cv.gate_prob", 0 < c["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
+
+
+@_section("stonesoup")
+def _stonesoup(_, st: dict, d: dict):
     for key in ("meas_std_angle_deg", "meas_std_distance_m", "truth_meas_std_angle_deg",
                 "truth_meas_std_distance_m", "init_rate_std_angle_deg_s", "init_rate_std_distance_mps",
                 "init_speed_std_mps"):
@@ -136,72 +195,121 @@ def _checks(d: dict) -> Iterator[tuple[str, bool, str]]:
     for key in ("accel_std_angle_deg_s2", "accel_std_distance_mps2", "accel_std_xy_mps2"):
         yield f"stonesoup.{key}", st[key] >= 0, "must not be negative"
     yield "stonesoup.gate_prob", 0 < st["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
-    yield "cv.gate_prob", 0 < d["cv"]["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
     yield "stonesoup.prob_detect", 0 < st["prob_detect"] < 1, "must be in (0, 1)"
     yield "stonesoup.confirm_m", 1 <= st["confirm_m"] <= st["confirm_n"], "M must be in [1, confirm_n]"
     yield "stonesoup.delete_misses", st["delete_misses"] >= 1, "must be at least 1"
     yield "stonesoup.jpda_max_q", st["jpda_max_q"] >= 0, "must not be negative (0 = no limit)"
-    yield "doa.music_grid", d["doa"]["music_grid"] >= 16, "must be at least 16"
-    yield "metrics.eta", d["metrics"]["eta"] >= 0, "must not be negative"
-    yield "metrics.gospa_c_deg", d["metrics"]["gospa_c_deg"] > 0, "must be positive"
-    yield "metrics.gospa_p", d["metrics"]["gospa_p"] >= 1, "must be at least 1"
-    sw = d["sweep"]
+
+
+@_section("doa")
+def _doa(_, o: dict, d: dict):
+    yield "doa.music_grid", o["music_grid"] >= 16, "must be at least 16"
+    yield "doa.cancel_doppler_bins", 0 <= o["cancel_doppler_bins"] and (o["clutter_suppression"] != "cancel" or
+        (2 * o["cancel_doppler_bins"] + 1) * d["system"]["n_beams"] < d["system"]["n_slots"]), \
+        "(2K + 1) M_s regressors must be fewer than the N slots of a block"
+
+
+@_section("metrics")
+def _metrics(_, m: dict, d: dict):
+    yield "metrics.eta", m["eta"] >= 0, "must not be negative"
+    yield "metrics.gospa_c_deg", m["gospa_c_deg"] > 0, "must be positive"
+    yield "metrics.gospa_p", m["gospa_p"] >= 1, "must be at least 1"
+
+
+@_section("sweep")
+def _sweep(_, sw: dict, d: dict):
     yield "sweep.offsets_db", len(sw["offsets_db"]) >= 1, "needs at least one offset"
     yield "sweep.clutter_dbm", len(sw["clutter_dbm"]) >= 1, "needs at least one clutter power"
     for key in ("offsets_db", "coarse_offsets_db", "clutter_dbm"):
         yield f"sweep.{key}", len(set(sw[key])) == len(sw[key]), "values must be distinct"
     yield "sweep.detection_tol_deg", sw["detection_tol_deg"] > 0, "must be positive"
     yield "sweep.crb_every", sw["crb_every"] >= 1, "must be at least 1"
-    for sec in ("ddpm_plus", "cnn_plus"):
-        m = d[sec]
-        yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
-        yield f"{sec}.reacquire_blocks", m["reacquire_blocks"] >= 0, "must not be negative"
-        yield f"{sec}.reacquire_illumination", m["reacquire_illumination"] >= 0, "must not be negative"
-        lo_hi = m["prior_noise_deg"]
-        yield f"{sec}.prior_noise_deg", len(lo_hi) == 2 and 0 <= lo_hi[0] <= lo_hi[1], \
-            "must be [low, high] with 0 <= low <= high"
-        yield f"{sec}.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
-        yield f"{sec}.prior_correlation", -1 <= m["prior_correlation"] <= 1, "must be in [-1, 1]"
-        yield f"{sec}.prior_scenes", m["prior_scenes"] >= 1, "must be at least 1"
-        yield f"{sec}.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
-        yield f"{sec}.pretrain_seed", (m["pretrain_scenes"] == 0 and not m["validate_echo"]) or m["pretrain_seed"] > max(d["seeds"]), \
-            "pre-training and prior scenes must have seeds above every evaluation seed"
-        yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
-        yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
-        yield f"{sec}.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
-        yield f"{sec}.rehearsal_rows", 0 <= m["rehearsal_rows"] <= m["buffer_size"], \
-            f"must be in 0..{sec}.buffer_size"
-        yield f"{sec}.history_blocks", m["history_blocks"] >= 0, "must not be negative"
-        yield f"{sec}.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \
-            f"cv builds the rows on the cv tracks: needs {sec}.recurrent: false"
-    yield "doa.cancel_doppler_bins", 0 <= d["doa"]["cancel_doppler_bins"] and (d["doa"]["clutter_suppression"] != "cancel" or
-        (2 * d["doa"]["cancel_doppler_bins"] + 1) * d["system"]["n_beams"] < d["system"]["n_slots"]), \
-        "(2K + 1) M_s regressors must be fewer than the N slots of a block"
-    yield from _diffusion_checks("ddpm_plus", d["ddpm_plus"])
-    yield "cnn_plus.kernel_size", d["cnn_plus"]["kernel_size"] % 2 == 1, "must be odd and positive"
-    both = sorted(set(d["run"]["methods"]) & set(d["run"]["extra_methods"]))
+
+
+@_section("ddpm_plus", "cnn_plus")
+def _plus(sec: str, m: dict, d: dict):
+    """The sections of the two trackers beyond the paper (``ddpm_plus``, ``cnn_plus``)."""
+    yield from _training(sec, m)
+    yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
+    yield f"{sec}.reacquire_blocks", m["reacquire_blocks"] >= 0, "must not be negative"
+    yield f"{sec}.reacquire_illumination", m["reacquire_illumination"] >= 0, "must not be negative"
+    lo_hi = m["prior_noise_deg"]
+    yield f"{sec}.prior_noise_deg", len(lo_hi) == 2 and 0 <= lo_hi[0] <= lo_hi[1], \
+        "must be [low, high] with 0 <= low <= high"
+    yield f"{sec}.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
+    yield f"{sec}.prior_correlation", -1 <= m["prior_correlation"] <= 1, "must be in [-1, 1]"
+    yield f"{sec}.prior_scenes", m["prior_scenes"] >= 1, "must be at least 1"
+    yield f"{sec}.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
+    yield f"{sec}.pretrain_seed", (m["pretrain_scenes"] == 0 and not m["validate_echo"]) or m["pretrain_seed"] > max(d["seeds"]), \
+        "pre-training and prior scenes must have seeds above every evaluation seed"
+    yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
+    yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
+    yield f"{sec}.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
+    yield f"{sec}.rehearsal_rows", 0 <= m["rehearsal_rows"] <= m["buffer_size"], \
+        f"must be in 0..{sec}.buffer_size"
+    yield f"{sec}.history_blocks", m["history_blocks"] >= 0, "must not be negative"
+    yield f"{sec}.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \
+        f"cv builds the rows on the cv tracks: needs {sec}.recurrent: false"
+    if sec == "ddpm_plus":
+        yield from _diffusion(sec, m)
+    else:
+        yield "cnn_plus.kernel_size", m["kernel_size"] % 2 == 1, "must be odd and positive"
+
+
+@_section("run")
+def _run(_, r: dict, d: dict):
+    both = sorted(set(r["methods"]) & set(r["extra_methods"]))
     yield "run.extra_methods", not both, f"method(s) {both} already in run.methods"
-    yield "run.checkpoint_every", d["run"]["checkpoint_every"] >= 1, "must be at least 1"
-    yield "run.keep_checkpoints", d["run"]["keep_checkpoints"] >= 1, "must be at least 1"
-    dd = d["ddpm"]
-    yield "ddpm.sample_steps", 0 <= dd["sample_steps"] <= dd["n_steps"], "must be in 0..ddpm.n_steps (0 = T_d)"
-    yield "ddpm.ddim_eta", 0 <= dd["ddim_eta"] <= 1, "must be in [0, 1]"
-    yield "run.workers", d["run"]["workers"] >= 0, "must not be negative (0 = one per core)"
-    problem = scheduler_problem(d["run"]["scheduler"])
+    yield "run.checkpoint_every", r["checkpoint_every"] >= 1, "must be at least 1"
+    yield "run.keep_checkpoints", r["keep_checkpoints"] >= 1, "must be at least 1"
+    yield "run.workers", r["workers"] >= 0, "must not be negative (0 = one per core)"
+    problem = scheduler_problem(r["scheduler"])
     yield "run.scheduler", problem is None, problem
+
+
+def _root(d: dict):
+    """The keys outside every section: ``seeds`` and ``profile``."""
     yield "seeds", len(d["seeds"]) >= 1, "needs at least one seed"
+    name = d.get("profile")
+    yield "profile", isinstance(name, str) and bool(PROFILE_NAME.fullmatch(name)) and ".." not in name, \
+        (f"must be a plain name (letters, digits, _ . + -; no path separators, no '..'), got {short(name)}; "
+         "it names the output folder results/<profile>/")
+
+
+def _generic(prefix: str, d: dict, values) -> Iterator[tuple[str, bool, str]]:
+    """The checks every key gets from the tables below: its range, a set's distinct values, an
+    option's allowed values (from the module that uses it), for the keys under ``prefix``."""
+    yield from _range_checks(values, prefix)
     for key in DISTINCT_LISTS:               # lists that are sets: a repeated entry would repeat runs
-        values = _get(d, key)
-        twice = sorted({v for v in values if values.count(v) > 1}, key=str)
-        yield key, not twice, f"values must be distinct, got {short(twice[0] if len(twice) == 1 else twice)} twice"
+        if _under(key, prefix):
+            values_ = _get(d, key)
+            twice = sorted({v for v in values_ if values_.count(v) > 1}, key=str)
+            yield key, not twice, f"values must be distinct, got {short(twice[0] if len(twice) == 1 else twice)} twice"
     for key in CHOICES:                      # option values: the owning module's list (CHOICES)
+        if not _under(key, prefix):
+            continue
         value, known = _get(d, key), allowed(key)
-        values = value if isinstance(value, list) else [value]
-        bad = [v for v in values if v not in known]
+        options = value if isinstance(value, list) else [value]
+        bad = [v for v in options if v not in known]
         if isinstance(value, list):
             yield key, not bad, f"unknown value(s) {bad}; known: {', '.join(map(str, known))}"
         else:
             yield key, not bad, f"must be one of {', '.join(map(str, known))}, got {value!r}"
+
+
+def _under(key: str, prefix: str) -> bool:
+    return key.startswith(prefix) if prefix else "." not in key
+
+
+def section_problems(name: str, d: dict) -> Iterator[tuple[str, bool, str]]:
+    """Every check of section ``name`` of the full tree ``d`` (``""``: the keys outside the
+    sections): the ranges, distinct lists and allowed values of its keys, then its relations."""
+    if not name:
+        yield from _generic("", d, {k: v for k, v in d.items() if not isinstance(v, dict)})
+        yield from _root(d)
+        return
+    yield from _generic(name + ".", d, d[name])
+    yield from SECTION_CHECKS.get(name, lambda *_: iter(()))(name, d[name], d)
 
 
 # Every size has a range. STUDY DECISION: the upper bounds lie far above any study of the paper's
@@ -254,9 +362,9 @@ def leaves(tree: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:
             yield f"{prefix}{key}", value
 
 
-def _range_checks(d: dict) -> Iterator[tuple[str, bool, str]]:
-    """Ranges of every size (integer), list and physical value; the profile's name."""
-    for dotted, value in leaves(d):
+def _range_checks(tree: dict, prefix: str = "") -> Iterator[tuple[str, bool, str]]:
+    """Ranges of every size (integer), list and physical value under ``prefix`` of ``tree``."""
+    for dotted, value in leaves(tree, prefix):
         if isinstance(value, int) and not isinstance(value, bool):
             lo, hi = SIZE_RANGES.get(dotted, DEFAULT_SIZE_RANGE)
             yield dotted, lo <= value <= hi, f"must be in [{lo}, {hi}], got {short(value)}"
@@ -268,23 +376,3 @@ def _range_checks(d: dict) -> Iterator[tuple[str, bool, str]]:
         elif dotted in FLOAT_RANGES:
             lo, hi = FLOAT_RANGES[dotted]
             yield dotted, lo <= value <= hi, f"must be in [{lo:g}, {hi:g}], got {short(value)}"
-    yield "cnn.kernel_size", d["cnn"]["kernel_size"] % 2 == 1, "must be odd ('same' padding)"
-    name = d.get("profile")
-    yield "profile", isinstance(name, str) and bool(PROFILE_NAME.fullmatch(name)) and ".." not in name, \
-        (f"must be a plain name (letters, digits, _ . + -; no path separators, no '..'), got {short(name)}; "
-         "it names the output folder results/<profile>/")
-
-
-def validate(data: dict, source: str | Path) -> None:
-    """Raise :class:`ParamsError` naming ``source`` and the key of the first check ``data`` (a
-    full parameter tree) fails: ranges and relations, then the memory estimate."""
-    for key, ok, message in itertools.chain(_range_checks(data), _checks(data)):
-        if not ok:
-            raise ParamsError(source, key, message)
-    from rfstudy.core import budget  # late import: the memory estimate reads the validated sizes
-
-    too_big = budget.memory_refusal(data)
-    if too_big:
-        raise ParamsError(source, *too_big)
-
-

@@ -2,7 +2,6 @@
 :func:`rfstudy.study.runner.run_study`."""
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 import matplotlib.pyplot as plt
 

@@ -73,7 +73,7 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
                 ax.set_title(f"clutter: {clutter_labels.get(c, c)}")
             if i == len(metrics) - 1:
                 ax.set_xlabel("reflectivity offset [dB]")
-    handles, labels = {}, {}
+    handles = {}
     for ax in axes.ravel():
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)

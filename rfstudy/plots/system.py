@@ -128,7 +128,7 @@ def link_budget(table: pd.DataFrame, params, *, offsets_db=(40.0,)):
     sits below the axes, clear of the curves."""
     fig, ax = plt.subplots(figsize=(7.5, 5.2))
     d = table.distance_m
-    ax.plot(d, table.snr_beam_db, color="C0", label=f"target, one beam (P_Tx/M_s), N N_r integration")
+    ax.plot(d, table.snr_beam_db, color="C0", label="target, one beam (P_Tx/M_s), N N_r integration")
     ax.plot(d, table.snr_full_db, color="C0", ls=":", label="target, all of P_Tx on it")
     ax.plot(d, table.snr_sample_db, color="C7", label="target, per antenna and slot")
     for off in offsets_db:

@@ -82,7 +82,6 @@ def block_snapshot(params, *, seed: int, block: int = 0, extra_offsets_db=(0.0, 
     rows = {k: [] for k in ("spectrum", "estimates", "truth", "beams", "scores", "power")}
     sy = params.system
     grid = int(params.doa.music_grid if grid is None else grid)
-    sector = params.sector_half_width if params.doa.restrict_to_sector else None
     for extra in extra_offsets_db:
         offset = sy.reflectivity_offset_db + float(extra)
         P = params.with_overrides(**{"system.reflectivity_offset_db": offset})

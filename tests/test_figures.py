@@ -151,3 +151,29 @@ def test_rsse_over_blocks_is_small_multiples_by_default():
         plt.close(fig)
     with pytest.raises(ValueError, match="layout"):
         ev.over_blocks(t, n_train=3, layout="grid")
+
+
+def test_gospa_is_small_multiples_next_to_the_mean_against_q_with_the_regime_in_words():
+    import matplotlib.pyplot as plt
+
+    from rfstudy.core.params import load
+    from rfstudy.plots import evaluation as ev
+
+    rng = np.random.default_rng(3)
+    methods = ("ddpm", "cnn", "kf", "music", "esprit", "stonesoup_gnn")
+    t = pd.DataFrame([dict(method=m, seed=s, block=b, Q=q, gospa=rng.uniform(5, 20))
+                      for m in methods for s in (0, 1) for b in range(6) for q in (3, 9)])
+    summary = pd.DataFrame([dict(method=m, Q=q, gospa=rng.uniform(5, 20), gospa_ci95=1.0) for m in methods for q in (3, 9)])
+    P = load("ci")
+    assert plots.regime(P) == "reflectivity offset +0 dB, clutter -55 dBm"
+    assert plots.regime(P.with_overrides(**{"clutter.total_power_dbm": -200.0})).endswith("no clutter")
+    fig = ev.gospa_panels(t, summary, n_q=9, n_train=3, title=f"GOSPA, {plots.regime(P)}, seeds [0, 1]")
+    try:
+        assert len(fig.axes) == len(methods) + 1          # a panel per method, then GOSPA against Q
+        assert [ax.get_title() for ax in fig.axes[:2]] == ["C-DDPM", "CNN"]
+        assert len(fig.axes[0].lines) == len(methods) + 1  # the method, the others in grey, L_train
+        against_q = fig.axes[-1]
+        assert against_q.get_xlabel() == "number of targets Q" and len(against_q.get_legend().get_texts()) == len(methods)
+        assert "clutter -55 dBm, seeds [0, 1]" in fig._suptitle.get_text()
+    finally:
+        plt.close(fig)

@@ -48,6 +48,13 @@ def describe(overrides) -> str:
     return ", ".join(words) if words else "the profile's parameters"
 
 
+def regime(params) -> str:
+    """The link budget of ``params`` in words for a figure title (``reflectivity offset +0 dB,
+    clutter -60 dBm``; a clutter power of -150 dBm or less reads ``no clutter``)."""
+    return describe({"system.reflectivity_offset_db": float(params.system.reflectivity_offset_db),
+                     "clutter.total_power_dbm": float(params.clutter.total_power_dbm)})
+
+
 def output_dir(out_dir: str | os.PathLike | None, params) -> Path:
     """The results folder of a run: ``out_dir``, or by default ``results/<profile>/`` (or
     ``results/<profile>-<digest>/`` with a ``params.yaml`` when the parameters are not the

@@ -139,25 +139,49 @@ def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance
 
 
 def gospa_panels(table: pd.DataFrame, summary: pd.DataFrame, *, n_q: int, n_train: int, methods=None,
-                 window: int = 1):
-    """GOSPA over blocks for Q = ``n_q`` (left) and its mean over the inference blocks against Q
-    (right), to set next to the RSSE figures."""
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.2))
+                 window: int = 1, title: str | None = None):
+    """GOSPA over blocks for Q = ``n_q`` as small multiples (one panel per method, the others in
+    grey behind it, band = 95 % Student t over seeds) and its mean over the inference blocks
+    against Q (right), to set next to the RSSE figures."""
+    ms = _methods(table, methods)
+    n_cols = min(len(ms), 4)
+    n_rows = -(-len(ms) // n_cols)
+    fig = plt.figure(figsize=(1.9 * n_cols + 5.2, 2.2 * n_rows + 1.1))
+    grid = fig.add_gridspec(n_rows, n_cols + 2, width_ratios=[1.0] * n_cols + [0.45, 2.8])
     s = smoothed_over_blocks(table[table["Q"] == n_q], "gospa", window=window)
-    for m in _methods(table, methods):
+    first = None
+    for k, m in enumerate(ms):
+        row, j = divmod(k, n_cols)
+        ax = fig.add_subplot(grid[row, j], sharey=first, sharex=first)
+        first = first or ax
+        for other in ms:                                       # the others as context
+            if other != m:
+                d = s[s["method"] == other]
+                ax.plot(d["block"], d["mean"], color="0.82", lw=0.8)
         d = s[s["method"] == m]
-        c = METHOD_COLORS.get(m)
-        a.plot(d["block"], d["mean"], color=c, lw=1.2, label=METHOD_LABELS.get(m, m))
-        a.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.2, lw=0)
+        c = METHOD_COLORS.get(m, f"C{k}")
+        ax.plot(d["block"], d["mean"], color=c, lw=1.4)
+        ax.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.25, lw=0)
+        ax.axvline(n_train - 0.5, color="k", ls="--", lw=0.8)
+        ax.set_title(METHOD_LABELS.get(m, m), fontsize="small")
+        ax.tick_params(labelsize="x-small", labelleft=j == 0, labelbottom=k + n_cols >= len(ms))
+        if k + n_cols >= len(ms):
+            ax.set_xlabel("block l", fontsize="small")
+        if j == 0:
+            ax.set_ylabel(f"GOSPA, Q = {n_q}\n[loss in deg]", fontsize="small")
+    b = fig.add_subplot(grid[:, -1])
+    for m in ms:
         e = summary[summary["method"] == m].sort_values("Q")
-        b.errorbar(e["Q"], e["gospa"], yerr=e["gospa_ci95"], marker="o", ms=4, capsize=3, color=c,
-                   label=METHOD_LABELS.get(m, m))
-    a.axvline(n_train - 0.5, color="k", ls="--", lw=1)
-    a.set(xlabel="block l", ylabel="GOSPA [loss in deg]", title=f"GOSPA over blocks, Q = {n_q}")
-    b.set(xlabel="number of targets Q", ylabel="mean inference GOSPA [loss in deg]", title="GOSPA against Q (95 % t)")
+        b.errorbar(e["Q"], e["gospa"], yerr=e["gospa_ci95"], marker="o", ms=4, capsize=3,
+                   color=METHOD_COLORS.get(m), label=METHOD_LABELS.get(m, m))
+    b.set_xlabel("number of targets Q", fontsize="small")
+    b.set_ylabel("mean inference GOSPA\n[loss in deg]", fontsize="small")
     b.set_xticks(sorted(summary["Q"].unique()))
-    handles, labels = a.get_legend_handles_labels()          # one legend, off the data
-    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize="small", frameon=False)
+    b.tick_params(labelsize="x-small")
+    b.legend(fontsize="x-small", loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    sub = ("left: over blocks (dashed: L_train; grey: the other methods); right: against Q; "
+           "bands and bars: 95 % Student t over seeds")
+    fig.suptitle((f"{title}\n" if title else "") + sub, fontsize="small")
     fig.tight_layout()
     return fig
 

@@ -34,7 +34,7 @@ def score_panel(scores, chosen, *, true_angles=None, sample_angles=None, title: 
         for i, t in enumerate(np.degrees(np.ravel(true_angles))):
             ax.axvline(t, color="C0", ls="--", lw=1, label="true angle" if i == 0 else None)
     ax.set(xlabel="beam direction / angle [deg]", ylabel="normalised score", xlim=(-90, 90), ylim=(-0.1, 1.05))
-    ax.legend(fontsize="small", loc="upper right")
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)   # off the bars
     if title:
         ax.set_title(title)
     fig.tight_layout()

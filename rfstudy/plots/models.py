@@ -153,8 +153,9 @@ def samples_vs_truth(samples: pd.DataFrame, truth: pd.DataFrame):
             ax.plot(tq["block"], tq[col], "x", color=f"C{q % 10}", ms=7, mew=2, label=f"target {q + 1}")
         ax.set_xlabel("held-out block l")
         ax.set_ylabel(label)
-    axes[0].legend(fontsize="small", ncol=2)
-    axes[0].set_title("samples (dots) and true next state (crosses)")
+    handles, labels = axes[0].get_legend_handles_labels()          # one legend, off the data
+    fig.legend(handles, labels, fontsize="small", loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
+    fig.suptitle("K samples of the next state (dots) and the true next state (crosses), per target", fontsize="medium")
     fig.tight_layout()
     return fig
 

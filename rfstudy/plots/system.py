@@ -71,8 +71,9 @@ def reflectivity(table: pd.DataFrame):
     ax[1].set(ylabel="unwrapped φ / π", title="phase: AR(1) phase velocity with sign flips")
     ax[2].set(ylabel="|β| [dB]", xlabel="block l", title="coefficient β = g A e^{jφ}, g = (λ/4πd)²")
     handles = [plt.Line2D([], [], color=c, label=t) for t, c in TYPE_COLORS.items() if t in set(table.type)]
-    ax[0].legend(handles=handles, loc="upper right", ncol=3, fontsize="small")
-    fig.tight_layout()
+    fig.legend(handles=handles, loc="upper center", ncol=3, fontsize="small", frameon=False,
+               bbox_to_anchor=(0.5, 1.0))                       # one legend, off the data
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
 

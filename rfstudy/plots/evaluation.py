@@ -81,6 +81,19 @@ def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distanc
     return fig
 
 
+def _method_panel(ax, s: pd.DataFrame, methods, m: str, color, n_train: int) -> None:
+    """One small multiple: method ``m``'s mean over blocks with its band, the other ``methods``
+    in light grey behind it, and the training/inference boundary (``s``: :func:`smoothed_over_blocks`)."""
+    for other in methods:
+        if other != m:
+            d = s[s["method"] == other]
+            ax.plot(d["block"], d["mean"], color="0.82", lw=0.8)
+    d = s[s["method"] == m]
+    ax.plot(d["block"], d["mean"], color=color, lw=1.4)
+    ax.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=color, alpha=0.25, lw=0)
+    ax.axvline(n_train - 0.5, color="k", ls="--", lw=0.8)
+
+
 def _over_blocks_multiples(table, *, metrics, n_train, methods, window, logy, title):
     ms = _methods(table, methods)
     fig, axes = plt.subplots(len(metrics), len(ms), figsize=(2.3 * len(ms) + 1.0, 2.3 * len(metrics) + 0.8),
@@ -90,15 +103,7 @@ def _over_blocks_multiples(table, *, metrics, n_train, methods, window, logy, ti
         positive = s.loc[s["mean"] > 0, "mean"]
         for j, m in enumerate(ms):
             ax = axes[i, j]
-            for other in ms:                                   # the others as context
-                if other != m:
-                    d = s[s["method"] == other]
-                    ax.plot(d["block"], d["mean"], color="0.82", lw=0.8)
-            d = s[s["method"] == m]
-            c = METHOD_COLORS.get(m, f"C{j}")
-            ax.plot(d["block"], d["mean"], color=c, lw=1.4)
-            ax.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.25, lw=0)
-            ax.axvline(n_train - 0.5, color="k", ls="--", lw=0.8)
+            _method_panel(ax, s, ms, m, METHOD_COLORS.get(m, f"C{j}"), n_train)
             if logy:
                 ax.set_yscale("log")
                 if len(positive):
@@ -154,15 +159,7 @@ def gospa_panels(table: pd.DataFrame, summary: pd.DataFrame, *, n_q: int, n_trai
         row, j = divmod(k, n_cols)
         ax = fig.add_subplot(grid[row, j], sharey=first, sharex=first)
         first = first or ax
-        for other in ms:                                       # the others as context
-            if other != m:
-                d = s[s["method"] == other]
-                ax.plot(d["block"], d["mean"], color="0.82", lw=0.8)
-        d = s[s["method"] == m]
-        c = METHOD_COLORS.get(m, f"C{k}")
-        ax.plot(d["block"], d["mean"], color=c, lw=1.4)
-        ax.fill_between(d["block"], d["mean"] - d["band"], d["mean"] + d["band"], color=c, alpha=0.25, lw=0)
-        ax.axvline(n_train - 0.5, color="k", ls="--", lw=0.8)
+        _method_panel(ax, s, ms, m, METHOD_COLORS.get(m, f"C{k}"), n_train)
         ax.set_title(METHOD_LABELS.get(m, m), fontsize="small")
         ax.tick_params(labelsize="x-small", labelleft=j == 0, labelbottom=k + n_cols >= len(ms))
         if k + n_cols >= len(ms):

@@ -39,6 +39,10 @@ Clutter (study decision 3): :math:`\gamma_{p,l} = c\,k_p\alpha_{p,l}`, :math:`k_
 d_p)^2`, :math:`\alpha_{p,l} = \rho_c\alpha_{p,l-1} + \sqrt{1-\rho_c^2}w_{p,l}`, a fixed Doppler
 :math:`\bar f'_p\sim\mathcal N(0,\sigma_f^2)`, and c chosen so that the mean received clutter power
 per receive antenna per slot, summed over patches, is ``clutter.total_power_dbm``.
+
+*Length.* Over 400 lines on purpose: the targets' motion and reflectivity, the clutter and the
+walk over blocks share one scene state and its seed streams (the common random numbers), which
+one module keeps together.
 """
 from __future__ import annotations
 

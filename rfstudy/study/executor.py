@@ -32,6 +32,9 @@ newest checkpoint, so an interrupted study continues where it stopped.
 *Progress.* One bar for the study, finished/total runs (``rfstudy.core.progress.RunProgress`` with
 ``unit="run"``): a tqdm bar on a terminal, a log line per finished run otherwise (papermill, logs).
 The per-block progress of each run goes to its ``run.log`` only.
+
+*Length.* Over 400 lines on purpose: the serial and Dask executors, the cluster's lifetime and
+the run watcher share the task names and their order, which one module keeps consistent.
 """
 from __future__ import annotations
 

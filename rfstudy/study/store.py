@@ -58,6 +58,9 @@ KF / MUSIC / ESPRIT about 0.1 MiB, each plus about 1 KiB per block of result row
 state (about 70 MiB for a DDPM checkpoint near block L = 5000), so at most about 210 MiB of
 checkpoints for the running DDPM run with ``keep_checkpoints = 2``. A finished run keeps
 ``result.parquet`` (about 0.6 KiB per block at Q = 9, about 3 MiB per paper run) and ``meta.json``.
+
+*Length.* Over 400 lines on purpose: run keys, the folder layout, checkpoints, resume, reuse,
+pruning and the locks all read and write one on-disk format, which one module keeps consistent.
 """
 from __future__ import annotations
 

@@ -5,19 +5,26 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 #: the order of the methods in the figures (those present are drawn)
-REFERENCES = ["grid", "train-mean", "persistence", "truth_cv", "genie_cv", "kf", "cv", "music", "esprit", "cnn_plus"]
+REFERENCES = ["grid", "train-mean", "persistence", "truth_cv", "genie_cv", "kf", "cv", "stonesoup_gnn", "stonesoup_jpda",
+              "music", "esprit", "cnn_plus"]
 #: GOSPA's unit: the per-target loss of eq:per-target-loss-split expressed in degrees
 GOSPA_LABEL = "GOSPA [loss in deg]"
 
 
 def ablation(s, steps, *, title: str, metrics=(("rsse_angle_deg_assign", "angle RSSE, assignment on angle [deg]"),
                                                ("gospa", GOSPA_LABEL))):
-    """Mean and 95 % band of every method and ablation step (labels ``steps``), one panel per metric."""
-    order = list(dict.fromkeys(m for m in REFERENCES + list(steps) + ["ddpm_plus"] if m in s.index))
+    """Mean and 95 % band of every method and ablation step (labels ``steps``), one panel per
+    metric; ``ddpm_plus`` once (as its own ablation step when that is among ``steps``, drawn in red)."""
+    from rfstudy.study.beyond import FINAL_STEP
+
+    last = [] if FINAL_STEP in steps else ["ddpm_plus"]
+    order = list(dict.fromkeys(m for m in REFERENCES + list(steps) + last if m in s.index))
+    colours = ["C3" if m in (FINAL_STEP, "ddpm_plus") else "C0" for m in order]
     fig, axes = plt.subplots(1, len(metrics), figsize=(11, 0.42 * len(order) + 1.5), sharey=True)
     for ax, (m, lab) in zip(np.atleast_1d(axes), metrics):
         y = np.arange(len(order))
-        ax.errorbar(s.loc[order, m], y, xerr=s.loc[order, f"{m}_ci95"], fmt="o", capsize=3)
+        for yi, name, c in zip(y, order, colours):
+            ax.errorbar(s.loc[name, m], yi, xerr=s.loc[name, f"{m}_ci95"], fmt="o", capsize=3, color=c)
         ax.set_yticks(y, [label(m) for m in order])
         ax.set_xlabel(lab)
         ax.grid(alpha=0.3)

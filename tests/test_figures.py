@@ -177,3 +177,26 @@ def test_gospa_is_small_multiples_next_to_the_mean_against_q_with_the_regime_in_
         assert "clutter -55 dBm, seeds [0, 1]" in fig._suptitle.get_text()
     finally:
         plt.close(fig)
+
+
+def test_beam_figures_have_one_legend_above_the_panels_and_a_title_in_words():
+    import matplotlib.pyplot as plt
+
+    from rfstudy.plots import beams
+
+    rng = np.random.default_rng(4)
+    rows = [dict(method=m, policy=pol, seed=0, block=b, target_echo_dbm=rng.uniform(-160, -150),
+                 beam_hit_rate=rng.uniform(0, 1), true_angles_deg="-10.0,20.0", next_beams="1,3")
+            for m in ("ddpm", "kf") for pol in ("predicted", "oracle") for b in range(8)]
+    t = pd.DataFrame(rows)
+    figs_ = [beams.beams_over_time(t[t.policy == "predicted"], methods=["ddpm", "kf"], n_codebook=8, n_train=4, seed=0,
+                                   title="Q = 2, seed 0: beams"),
+             beams.echo_energy(t[t.method == "ddpm"], by="policy", n_train=4, window=2, title="C-DDPM under each beam policy")]
+    try:
+        for fig in figs_:
+            assert all(ax.get_legend() is None for ax in fig.axes) and len(fig.legends) == 1
+            assert fig._suptitle is not None and "ddpm" not in fig._suptitle.get_text()
+        assert [ax.get_title() for ax in figs_[0].axes] == ["C-DDPM", "KF"]
+    finally:
+        for fig in figs_:
+            plt.close(fig)

@@ -42,9 +42,9 @@ def score_panel(scores, chosen, *, true_angles=None, sample_angles=None, title: 
 
 
 def beams_over_time(table: pd.DataFrame, *, methods, n_codebook: int, n_train: int, seed=None,
-                    max_targets: int | None = None):
+                    max_targets: int | None = None, title: str | None = None):
     """The beams chosen for block l+1 (dots at their codebook direction) against the true target
-    angles of block l+1 (lines), one panel per method."""
+    angles of block l+1 (lines), one panel per method, one legend above them."""
     methods = list(methods)
     fig, axes = plt.subplots(len(methods), 1, figsize=(8, 2.8 * len(methods)), sharex=True, squeeze=False)
     ang = np.degrees(codebook_angles(n_codebook))
@@ -63,16 +63,30 @@ def beams_over_time(table: pd.DataFrame, *, methods, n_codebook: int, n_train: i
         ax.plot([], [], color="k", lw=0.9, label="true angles")
         ax.axvline(n_train - 0.5, color="k", ls="--", lw=1)
         ax.set(ylabel="angle [deg]", ylim=(-90, 90), title=f"{METHOD_LABELS.get(m, m)}")
-        ax.legend(fontsize="small", loc="upper right", ncol=2)
-    axes[-1, 0].set_xlabel("block")
-    fig.tight_layout()
+    axes[-1, 0].set_xlabel("block l + 1")
+    handles = [plt.Line2D([], [], ls="", marker=".", color="0.3", label="chosen beams (colour: method)"),
+               plt.Line2D([], [], color="k", lw=0.9, label="true angles"),
+               plt.Line2D([], [], color="k", ls="--", lw=1, label="L_train")]
+    _legend_above(fig, handles, title)
     return fig
 
 
-def echo_energy(table: pd.DataFrame, *, by: str = "method", n_train: int | None = None, window: int = 10):
+def _legend_above(fig, handles, title: str | None) -> None:
+    """One legend above the panels (off the data), under the title if there is one."""
+    height = fig.get_size_inches()[1]
+    top = 1 - (0.72 if title else 0.38) / height          # room for the title (one line) and the legend (one row)
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, top), ncol=len(handles),
+               fontsize="small", frameon=False)
+    if title:
+        fig.suptitle(title, fontsize="medium", y=1 - 0.06 / height, va="top")
+    fig.tight_layout(rect=(0, 0, 1, top))
+
+
+def echo_energy(table: pd.DataFrame, *, by: str = "method", n_train: int | None = None, window: int = 10,
+                title: str | None = None):
     """Received target echo power (target part of R_l alone) and the beam hit rate over blocks,
     one line per ``by`` value (``method`` or ``policy``), rolling mean of ``window`` blocks, mean
-    over seeds."""
+    over seeds; one legend above the panels."""
     if by not in ("method", "policy"):
         raise ValueError(f"unknown grouping {by!r}")
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5.2), sharex=True)
@@ -88,8 +102,7 @@ def echo_energy(table: pd.DataFrame, *, by: str = "method", n_train: int | None 
             ax.axvline(n_train - 0.5, color="k", ls="--", lw=1)
     a.set_ylabel("target echo [dBm]\nper rx antenna, slot")
     b.set(ylabel="beam hit rate", xlabel="block l", ylim=(-0.02, 1.02))
-    a.legend(fontsize="small", ncol=4)
-    fig.tight_layout()
+    _legend_above(fig, a.get_legend_handles_labels()[0], title)
     return fig
 
 

@@ -11,7 +11,7 @@ from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
 METRIC_LABELS = {
     "rsse_angle_deg": "RSSE of angles [deg]",
     "rsse_distance_m": "RSSE of distances [m]",
-    "gospa": "GOSPA",
+    "gospa": "GOSPA [loss in deg]",
     "rsse_angle_deg_assign": "RSSE of angles, by assignment on angle [deg]",
     "rsse_distance_m_assign": "RSSE of distances, by assignment on distance [m]",
 }

@@ -8,8 +8,15 @@ import matplotlib.pyplot as plt
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
 from rfstudy.plots.evaluation import METRIC_LABELS
 
-REFERENCE_STYLE = {"train-mean": ("0.45", "train-mean (echo-free, by index)"),
-                   "grid": ("0.75", "grid (echo-free, by assignment)")}
+#: the references that do not read the echo: horizontal lines (colour, dashes, label)
+REFERENCE_STYLE = {"train-mean": ("0.45", (0, (4, 2)), "train-mean (echo-free, by index)"),
+                   "grid": ("0.75", (0, (4, 2)), "grid (echo-free, by assignment)"),
+                   "persistence": ("0.25", (0, (1, 1.5)), "persistence (the truth of block l)"),
+                   "truth_cv": ("0.25", (0, (5, 1.5, 1, 1.5)), "truth_cv (constant velocity on the truth)")}
+#: each row's axis label: the score and how it pairs
+ROW_LABELS = {"rsse_angle_deg_assign": "angle RSSE [deg]\n(assigned on angle)",
+              "rsse_distance_m_assign": "distance RSSE [m]\n(assigned on distance)",
+              "gospa": "GOSPA\n[loss in deg]"}
 BOUND_STYLE = {"crb_full_deg": ("k", "-", "CRB, full (known X)"),
                "crb_rx_deg": ("k", "--", "CRB, receive-only")}
 
@@ -44,12 +51,12 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
             ax = axes[i, j]
             if logy[i]:
                 ax.set_yscale("log")
-            for ref, (col, lab) in REFERENCE_STYLE.items():
+            for ref, (col, dashes, lab) in REFERENCE_STYLE.items():
                 r = s[s["method"] == ref]
                 if len(r):
                     mean, band = r[metric].mean(), r[f"{metric}_band"].mean()
-                    ax.axhspan(mean - band, mean + band, color=col, alpha=0.3, lw=0)
-                    ax.axhline(mean, color=col, ls=(0, (4, 2)), lw=1.6, label=lab)
+                    ax.axhspan(mean - band, mean + band, color=col, alpha=0.2, lw=0)
+                    ax.axhline(mean, color=col, ls=dashes, lw=1.6, label=lab)
             for k, m in enumerate(methods):
                 d = s[s["method"] == m].sort_values("offset_db")
                 col = _color(m, k)
@@ -68,7 +75,7 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
                 if logy[i] and np.isfinite(top) and top > 0:
                     ax.set_ylim(top=3 * top)
             if j == 0:
-                ax.set_ylabel(METRIC_LABELS.get(metric, metric).replace(", by assignment", "\nby assignment"))
+                ax.set_ylabel(ROW_LABELS.get(metric, METRIC_LABELS.get(metric, metric)))
             if i == 0:
                 ax.set_title(f"clutter: {clutter_labels.get(c, c)}")
             if i == len(metrics) - 1:

@@ -177,6 +177,13 @@ def test_gospa_is_small_multiples_next_to_the_mean_against_q_with_the_regime_in_
         assert "clutter -55 dBm, seeds [0, 1]" in fig._suptitle.get_text()
     finally:
         plt.close(fig)
+    summary["rsse_angle_deg"], summary["rsse_angle_deg_ci95"] = summary["gospa"], 1.0
+    summary["rsse_distance_m"], summary["rsse_distance_m_ci95"] = summary["gospa"], 1.0
+    fig = ev.versus_q(summary, title="t")
+    try:                                                   # Fig. 3: one legend, off the data
+        assert all(ax.get_legend() is None for ax in fig.axes) and len(fig.legends) == 1
+    finally:
+        plt.close(fig)
 
 
 def test_beam_figures_have_one_legend_above_the_panels_and_a_title_in_words():

@@ -136,7 +136,8 @@ def versus_q(summary: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance
         ax.set_ylabel("inference mean\n" + METRIC_LABELS.get(metric, metric))
     axes[-1, 0].set_xlabel("number of targets Q")
     axes[-1, 0].set_xticks(sorted(summary["Q"].unique()))
-    axes[0, 0].legend(fontsize="small", ncol=2)
+    handles, labels = axes[0, 0].get_legend_handles_labels()          # one legend, off the data
+    fig.legend(handles, labels, fontsize="small", loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     if title:
         axes[0, 0].set_title(title)
     fig.tight_layout()

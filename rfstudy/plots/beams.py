@@ -75,8 +75,8 @@ def _legend_above(fig, handles, title: str | None) -> None:
     """One legend above the panels (off the data), under the title if there is one."""
     height = fig.get_size_inches()[1]
     top = 1 - (0.72 if title else 0.38) / height          # room for the title (one line) and the legend (one row)
-    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, top), ncol=len(handles),
-               fontsize="small", frameon=False)
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1 - (0.3 if title else 0.02) / height),
+               ncol=len(handles), fontsize="small", frameon=False)
     if title:
         fig.suptitle(title, fontsize="medium", y=1 - 0.06 / height, va="top")
     fig.tight_layout(rect=(0, 0, 1, top))

@@ -34,13 +34,12 @@ _META_KEYS = {"inherit"}
 
 
 class Params(Mapping):
-    """Read-only nested parameters with attribute access (``p.system.n_tx``)."""
+    """Read-only parameters with attribute access (``p.system.n_tx``); each section a typed settings object."""
 
-    def __init__(self, data: Mapping[str, Any], source: str = "<dict>", _prefix: str = "",
+    def __init__(self, data: Mapping[str, Any], source: str = "<dict>",
                  _sections: Mapping[str, Settings] | None = None):
         object.__setattr__(self, "_data", dict(data))
         object.__setattr__(self, "source", str(source))
-        object.__setattr__(self, "_prefix", _prefix)
         object.__setattr__(self, "_sections", dict(_sections or {}))
 
     # Mapping protocol -------------------------------------------------------------------------
@@ -49,8 +48,6 @@ class Params(Mapping):
         Params); a key outside the sections is its value."""
         value = self._data[key]
         if isinstance(value, Mapping):
-            if self._prefix:                                      # a mapping below a section
-                return Params(value, self.source, f"{self._prefix}{key}.")
             if key not in self._sections:
                 self._sections[key] = settings.section(key, self._data, self.source)
             return self._sections[key]
@@ -66,17 +63,17 @@ class Params(Mapping):
         try:
             return self[key]
         except KeyError:
-            raise AttributeError(f"no parameter '{self._prefix}{key}' (from {self.source})") from None
+            raise AttributeError(f"no parameter '{key}' (from {self.source})") from None
 
     def __setattr__(self, key, value):
         raise AttributeError("Params are read-only; use rfstudy.core.params.load(..., **overrides)")
 
     def __reduce__(self):
         # picklable (the study's runs travel to Dask workers): rebuilt from its data, not its attributes
-        return (Params, (self._data, self.source, self._prefix))
+        return (Params, (self._data, self.source))
 
     def __repr__(self) -> str:
-        return f"Params({self._prefix or 'root'} from {self.source}: {json.dumps(self.to_dict())[:200]}...)"
+        return f"Params(root from {self.source}: {json.dumps(self.to_dict())[:200]}...)"
 
     def get_path(self, dotted: str) -> Any:
         node: Any = self
@@ -185,9 +182,6 @@ def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     return base
 
 
-_type_ok, _type_name = settings.type_ok, settings.type_name   # one home: rfstudy.core.settings
-
-
 def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, prefix: str = "") -> None:
     """Merge ``update`` into ``base`` in place, checking keys and types against ``schema``."""
     for key, value in update.items():
@@ -204,8 +198,8 @@ def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, pre
                 raise ParamsError(source, dotted, "must be a mapping of parameters")
             _merge(base.setdefault(key, {}), value, source, default, dotted + ".")
             continue
-        if not _type_ok(default, value):
-            raise ParamsError(source, dotted, f"must be {_type_name(default)}, got {short(value)}")
+        if not settings.type_ok(default, value):
+            raise ParamsError(source, dotted, f"must be {settings.type_name(default)}, got {short(value)}")
         numbers = value if isinstance(value, list) else [value]
         if (isinstance(default, float) or (isinstance(default, list) and default
                                            and isinstance(default[0], float))):

@@ -33,10 +33,11 @@ cnn:
   epochs_per_block: 1
   buffer_size: 64
   batch_size: 32
-ddpm_plus:
+plus:
   pretrain_scenes: 2
   pretrain_blocks: 24
   pretrain_epochs: 2
+ddpm_plus:
   hidden: 32
   time_embed_dim: 16
   n_steps: 10
@@ -44,9 +45,6 @@ ddpm_plus:
   buffer_size: 256
   batch_size: 64
 cnn_plus:
-  pretrain_scenes: 2
-  pretrain_blocks: 24
-  pretrain_epochs: 2
   buffer_size: 256
   batch_size: 64
 doa:

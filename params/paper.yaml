@@ -189,7 +189,7 @@ beams:                      # beam selection (Section III-C, eq:beam-score; Algo
 # identify. Evaluation seeds are the profile's `seeds` (quick: [0, 1] plus 2 for the 3-seed claim, fixed
 # before any tuning); tuning used seeds 100-104 only; pre-training uses scenes pretrain_seed + i, i <
 # pretrain_scenes (>= 10000, disjoint from both). Every key is a STUDY DECISION (the paper has no such method).
-ddpm_plus:
+plus:                       # what ddpm_plus and cnn_plus share: the per-target rows (subspace estimates or cv tracks), the track management, the echo gate and the offline pre-training; so the two models are compared on the same rows by construction
   subspace: esprit          # the block's subspace estimate in the conditioner: esprit | music (angles + LS distances, rfstudy.estimators.doa)
   recurrent: false          # false = rows are the block's subspace estimates sorted by angle, with their rank (a set estimator, scored by assignment); true = condition on the tracker's own estimate of block l (and its last change) with the subspace estimate associated to it (tracks, scored by assignment). Tuned on seeds 100-102 (quick, Q = 9): +100 dB no clutter, angle RSSE 8.5 deg (false) vs 10.6 (true), ESPRIT 10.0; the paper's link budget 41.3 deg (false) vs 115.8 (true; 127.9 with pretrain_rollouts 1), the echo-free grid 37.2, train-mean 74.3
   base_tracker: cv          # BEYOND THE PAPER (tuned on seeds 100-104, docs/decisions.md): none = the rows of `recurrent`; cv = rows are the tracks of the gated constant-velocity filter (section cv, rfstudy.trackers.plus.history) on the subspace estimates, with their prediction, rates, innovations and a window of history_blocks past innovations (needs recurrent: false)
@@ -210,6 +210,8 @@ ddpm_plus:
   pretrain_beams: policy    # beams of the pre-training blocks: policy (beams.policy on the noisy truth) | predicted | oracle | random | fixed
   rehearsal_rows: 0         # this many pre-training rows fill the replay buffer before the online phase (rehearsal: the online epochs adapt without forgetting the pre-training prior; 0 = none)
   pretrain_rollouts: 0      # DAgger-style rounds after that: the pre-trained tracker runs its own closed loop on pretrain_scenes new scenes (seeds after the pre-training ones), their rows (its own priors, labels the assigned truth) join the set, pretrain_epochs more epochs (0 = none)
+
+ddpm_plus:                  # the per-target conditional DDPM on the rows of plus (rfstudy.models.ddpm.Denoiser with classifier-free guidance)
   hidden: 128               # Denoiser base width (rfstudy.models.ddpm.Denoiser on one target: state 3, conditioner 8 or 3)
   n_levels: 2               # Denoiser depth
   time_embed_dim: 64        # sinusoidal time-embedding size
@@ -226,27 +228,7 @@ ddpm_plus:
   batch_size: 256
   device: auto              # auto | cpu | cuda
 
-cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same per-target rows as ddpm_plus
-  subspace: esprit
-  recurrent: false
-  base_tracker: cv
-  history_blocks: 4
-  residual: true
-  validate_echo: true
-  prior_scenes: 64
-  gate_deg: 3.0
-  reacquire_blocks: 3
-  reacquire_illumination: 0.1
-  prior_noise_deg: [0.05, 3.0]
-  prior_noise_m: 1.0
-  prior_correlation: 0.8
-  pretrain_scenes: 10
-  pretrain_seed: 10000
-  pretrain_blocks: 300
-  pretrain_epochs: 10
-  pretrain_beams: policy
-  rehearsal_rows: 0
-  pretrain_rollouts: 0
+cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same per-target rows as ddpm_plus (section plus)
   kernel_size: 3
   lr: 1.0e-3
   epochs_per_block: 1

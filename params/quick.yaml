@@ -20,10 +20,7 @@ cnn:
   buffer_size: 1024
 run:
   checkpoint_every: 50
-ddpm_plus:                  # notebook 07 within the make-figures budget: pre-training on 2 scenes x 300 blocks, 5 epochs (paper profile: 10 scenes, 10 epochs)
-  pretrain_scenes: 2
-  pretrain_epochs: 5
-cnn_plus:
+plus:                       # notebook 07 within the make-figures budget: pre-training on 2 scenes x 300 blocks, 5 epochs (paper profile: 10 scenes, 10 epochs)
   pretrain_scenes: 2
   pretrain_epochs: 5
 sweep:                      # cheap methods on the whole offset grid, every other method at +100 dB only (notebook 06 fits the make-figures budget)

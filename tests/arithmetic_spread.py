@@ -52,7 +52,7 @@ ARITHMETIC: dict[str, tuple[dict[str, str], list[str]]] = {
 }
 REAL: dict[str, tuple[dict[str, str], list[str]]] = {
     "one-more-epoch": ({}, ["ddpm.epochs_per_block=2", "cnn.epochs_per_block=2", "vae.epochs_per_block=2",
-                           "ddpm_plus.pretrain_epochs=3", "cnn_plus.pretrain_epochs=3"]),
+                           "plus.pretrain_epochs=3"]),
     "another-seed-stream": ({}, ["seeds=[1]"]),
     "ddpm-p-drop": ({}, ["ddpm.p_drop=0.06"]),
     "ddpm-lr": ({}, ["ddpm.lr=2.2e-4"]),

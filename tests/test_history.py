@@ -22,7 +22,7 @@ from rfstudy.core.types import Observation
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 CV = {"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0, "ddpm_plus.device": "cpu",
-      "cnn_plus.device": "cpu", "ddpm_plus.base_tracker": "cv", "cnn_plus.base_tracker": "cv"}
+      "cnn_plus.device": "cpu", "plus.base_tracker": "cv"}
 
 
 @pytest.fixture(scope="module")
@@ -90,18 +90,18 @@ def test_training_blocks_carry_the_truth_on_and_take_the_rows_from_a_shadow_on_t
 
 
 def test_pretraining_rows_label_each_track_with_its_assigned_truth(params):
-    c, x, base = simulate_rows(params, "ddpm_plus", 3, [10000])
-    n = params.ddpm_plus.pretrain_blocks * 3
-    assert c.shape == (n, len(history_features(params.ddpm_plus.history_blocks)))
+    c, x, base = simulate_rows(params, 3, [10000])
+    n = params.plus.pretrain_blocks * 3
+    assert c.shape == (n, len(history_features(params.plus.history_blocks)))
     assert x.shape == base.shape == (n, 3)
     # residual labels: the truth is near the track where the filter tracks (most rows)
     assert np.median(np.abs(x[:, 0])) < 0.02
-    c2, _, _ = simulate_rows(params, "ddpm_plus", 3, [10001])
+    c2, _, _ = simulate_rows(params, 3, [10001])
     assert not np.allclose(c[:30], c2[:30])
 
 
 def test_untrained_rows_predict_the_cv_base(params):
-    p = params.with_overrides(**{"ddpm_plus.pretrain_scenes": 0})
+    p = params.with_overrides(**{"plus.pretrain_scenes": 0})
     loop = ClosedLoop(p, "ddpm_plus", 3, 0)
     loop.step()                                      # block 0: nothing learned before its prediction
     base = loop.tracker.rows()[1]
@@ -109,7 +109,7 @@ def test_untrained_rows_predict_the_cv_base(params):
 
 
 def test_cv_rows_refuse_recurrent_tracks():
-    with pytest.raises(ParamsError, match=r"ddpm_plus\.base_tracker"):
-        load("ci", **{"ddpm_plus.base_tracker": "cv", "ddpm_plus.recurrent": True})
-    with pytest.raises(ParamsError, match=r"cnn_plus\.base_tracker"):
-        load("ci", **{"cnn_plus.base_tracker": "kalman"})
+    with pytest.raises(ParamsError, match=r"plus\.base_tracker.*needs plus\.recurrent: false"):
+        load("ci", **{"plus.base_tracker": "cv", "plus.recurrent": True})
+    with pytest.raises(ParamsError, match=r"plus\.base_tracker"):
+        load("ci", **{"plus.base_tracker": "kalman"})

@@ -15,8 +15,8 @@ from rfstudy.study.runner import ClosedLoop
 from rfstudy.study import pretraining
 from rfstudy.study.closed_loop import build_tracker
 from rfstudy.study.pretraining import rank_prior, rollout_rows, simulate_rows
-from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, DDPMPlusTracker, associate, pack_rows,
-                                   per_target_sample, unpack_rows)
+from rfstudy.trackers.plus import (FEATURES_RECURRENT, FEATURES_SNAPSHOT, CNNPlusTracker, DDPMPlusTracker, associate,
+                                   pack_rows, per_target_sample, unpack_rows)
 from rfstudy.trackers.plus.components import validation_rsse_deg
 from rfstudy.trackers.plus.rows import recurrent_features, snapshot_features, sorted_label_rows
 
@@ -94,27 +94,27 @@ def params():
     # the default, are tested in tests/test_history.py
     return load("ci", **{"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0,
                          "ddpm_plus.device": "cpu", "cnn_plus.device": "cpu",
-                         "ddpm_plus.base_tracker": "none", "cnn_plus.base_tracker": "none"})
+                         "plus.base_tracker": "none"})
 
 
 @pytest.mark.parametrize("recurrent", [True, False])
 def test_pretraining_rows_use_their_own_seeds(params, recurrent):
-    p = params.with_overrides(**{"ddpm_plus.recurrent": recurrent})
-    c, x, base = simulate_rows(p, "ddpm_plus", 3, [10000])
-    n = p.ddpm_plus.pretrain_blocks * 3
+    p = params.with_overrides(**{"plus.recurrent": recurrent})
+    c, x, base = simulate_rows(p, 3, [10000])
+    n = p.plus.pretrain_blocks * 3
     assert c.shape == (n, len(FEATURES_RECURRENT if recurrent else FEATURES_SNAPSHOT))
     assert x.shape == (n, 3) and base.shape == (n, 3)
     assert np.isfinite(c).all() and np.all(c[:, 6 if recurrent else 2] >= 0)   # association flag / illumination
-    c2, _, _ = simulate_rows(p, "ddpm_plus", 3, [10001])
+    c2, _, _ = simulate_rows(p, 3, [10001])
     assert not np.allclose(c, c2)
     with pytest.raises(ParamsError, match="pretrain_seed"):
-        load("ci", **{"ddpm_plus.pretrain_seed": 0})
+        load("ci", **{"plus.pretrain_seed": 0})
 
 
 @pytest.mark.parametrize("base", ["none", "cv"])     # sorted rows, and the rows on the cv tracks (the default)
 @pytest.mark.parametrize("method", ["ddpm_plus", "cnn_plus"])
 def test_closed_loop_resumes_bit_identically_and_freezes(params, method, base):
-    params = params.with_overrides(**{f"{method}.base_tracker": base})
+    params = params.with_overrides(**{"plus.base_tracker": base})
     loop = ClosedLoop(params, method, 3, 0)
     assert loop.tracker.keeps_identity is False
     loop.run(14)                                            # past L_train = 12
@@ -144,15 +144,15 @@ def test_snapshot_rows_carry_their_rank_in_the_angle_order():
 def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
     """The DAgger rows: the tracker's own conditioners, labels the assigned truth of block l+1,
     reproducible from the seeds, and pretrain_rollouts changes the pre-trained model."""
-    p = params.with_overrides(**{"ddpm_plus.recurrent": recurrent})
+    p = params.with_overrides(**{"plus.recurrent": recurrent})
     tr = DDPMPlusTracker(p, 3, seed=10002, bare=True)
-    tr.norm_c.fit(simulate_rows(p, "ddpm_plus", 3, [10000])[0])
+    tr.norm_c.fit(simulate_rows(p, 3, [10000])[0])
     tr.norm_x.fit(np.zeros((2, 3)) + [[0, 0, 0], [1, 1, 1]])
     c, x, base = rollout_rows(tr, [10002])
-    n = (p.ddpm_plus.pretrain_blocks - 1) * 3
+    n = (p.plus.pretrain_blocks - 1) * 3
     assert c.shape == (n, tr.cond_dim) and x.shape == base.shape == (n, 3)
     assert np.isfinite(c).all() and np.isfinite(x).all()
-    angles, _ = unpack_rows(base + x if p.ddpm_plus.residual else x)   # the labels are true states
+    angles, _ = unpack_rows(base + x if p.plus.residual else x)   # the labels are true states
     assert np.all(np.abs(angles) <= np.pi / 2)
     tr2 = DDPMPlusTracker(p, 3, seed=10002, bare=True)
     tr2.norm_c, tr2.norm_x = tr.norm_c, tr.norm_x
@@ -160,41 +160,56 @@ def test_rollout_rows_are_the_trackers_own_closed_loop(params, recurrent):
     np.testing.assert_array_equal(c, c2)
     np.testing.assert_array_equal(x, x2)
     plain = build_tracker("ddpm_plus", p, 3, seed=0)
-    rolled = build_tracker("ddpm_plus", p.with_overrides(**{"ddpm_plus.pretrain_rollouts": 1}), 3, seed=0)
-    assert rolled.pretrain_info["rows"] == plain.pretrain_info["rows"] + n * p.ddpm_plus.pretrain_scenes
+    rolled = build_tracker("ddpm_plus", p.with_overrides(**{"plus.pretrain_rollouts": 1}), 3, seed=0)
+    assert rolled.pretrain_info["rows"] == plain.pretrain_info["rows"] + n * p.plus.pretrain_scenes
     assert rolled.pretrain_info["rollout_s"] > 0 == plain.pretrain_info["rollout_s"]
     assert not all(torch.equal(a, b) for a, b in zip(plain.model.parameters(), rolled.model.parameters()))
 
 
 def test_rehearsal_fills_the_buffer_with_the_same_pretraining_rows_for_every_seed(params):
-    p = params.with_overrides(**{"ddpm_plus.rehearsal_rows": 40})
+    p = params.with_overrides(**{"plus.rehearsal_rows": 40})
     a, b = build_tracker("ddpm_plus", p, 3, seed=0), build_tracker("ddpm_plus", p, 3, seed=1)
     assert len(a.buffer) == 40 and len(build_tracker("ddpm_plus", params, 3, seed=0).buffer) == 0
     for x, y in zip(a.buffer.tensors(), b.buffer.tensors()):
         assert torch.equal(x, y)
-    (c, x, _), _ = pretraining.pretrain_rows(p, "ddpm_plus", 3)
+    (c, x, _), _ = pretraining.pretrain_rows(p, 3)
     rows = {tuple(np.round(r, 5)) for r in c.astype(np.float32)}
     assert all(tuple(np.round(r, 5)) in rows for r in a.buffer.tensors()[0].numpy())
     with pytest.raises(ParamsError, match="rehearsal_rows"):
-        load("ci", **{"ddpm_plus.rehearsal_rows": 10 ** 5})
+        load("ci", **{"plus.rehearsal_rows": 10 ** 5})
+
+
+def test_both_trackers_read_the_one_shared_section(params):
+    from rfstudy.core.yamlfile import _schema
+
+    schema = _schema()
+    assert not set(schema["plus"]) & (set(schema["ddpm_plus"]) | set(schema["cnn_plus"]))   # one home per key
+    cv = params.with_overrides(**{"plus.base_tracker": "cv"})
+    p = cv.with_overrides(**{"plus.gate_deg": 1.5, "plus.history_blocks": 2, "plus.validate_echo": False})
+    d, c = DDPMPlusTracker(p, 3, seed=0, bare=True), CNNPlusTracker(p, 3, seed=0, bare=True)
+    for tr in (d, c):
+        assert tr.plus is p.plus and np.isclose(tr.tracks.gate_rad, np.radians(1.5)) and not tr.gate.enabled
+        assert tr.cond_dim == d.cond_dim != DDPMPlusTracker(cv, 3, seed=0, bare=True).cond_dim
+    with pytest.raises(ParamsError, match=r"ddpm_plus\.gate_deg.*moved to 'plus\.gate_deg'"):
+        load("ci", **{"ddpm_plus.gate_deg": 2.0})            # an older profile's key is named anew
 
 
 def test_rank_prior_is_the_mean_sorted_truth_of_its_own_scenes(params):
     from rfstudy.estimators.features import distance_to_rho, state_bounds
     from rfstudy.sim.scene import Scene
 
-    p = params.with_overrides(**{"ddpm_plus.prior_scenes": 2})
-    got = rank_prior(p, "ddpm_plus", 3)
+    p = params.with_overrides(**{"plus.prior_scenes": 2})
+    got = rank_prior(p, 3)
     rows = []
     for i in range(2):                               # by hand: every block of scenes pretrain_seed + i
-        sc = Scene(p, 3, seed=p.ddpm_plus.pretrain_seed + i)
+        sc = Scene(p, 3, seed=p.plus.pretrain_seed + i)
         for _ in range(p.system.n_blocks):
             t = sc.truth()
             rows.append(pack_rows(t.angles, distance_to_rho(t.distances, **state_bounds(p))))
             sc.advance()
     np.testing.assert_allclose(got, sorted_label_rows(np.concatenate(rows), 3).mean(0), atol=1e-12)
     assert np.all(np.diff(unpack_rows(got)[0]) > 0)                      # in angle order
-    assert np.allclose(rank_prior(p.with_overrides(**{"ddpm_plus.lr": 0.5, "cnn_plus.prior_scenes": 2}), "cnn_plus", 3), got)  # model-free
+    assert np.allclose(rank_prior(p.with_overrides(**{"ddpm_plus.lr": 0.5, "cnn_plus.kernel_size": 5}), 3), got)  # model-free
     assert validation_rsse_deg(np.radians([[1.0, 0.0]]), np.radians([[0.0, 1.0]])) == 0.0   # sorted matching
     assert np.isclose(validation_rsse_deg(np.radians([[3.0, 4.0]]), np.zeros((1, 2))), 5.0)
 
@@ -225,6 +240,6 @@ def test_the_echo_is_used_only_where_it_beats_the_rank_prior_on_the_training_blo
     assert tr.gate.fallback_kind == "scene" and (inf["diag_fallback_scene"] == 1.0).all()
     v = np.asarray(tr.gate.val)
     np.testing.assert_allclose(tr.gate.fallback()[0], v[:, 0].mean(0))
-    off = ClosedLoop(quiet_p.with_overrides(**{f"{method}.validate_echo": False}), method, 3, 0)
+    off = ClosedLoop(quiet_p.with_overrides(**{"plus.validate_echo": False}), method, 3, 0)
     off.run(n_train + 1)
     assert off.tracker.gate.use_echo is True                            # validation off: always the model

@@ -221,8 +221,16 @@ def test_key_changes_only_with_what_matters(params):
     assert keys.section_readers() == {"cnn": {"cnn"}, "ddpm": {"ddpm"}, "kf": {"kf"}, "vae": {"ddpm", "cnn"},
                                        "stonesoup": {"stonesoup_gnn", "stonesoup_jpda"},
                                        "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"},
+                                       "plus": {"ddpm_plus", "cnn_plus"},                  # their shared rows
                                        "cv": {"cv", "genie_cv", "ddpm_plus", "cnn_plus"},   # their rows are cv tracks
                                        "optim": {"ddpm", "cnn"}}
+    # the shared section of ddpm_plus and cnn_plus keys both; each model's own section only its model
+    kp, kn = keys.run_key(params, "ddpm_plus", 3, 0), keys.run_key(params, "cnn_plus", 3, 0)
+    shared = params.with_overrides(**{"plus.gate_deg": 2.0})
+    assert keys.run_key(shared, "ddpm_plus", 3, 0) != kp and keys.run_key(shared, "cnn_plus", 3, 0) != kn
+    assert keys.run_key(shared, "kf", 3, 0) == k
+    own = params.with_overrides(**{"cnn_plus.kernel_size": 5})
+    assert keys.run_key(own, "ddpm_plus", 3, 0) == kp and keys.run_key(own, "cnn_plus", 3, 0) != kn
     # the Stone Soup trackers key on their section, the others do not
     kg = keys.run_key(params, "stonesoup_gnn", 3, 0)
     assert keys.run_key(params.with_overrides(**{"stonesoup.gate_prob": 0.9}), "stonesoup_gnn", 3, 0) != kg

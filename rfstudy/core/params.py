@@ -189,8 +189,10 @@ def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, pre
         if not isinstance(key, str):
             raise ParamsError(source, short(dotted), "a parameter name must be text")
         if key not in schema:
+            moved = _moved(dotted)
             close = [k for k in schema if k.lower()[:4] == str(key).lower()[:4]]
-            hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
+            hint = (f" here: it moved to '{moved}'" if moved else
+                    f" (did you mean '{prefix}{close[0]}'?)" if close else "")
             raise ParamsError(source, dotted, f"unknown parameter{hint}")
         default = schema[key]
         if isinstance(default, dict):
@@ -206,6 +208,16 @@ def _merge(base: dict, update: Mapping, source: Path | str, schema: Mapping, pre
             if not all(_finite(v) for v in numbers):
                 raise ParamsError(source, dotted, f"must be a finite number, got {short(value)}")
         base[key] = float(value) if isinstance(default, float) else copy.deepcopy(value)
+
+
+#: sections whose keys moved elsewhere: an older profile's key gets the new name in its error
+MOVED_SECTIONS = {"ddpm_plus": "plus", "cnn_plus": "plus"}   # the rows, tracks and pre-training both share
+
+
+def _moved(dotted: str) -> str | None:
+    section, _, key = dotted.partition(".")
+    new = MOVED_SECTIONS.get(section)
+    return f"{new}.{key}" if new and key in _schema().get(new, {}) else None
 
 
 def _finite(value: Any) -> bool:

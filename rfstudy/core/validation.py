@@ -40,14 +40,11 @@ CHOICES: dict[str, str] = {
     "run.extra_methods": "rfstudy.trackers:METHODS",
     "sweep.fine_methods": "rfstudy.trackers:METHODS",
     "run.beyond_methods": "rfstudy.trackers:METHODS",
-    "ddpm_plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
-    "ddpm_plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
-    "cnn_plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
+    "plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
+    "plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
+    "plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
-    "cnn_plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
-    "ddpm_plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
-    "cnn_plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
     "cnn_plus.device": "rfstudy.models:DEVICES",
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
     "cv.detector": "rfstudy.trackers.cv:DETECTORS",
@@ -226,30 +223,36 @@ def _sweep(_, sw: dict, d: dict):
     yield "sweep.crb_every", sw["crb_every"] >= 1, "must be at least 1"
 
 
-@_section("ddpm_plus", "cnn_plus")
-def _plus(sec: str, m: dict, d: dict):
-    """The sections of the two trackers beyond the paper (``ddpm_plus``, ``cnn_plus``)."""
-    yield from _training(sec, m)
-    yield f"{sec}.gate_deg", m["gate_deg"] > 0, "must be positive"
-    yield f"{sec}.reacquire_blocks", m["reacquire_blocks"] >= 0, "must not be negative"
-    yield f"{sec}.reacquire_illumination", m["reacquire_illumination"] >= 0, "must not be negative"
+@_section("plus")
+def _plus(_, m: dict, d: dict):
+    """What the two trackers beyond the paper share (``plus``: rows, tracks, echo gate, pre-training)."""
+    yield "plus.gate_deg", m["gate_deg"] > 0, "must be positive"
+    yield "plus.reacquire_blocks", m["reacquire_blocks"] >= 0, "must not be negative"
+    yield "plus.reacquire_illumination", m["reacquire_illumination"] >= 0, "must not be negative"
     lo_hi = m["prior_noise_deg"]
-    yield f"{sec}.prior_noise_deg", len(lo_hi) == 2 and 0 <= lo_hi[0] <= lo_hi[1], \
+    yield "plus.prior_noise_deg", len(lo_hi) == 2 and 0 <= lo_hi[0] <= lo_hi[1], \
         "must be [low, high] with 0 <= low <= high"
-    yield f"{sec}.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
-    yield f"{sec}.prior_correlation", -1 <= m["prior_correlation"] <= 1, "must be in [-1, 1]"
-    yield f"{sec}.prior_scenes", m["prior_scenes"] >= 1, "must be at least 1"
-    yield f"{sec}.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
-    yield f"{sec}.pretrain_seed", (m["pretrain_scenes"] == 0 and not m["validate_echo"]) or m["pretrain_seed"] > max(d["seeds"]), \
+    yield "plus.prior_noise_m", m["prior_noise_m"] >= 0, "must not be negative"
+    yield "plus.prior_correlation", -1 <= m["prior_correlation"] <= 1, "must be in [-1, 1]"
+    yield "plus.prior_scenes", m["prior_scenes"] >= 1, "must be at least 1"
+    yield "plus.pretrain_scenes", m["pretrain_scenes"] >= 0, "must not be negative"
+    yield "plus.pretrain_seed", (m["pretrain_scenes"] == 0 and not m["validate_echo"]) or m["pretrain_seed"] > max(d["seeds"]), \
         "pre-training and prior scenes must have seeds above every evaluation seed"
-    yield f"{sec}.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
-    yield f"{sec}.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
-    yield f"{sec}.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
-    yield f"{sec}.rehearsal_rows", 0 <= m["rehearsal_rows"] <= m["buffer_size"], \
-        f"must be in 0..{sec}.buffer_size"
-    yield f"{sec}.history_blocks", m["history_blocks"] >= 0, "must not be negative"
-    yield f"{sec}.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \
-        f"cv builds the rows on the cv tracks: needs {sec}.recurrent: false"
+    yield "plus.pretrain_blocks", m["pretrain_blocks"] >= 0, "must not be negative"
+    yield "plus.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
+    yield "plus.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
+    for model in ("ddpm_plus", "cnn_plus"):     # the rehearsal rows fill each model's replay buffer
+        yield "plus.rehearsal_rows", 0 <= m["rehearsal_rows"] <= d[model]["buffer_size"], \
+            f"must be in 0..{model}.buffer_size"
+    yield "plus.history_blocks", m["history_blocks"] >= 0, "must not be negative"
+    yield "plus.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \
+        "cv builds the rows on the cv tracks: needs plus.recurrent: false"
+
+
+@_section("ddpm_plus", "cnn_plus")
+def _plus_model(sec: str, m: dict, d: dict):
+    """The model sections of the two trackers beyond the paper (``ddpm_plus``, ``cnn_plus``)."""
+    yield from _training(sec, m)
     if sec == "ddpm_plus":
         yield from _diffusion(sec, m)
     else:

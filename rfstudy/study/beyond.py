@@ -20,7 +20,7 @@ from rfstudy.study import diagnostics, runner
 #: the scores of notebook 07
 METRICS = ("rsse_angle_deg_assign", "rsse_angle_deg_index", "rsse_distance_m_assign", "gospa")
 #: regimes (b) and (c): ddpm_plus with and without the validation of the echo
-ALWAYS_ECHO = [("ddpm_plus, echo always used", "ddpm_plus", {"ddpm_plus.validate_echo": False})]
+ALWAYS_ECHO = [("ddpm_plus, echo always used", "ddpm_plus", {"plus.validate_echo": False})]
 #: the step of the ablation that is ddpm_plus itself (the only one run with ``ablation: final``)
 FINAL_STEP = "+ rows on the cv tracks with their history (ddpm_plus)"
 #: what the generative part gives: ddpm_plus with its K samples kept from the beams (the beams
@@ -44,16 +44,16 @@ def ablation_steps(params, guidance_weights, steps: str) -> list[tuple[str, str,
     up, then the alternatives (recurrent tracks, rollouts, the K samples kept from the beams or
     K = 1: :data:`SPREAD_STEPS`, guidance weights other than the profile's).
     ``steps``: ``all`` | ``final`` (ddpm_plus only)."""
-    sorted_rows = {"ddpm_plus.base_tracker": "none"}
+    sorted_rows = {"plus.base_tracker": "none"}
     out = [
         ("paper ddpm", "ddpm", {}),
-        ("+ stable features, sorted rows (online only)", "ddpm_plus", {**sorted_rows, "ddpm_plus.pretrain_scenes": 0}),
+        ("+ stable features, sorted rows (online only)", "ddpm_plus", {**sorted_rows, "plus.pretrain_scenes": 0}),
         ("+ pre-training, sorted rows", "ddpm_plus", sorted_rows),
         (FINAL_STEP, "ddpm_plus", {}),
-        ("cv tracks without the history window", "ddpm_plus", {"ddpm_plus.history_blocks": 0}),
-        ("recurrent tracks of its own instead", "ddpm_plus", {**sorted_rows, "ddpm_plus.recurrent": True}),
-        ("recurrent + rollout pre-training", "ddpm_plus", {**sorted_rows, "ddpm_plus.recurrent": True,
-                                                           "ddpm_plus.pretrain_rollouts": 1}),
+        ("cv tracks without the history window", "ddpm_plus", {"plus.history_blocks": 0}),
+        ("recurrent tracks of its own instead", "ddpm_plus", {**sorted_rows, "plus.recurrent": True}),
+        ("recurrent + rollout pre-training", "ddpm_plus", {**sorted_rows, "plus.recurrent": True,
+                                                           "plus.pretrain_rollouts": 1}),
     ] + list(SPREAD_STEPS) + [(f"+ guidance w = {w:g}", "ddpm_plus", {"ddpm_plus.guidance_weight": float(w)})
          for w in guidance_weights if float(w) != float(params.ddpm_plus.guidance_weight)]
     return [a for a in out if a[0] == FINAL_STEP] if steps == "final" else out

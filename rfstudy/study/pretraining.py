@@ -34,7 +34,7 @@ from rfstudy.trackers.plus.history import CVHistory
 from rfstudy.trackers.plus.rows import pack_rows, perturb, sorted_label_rows, training_rows, unpack_rows
 from rfstudy.trackers.plus.tracker import PlusTracker
 
-#: the rows of simulate_rows depend on these keys of the section only
+#: the rows of simulate_rows depend on these keys of section plus only
 _FEATURE_KEYS = ("subspace", "recurrent", "base_tracker", "history_blocks", "residual", "gate_deg", "prior_noise_deg", "prior_noise_m", "prior_correlation",
                  "pretrain_scenes", "pretrain_seed", "pretrain_blocks")
 _PRIOR_CACHE: dict[str, np.ndarray] = {}
@@ -47,42 +47,50 @@ def prepare(tracker: PlusTracker) -> None:
     first block (:func:`rfstudy.study.closed_loop.build_tracker` calls this): the pre-trained
     weights (``pretrain_scenes`` > 0), the rehearsal rows (``rehearsal_rows`` > 0) and the rank
     prior of its echo gate (``validate_echo``)."""
-    m, params, q = tracker.m, tracker.params, tracker.n_targets
-    if m.pretrain_scenes > 0:
+    p, params, q = tracker.plus, tracker.params, tracker.n_targets
+    if p.pretrain_scenes > 0:
         tracker.load_pretrained(pretrained(tracker))
-        if m.rehearsal_rows > 0:
-            (c, x, _), _ = pretrain_rows(params, tracker.section, q)
+        if p.rehearsal_rows > 0:
+            (c, x, _), _ = pretrain_rows(params, q)
             tracker.rehearse(c, x)
-    if m.validate_echo:
-        tracker.gate.prior_rows = rank_prior(params, tracker.section, q)
+    if p.validate_echo:
+        tracker.gate.prior_rows = rank_prior(params, q)
+
+
+_MODELS = ("ddpm_plus", "cnn_plus")
+
+
+def _tree(params, drop=()) -> dict:
+    """The parameter tree without the run bookkeeping, the paper's models, the Q values and ``drop``."""
+    tree = params.to_dict()
+    for k in ("profile", "seeds", "run", "kf", "vae", "ddpm", "cnn") + tuple(drop):
+        tree.pop(k, None)
+    tree.get("scene", {}).pop("q_values", None)
+    tree.get("scene", {}).pop("n_targets", None)
+    return tree
 
 
 def section_key(params, section: str, n_targets: int) -> str:
-    """What the pre-trained model of ``section`` depends on: everything but the run bookkeeping."""
-    tree = params.to_dict()
-    for k in ("profile", "seeds", "run", "kf", "vae", "ddpm", "cnn"):
-        tree.pop(k, None)
-    other = "cnn_plus" if section == "ddpm_plus" else "ddpm_plus"
-    tree.pop(other, None)
-    tree.get("scene", {}).pop("q_values", None)
-    tree.get("scene", {}).pop("n_targets", None)
-    return json.dumps({"section": section, "Q": int(n_targets), "p": tree}, sort_keys=True, default=str)
+    """What the pre-trained model of ``section`` depends on: its own section, the shared ``plus``
+    and the simulation (everything but the run bookkeeping and the other model's section)."""
+    others = tuple(s for s in _MODELS if s != section)
+    return json.dumps({"section": section, "Q": int(n_targets), "p": _tree(params, others)}, sort_keys=True, default=str)
 
 
-def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-target training rows of the scenes ``seeds`` (``section`` names the feature options):
+def simulate_rows(params, n_targets: int, seeds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-target training rows of the scenes ``seeds`` (the feature options of section ``plus``):
     ``(conditioners (R, d_c), residual targets (R, 3), bases (R, 3))`` in physical units.
 
-    Each scene runs ``system.n_blocks`` blocks (``<section>.pretrain_blocks`` when positive); the
+    Each scene runs ``system.n_blocks`` blocks (``plus.pretrain_blocks`` when positive); the
     beams of block l follow ``beams.policy`` on the noisy truth of block l (the loop's beams come
     from the tracker's own prediction of block l)."""
-    m = params[section]
+    p = params.plus
     bounds = state_bounds(params)
     d_range = np.log(bounds["d_max"] / bounds["d_min"])
     selector = BeamSelector(params)
-    n_blocks = int(m.pretrain_blocks) if m.pretrain_blocks > 0 else int(params.system.n_blocks)
-    if m.base_tracker == "cv":
-        rows = [history_rows(params, section, n_targets, int(seed), n_blocks) for seed in seeds]
+    n_blocks = int(p.pretrain_blocks) if p.pretrain_blocks > 0 else int(params.system.n_blocks)
+    if p.base_tracker == "cv":
+        rows = [history_rows(params, n_targets, int(seed), n_blocks) for seed in seeds]
         return tuple(np.concatenate([r[i] for r in rows]) for i in range(3))
     conds, targets, bases = [], [], []
     for seed in seeds:
@@ -93,36 +101,36 @@ def simulate_rows(params, section: str, n_targets: int, seeds) -> tuple[np.ndarr
             truth = walk.scene.truth()
             rho_t = distance_to_rho(truth.distances, **bounds)
             if l > 0:
-                noisy = perturb(rng, truth.angles, rho_t, *m.prior_noise_deg, m.prior_noise_m, d_range, n=1)[0]
+                noisy = perturb(rng, truth.angles, rho_t, *p.prior_noise_deg, p.prior_noise_m, d_range, n=1)[0]
                 guess = Prediction(noisy[0], rho_to_distance(noisy[1], **bounds))   # one sample (K = 1)
-                policy = params.beams.policy if m.pretrain_beams == "policy" else m.pretrain_beams
+                policy = params.beams.policy if p.pretrain_beams == "policy" else p.pretrain_beams
                 walk.steer(selector.next_beams(policy, guess, guess, fixed=walk.beams, rng=rng)[0])
             blk, nxt = walk.next()                                           # streams [seed, 1|2, l]
             obs = blk.observation(True)
-            c, base, _ = training_rows(params, section, obs, prev, rng)
+            c, base, _ = training_rows(params, obs, prev, rng)
             x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))
-            if not m.recurrent:                       # label of row q: the truth assigned to estimate q
+            if not p.recurrent:                       # label of row q: the truth assigned to estimate q
                 x = x[assign_truth(unpack_rows(base)[0], nxt)]
             conds.append(c)
-            targets.append(x - base if m.residual else x)
+            targets.append(x - base if p.residual else x)
             bases.append(base)
             prev = truth
     return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 
 
-def history_rows(params, section: str, n_targets: int, seed: int, n_blocks: int):
+def history_rows(params, n_targets: int, seed: int, n_blocks: int):
     """The rows of ``base_tracker: cv`` (:class:`rfstudy.trackers.plus.history.CVHistory`) of one
     pre-training scene, as in a run: the cv filter on the detections of every block, moving on
     from the truth in the first ``system.n_train_blocks`` blocks (started on the truth of block
     0), the beams of block l+1 chosen by ``beams.policy`` on the filter's prediction (the
     rows never depend on the model, so these are the tracker's own inputs: no exposure bias).
     Labels: the true target of block l+1 assigned (on angle) to each track."""
-    m = params[section]
+    p = params.plus
     bounds = state_bounds(params)
     selector = BeamSelector(params)
-    policy = params.beams.policy if m.pretrain_beams == "policy" else m.pretrain_beams
+    policy = params.beams.policy if p.pretrain_beams == "policy" else p.pretrain_beams
     n_train = int(params.system.n_train_blocks)
-    hist = CVHistory(params, n_targets, window=m.history_blocks, bounds=bounds, seed=seed)
+    hist = CVHistory(params, n_targets, window=p.history_blocks, bounds=bounds, seed=seed)
     walk = BlockWalk(params, n_targets, seed=seed)
     rng = np.random.default_rng([seed, 7])
     conds, targets, bases = [], [], []
@@ -133,29 +141,27 @@ def history_rows(params, section: str, n_targets: int, seed: int, n_blocks: int)
         c, base = hist.observe(obs, blk.vectors)
         x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))[assign_truth(unpack_rows(base)[0], nxt)]
         conds.append(c)
-        targets.append(x - base if m.residual else x)
+        targets.append(x - base if p.residual else x)
         bases.append(base)
         walk.steer(selector.next_beams(policy, hist.prediction(), nxt, fixed=walk.beams, rng=rng)[0])
     return np.concatenate(conds), np.concatenate(targets), np.concatenate(bases)
 
 
-def rank_prior(params, section: str, n_targets: int) -> np.ndarray:
+def rank_prior(params, n_targets: int) -> np.ndarray:
     """The echo-free rank prior ``(Q, 3)`` (packed rows): the mean over every block of
-    ``<section>.prior_scenes`` simulated scenes (seeds ``pretrain_seed + i``, disjoint from the
+    ``plus.prior_scenes`` simulated scenes (seeds ``pretrain_seed + i``, disjoint from the
     evaluation seeds; trajectories only, no echo, ``system.n_blocks`` blocks each) of the q-th
     target in angle order (sin, cos and rho(d) averaged). For targets spread uniformly over the
     sector this is the ``grid`` reference of rfstudy.study.diagnostics, with the distances the
     scene model implies; cached per process."""
-    m = params[section]
-    tree = json.loads(section_key(params, section, n_targets))
-    tree["p"].pop(section)
-    tree["section"] = "prior"                    # the same for ddpm_plus and cnn_plus
-    key = json.dumps({"prior": [int(m.prior_scenes), int(m.pretrain_seed)], **tree}, sort_keys=True)
+    p = params.plus
+    tree = {"section": "prior", "Q": int(n_targets), "p": _tree(params, _MODELS + ("plus",))}   # model-free
+    key = json.dumps({"prior": [int(p.prior_scenes), int(p.pretrain_seed)], **tree}, sort_keys=True, default=str)
     if key not in _PRIOR_CACHE:
         bounds = state_bounds(params)
         total, n = np.zeros((int(n_targets), 3)), 0
-        for i in range(int(m.prior_scenes)):
-            scene = Scene(params, n_targets, seed=int(m.pretrain_seed) + i)
+        for i in range(int(p.prior_scenes)):
+            scene = Scene(params, n_targets, seed=int(p.pretrain_seed) + i)
             for _ in range(int(params.system.n_blocks)):
                 t = scene.truth()
                 total += sorted_label_rows(pack_rows(t.angles, distance_to_rho(t.distances, **bounds)), n_targets)[0]
@@ -165,19 +171,17 @@ def rank_prior(params, section: str, n_targets: int) -> np.ndarray:
     return _PRIOR_CACHE[key].copy()
 
 
-def pretrain_rows(params, section: str, n_targets: int):
+def pretrain_rows(params, n_targets: int):
     """Cached :func:`simulate_rows` over the pre-training seeds, with its wall time [s]."""
-    m = params[section]
-    seeds = [int(m.pretrain_seed) + i for i in range(int(m.pretrain_scenes))]
+    p = params.plus
+    seeds = [int(p.pretrain_seed) + i for i in range(int(p.pretrain_scenes))]
     # the rows depend on the feature options and the simulation, not on the model: share them
-    tree = json.loads(section_key(params, section, n_targets))
-    tree["section"] = "rows"
-    feat = tree["p"].pop(section)
-    tree["p"]["feat"] = {k: feat[k] for k in _FEATURE_KEYS}
-    key = json.dumps(tree, sort_keys=True)
+    tree = {"section": "rows", "Q": int(n_targets), "p": _tree(params, _MODELS + ("plus",))}
+    tree["p"]["feat"] = {k: params.plus[k] for k in _FEATURE_KEYS}
+    key = json.dumps(tree, sort_keys=True, default=str)
     if key not in _ROWS_CACHE:
         t0 = time.perf_counter()
-        rows = simulate_rows(params, section, n_targets, seeds)
+        rows = simulate_rows(params, n_targets, seeds)
         _ROWS_CACHE.clear()                      # keep one set: the rows of a few scenes are large
         _ROWS_CACHE[key] = (rows, time.perf_counter() - t0)
     return _ROWS_CACHE[key]
@@ -190,10 +194,10 @@ def rollout_rows(tracker: PlusTracker, seeds) -> tuple[np.ndarray, np.ndarray, n
     row q of block l is its conditioner of that block with the label of the true target of block
     l+1 assigned (on angle) to its base row q. So the model learns from the priors it produces
     itself (errors that grow, tracks that are lost), not only from truth plus random error."""
-    params, m = tracker.params, tracker.m
+    params, p = tracker.params, tracker.plus
     bounds = state_bounds(params)
     selector = BeamSelector(params)
-    n_blocks = int(m.pretrain_blocks) if m.pretrain_blocks > 0 else int(params.system.n_blocks)
+    n_blocks = int(p.pretrain_blocks) if p.pretrain_blocks > 0 else int(params.system.n_blocks)
     conds, targets, bases = [], [], []
     for seed in seeds:
         walk = BlockWalk(params, tracker.n_targets, seed=int(seed))
@@ -207,7 +211,7 @@ def rollout_rows(tracker: PlusTracker, seeds) -> tuple[np.ndarray, np.ndarray, n
                 c, base = tracker.rows()
                 x = pack_rows(nxt.angles, distance_to_rho(nxt.distances, **bounds))[assign_truth(unpack_rows(base)[0], nxt)]
                 conds.append(c.copy())
-                targets.append(x - base if m.residual else x)
+                targets.append(x - base if p.residual else x)
                 bases.append(base.copy())
             walk.steer(selector.next_beams(params.beams.policy, tracker.predict(), nxt, fixed=walk.beams, rng=rng)[0])
     tracker.reset_tracks()
@@ -218,12 +222,12 @@ def pretrained(tracker: PlusTracker) -> dict[str, Any]:
     """The pre-trained weights and normalisers of ``tracker``'s section and Q (trained on the
     first call in this process, then cached): ``pretrain_epochs`` epochs over the rows of
     :func:`pretrain_rows`, then ``pretrain_rollouts`` rounds of :func:`rollout_rows` on new scenes."""
-    params, m, n_targets = tracker.params, tracker.m, tracker.n_targets
+    params, m, p, n_targets = tracker.params, tracker.m, tracker.plus, tracker.n_targets
     key = section_key(params, tracker.section, n_targets)
     if key not in _MODEL_CACHE:
         t0 = time.perf_counter()
-        (c, x, _), sim_s = pretrain_rows(params, tracker.section, n_targets)
-        s_model, s_gen = (int(s) for s in np.random.SeedSequence([int(m.pretrain_seed), 16]).generate_state(2))
+        (c, x, _), sim_s = pretrain_rows(params, n_targets)
+        s_model, s_gen = (int(s) for s in np.random.SeedSequence([int(p.pretrain_seed), 16]).generate_state(2))
         model = tracker.fresh_model(s_model)
         eps = params.features.ema_eps
         norm_c, norm_x = FrozenNorm(tracker.cond_dim, eps), FrozenNorm(3, eps)
@@ -234,19 +238,19 @@ def pretrained(tracker: PlusTracker) -> dict[str, Any]:
         tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=tracker.device)  # noqa: E731
         loss = lambda xb, cb: tracker.loss(model, xb, cb, gen)  # noqa: E731
         model.train()
-        losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(m.pretrain_epochs),
+        losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(p.pretrain_epochs),
                               batch_size=int(m.batch_size), generator=gen)
         rollout_s = 0.0
-        for r in range(int(m.pretrain_rollouts)):   # DAgger-style rounds on the model's own priors
+        for r in range(int(p.pretrain_rollouts)):   # DAgger-style rounds on the model's own priors
             t_r = time.perf_counter()
-            seeds = [int(m.pretrain_seed) + (r + 1) * int(m.pretrain_scenes) + i
-                     for i in range(int(m.pretrain_scenes))]          # new scenes each round
+            seeds = [int(p.pretrain_seed) + (r + 1) * int(p.pretrain_scenes) + i
+                     for i in range(int(p.pretrain_scenes))]          # new scenes each round
             roller = type(tracker)(params, n_targets, seed=seeds[0], bare=True)
             roller.model, roller.norm_c, roller.norm_x = model, norm_c, norm_x
             c_r, x_r, _ = rollout_rows(roller, seeds)
             c, x = np.concatenate([c, c_r]), np.concatenate([x, x_r])
             model.train()
-            losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(m.pretrain_epochs),
+            losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(p.pretrain_epochs),
                                   batch_size=int(m.batch_size), generator=gen)
             rollout_s += time.perf_counter() - t_r
         _MODEL_CACHE[key] = {"model": {k: v.detach().clone() for k, v in model.state_dict().items()},

@@ -4,7 +4,8 @@ can identify (arXiv 2510.25464 reproduced in notebooks 01-05; this module is not
 The paper's C-DDPM conditions on c_l = Norm_c([z_l, E_l]) (a VAE code of the raw echo) and
 predicts the 3Q-vector of the next state ordered by target index. Notebook 05 shows it never
 reads that conditioner. The trackers here change five things, each a named parameter of the
-``ddpm_plus:`` / ``cnn_plus:`` sections (params/paper.yaml):
+``plus:`` section that both share (params/paper.yaml; ``ddpm_plus:`` and ``cnn_plus:`` hold only
+each model's own keys, so the two models are compared on the same rows by construction):
 
 1. **A stable conditioner** built from deterministic functions of the echo (nothing learned, so a
    replay buffer never holds stale codes): the block's subspace estimate (``subspace``: ESPRIT or

@@ -28,11 +28,11 @@ SUBSPACES = ("esprit", "music")
 
 
 class SubspaceDetector:
-    """The block's subspace estimate (sorted angles [rad], rho) of ``<section>.subspace``
+    """The block's subspace estimate (sorted angles [rad], rho) of ``plus.subspace``
     (:func:`rfstudy.estimators.doa.estimate_targets`)."""
 
-    def __init__(self, params, section: str):
-        self.params, self.method = params, params[section].subspace
+    def __init__(self, params):
+        self.params, self.method = params, params.plus.subspace
         self.bounds = state_bounds(params)
 
     def __call__(self, obs: Observation, n_targets: int) -> tuple[np.ndarray, np.ndarray]:

@@ -37,7 +37,7 @@ from rfstudy.sim.array import illumination
 from rfstudy.trackers.cv import GatedCVTracker
 from rfstudy.trackers.kalman import clipped_prediction
 
-BASE_TRACKERS = ("none", "cv")   # <section>.base_tracker
+BASE_TRACKERS = ("none", "cv")   # plus.base_tracker
 
 #: the coordinates of a row before the window (then du_innovation_k, associated_k for k = 1..W)
 FEATURES_HISTORY = ("u", "rho", "du_rate", "drho_rate", "du_innovation", "drho_innovation", "associated",

@@ -87,24 +87,24 @@ def perturb(rng: np.random.Generator, angles, rho, lo_deg: float, hi_deg: float,
     return out
 
 
-def training_rows(params, section, obs: Observation, prev: TargetState, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def training_rows(params, obs: Observation, prev: TargetState, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Conditioner rows, base rows and the block's sorted subspace angles [rad] of a training
     block whose truth (of l and l-1) is known."""
-    m = params[section]
+    p = params.plus
     bounds = state_bounds(params)
     d_range = np.log(bounds["d_max"] / bounds["d_min"])
     q = len(obs.truth.angles)
-    meas_a, meas_r = SubspaceDetector(params, section)(obs, q)
+    meas_a, meas_r = SubspaceDetector(params)(obs, q)
     V = BeamSelector(params).vectors(obs.beams)
-    if not m.recurrent:
+    if not p.recurrent:
         c = snapshot_features(meas_a, meas_r, illumination(meas_a, V, obs.powers, params.tx_power_w))
         return c, pack_rows(meas_a, meas_r), meas_a
     rho_t = distance_to_rho(obs.truth.distances, **bounds)
     rho_p = distance_to_rho(prev.distances, **bounds)
-    (pa, pr), (ea, er) = perturb(rng, np.asarray(prev.angles), rho_p, *m.prior_noise_deg, m.prior_noise_m, d_range,
-                                 corr=m.prior_correlation)
+    (pa, pr), (ea, er) = perturb(rng, np.asarray(prev.angles), rho_p, *p.prior_noise_deg, p.prior_noise_m, d_range,
+                                 corr=p.prior_correlation)
     # block l's perturbation correlated with block l-1's: shift it onto block l's truth
     ea, er = ea - prev.angles + obs.truth.angles, er - rho_p + rho_t
     c = recurrent_features(ea, er, pa, pr, meas_a, meas_r, illumination(ea, V, obs.powers, params.tx_power_w),
-                           np.radians(m.gate_deg))
+                           np.radians(p.gate_deg))
     return c, pack_rows(ea, er), meas_a

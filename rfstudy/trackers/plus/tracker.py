@@ -44,22 +44,22 @@ class PlusTracker(Tracker):
 
     def __init__(self, params, n_targets: int, *, seed: int, bare: bool = False):
         super().__init__(params, n_targets, seed=seed)
-        m = params[self.section]
-        self.m = m
+        m, p = params[self.section], params.plus
+        self.m, self.plus = m, p            # the model's own section; the rows, tracks and pre-training they share
         self.device = resolve_device(m.device)
         self.bounds = state_bounds(params)
         self.d_range = float(np.log(self.bounds["d_max"] / self.bounds["d_min"]))
-        self.history = (CVHistory(params, n_targets, window=m.history_blocks, bounds=self.bounds, seed=seed)
-                        if m.base_tracker == "cv" else None)
-        self.cond_dim = (len(history_features(m.history_blocks)) if self.history is not None
-                         else len(FEATURES_RECURRENT if m.recurrent else FEATURES_SNAPSHOT))
+        self.history = (CVHistory(params, n_targets, window=p.history_blocks, bounds=self.bounds, seed=seed)
+                        if p.base_tracker == "cv" else None)
+        self.cond_dim = (len(history_features(p.history_blocks)) if self.history is not None
+                         else len(FEATURES_RECURRENT if p.recurrent else FEATURES_SNAPSHOT))
         self.norm_c = FrozenNorm(self.cond_dim, params.features.ema_eps)
         self.norm_x = FrozenNorm(3, params.features.ema_eps)
         self.selector = BeamSelector(params)
-        self.detector = SubspaceDetector(params, self.section)
-        self.tracks = TrackStore(n_targets, gate_deg=m.gate_deg, reacquire_blocks=m.reacquire_blocks,
-                                 reacquire_illumination=m.reacquire_illumination)
-        self.gate = EchoGate(n_targets, self.bounds, enabled=m.validate_echo)
+        self.detector = SubspaceDetector(params)
+        self.tracks = TrackStore(n_targets, gate_deg=p.gate_deg, reacquire_blocks=p.reacquire_blocks,
+                                 reacquire_illumination=p.reacquire_illumination)
+        self.gate = EchoGate(n_targets, self.bounds, enabled=p.validate_echo)
         self.buffer = ReplayBuffer(m.buffer_size, [self.cond_dim, 3], device=self.device)
         s_train, s_sample, s_prior = (int(s) for s in np.random.SeedSequence([self.seed, 14]).generate_state(3))
         self.train_generator = generator(s_train, self.device)
@@ -67,7 +67,7 @@ class PlusTracker(Tracker):
         self.rng = np.random.default_rng(s_prior)
         self.pretrain_info: dict[str, float] = {}
         #: True until :meth:`load_pretrained` gives the weights a section with pre-training needs
-        self.needs_pretraining = (not bare) and m.pretrain_scenes > 0
+        self.needs_pretraining = (not bare) and p.pretrain_scenes > 0
         if bare or self.needs_pretraining:     # the weights come from the pre-training
             self.model = self.fresh_model(0)
         else:
@@ -106,8 +106,8 @@ class PlusTracker(Tracker):
         the pre-training seed (the same for every evaluation seed), fill the replay buffer before
         the online phase, so the online epochs adapt the model to the scene without forgetting the
         prior of the pre-training scenes; the scene's own rows push them out as they arrive."""
-        n = min(int(self.m.rehearsal_rows), len(c), self.buffer.capacity)
-        pick = np.random.default_rng([int(self.m.pretrain_seed), 17]).choice(len(c), size=n, replace=False)
+        n = min(int(self.plus.rehearsal_rows), len(c), self.buffer.capacity)
+        pick = np.random.default_rng([int(self.plus.pretrain_seed), 17]).choice(len(c), size=n, replace=False)
         for i in np.sort(pick):
             self.buffer.push(c[i], x[i])
 
@@ -128,28 +128,28 @@ class PlusTracker(Tracker):
     # the loop
     def observe(self, obs: Observation) -> None:
         if self.needs_pretraining:
-            raise RuntimeError(f"{self.name} with {self.section}.pretrain_scenes > 0 has no pre-trained weights: "
+            raise RuntimeError(f"{self.name} with plus.pretrain_scenes > 0 has no pre-trained weights: "
                                "build it with rfstudy.study.closed_loop.build_tracker")
-        m, q = self.m, self.n_targets
+        p, q = self.plus, self.n_targets
         self._training = bool(obs.training)
         V = self.selector.vectors(obs.beams)
         tracks = self.tracks
         if self.history is not None:      # rows on the cv tracks, the same in training and inference
             c, base = self.history.observe(obs, V)
             if obs.training and obs.truth is not None:
-                if m.validate_echo:
+                if p.validate_echo:
                     self.gate.record(obs.truth, self.history.detections[:, 0])
             else:
                 if self.gate.use_echo is None:
                     self.gate.decide()
                 self._diag = {"associated": float(self.history.cv.associated.mean()),
                               "restarts": float(self.history.cv.n_restarts)}
-                if m.validate_echo:
+                if p.validate_echo:
                     self._diag.update(self.gate.diagnostics())
         elif obs.training and obs.truth is not None:
             prev = self._prev_truth if self._prev_truth is not None else obs.truth
-            c, base, meas_a = training_rows(self.params, self.section, obs, prev, self.rng)
-            if m.validate_echo:   # the block's subspace estimate against its truth (sorted angles)
+            c, base, meas_a = training_rows(self.params, obs, prev, self.rng)
+            if p.validate_echo:   # the block's subspace estimate against its truth (sorted angles)
                 self.gate.record(obs.truth, meas_a)
             self._prev_truth = obs.truth
             if tracks.est is None:            # tracks start from the truth of the first block
@@ -159,7 +159,7 @@ class PlusTracker(Tracker):
             if self.gate.use_echo is None:
                 self.gate.decide()
             meas_a, meas_r = self.detector(obs, q)
-            if not m.recurrent:
+            if not p.recurrent:
                 c = snapshot_features(meas_a, meas_r, illumination(meas_a, V, obs.powers, self.params.tx_power_w))
                 base = pack_rows(meas_a, meas_r)
             else:
@@ -167,17 +167,17 @@ class PlusTracker(Tracker):
                     tracks.est = (meas_a.copy(), meas_r.copy())
                 if tracks.prev is None:
                     tracks.prev = tracks.est
-                if m.reacquire_blocks > 0:
+                if p.reacquire_blocks > 0:
                     tracks.reacquire(meas_a, illumination(meas_a, V, obs.powers, self.params.tx_power_w)
-                                     >= m.reacquire_illumination)
+                                     >= p.reacquire_illumination)
                 est, prev = tracks.est, tracks.prev
                 c = recurrent_features(est[0], est[1], prev[0], prev[1], meas_a, meas_r,
                                        illumination(est[0], V, obs.powers, self.params.tx_power_w),
-                                       np.radians(m.gate_deg))
+                                       np.radians(p.gate_deg))
                 base = pack_rows(*est)
             self._diag = {"associated": float(c[:, 6].mean()), "reacquired": float(tracks.n_reacquired)} \
-                if m.recurrent else {}
-            if m.validate_echo:
+                if p.recurrent else {}
+            if p.validate_echo:
                 self._diag.update(self.gate.diagnostics())
         self._c, self._base = c, base
 
@@ -190,8 +190,8 @@ class PlusTracker(Tracker):
         if self.gate.use_echo is False:          # validate_echo: the echo failed on the training blocks
             x = pack_rows(*self.gate.fallback())[None]
         elif not self.norm_c.fitted:           # nothing learned yet: the base itself
-            draws = np.broadcast_to(np.zeros(3) if self.m.residual else self.norm_x.mean, (1,) + self._base.shape)
-            x = (draws + self._base) if self.m.residual else draws
+            draws = np.broadcast_to(np.zeros(3) if self.plus.residual else self.norm_x.mean, (1,) + self._base.shape)
+            x = (draws + self._base) if self.plus.residual else draws
         else:
             kw = {} if n_samples is None else {"n_samples": n_samples}
             if guidance_weight is not None:
@@ -200,12 +200,12 @@ class PlusTracker(Tracker):
             with torch.inference_mode():
                 y = self._draw(self._norm_rows(), self.sample_generator, **kw)
             x = self.norm_x.inverse(y.cpu().numpy().astype(np.float64))
-            if self.m.residual:
+            if self.plus.residual:
                 x = x + self._base[None]
         angles, rho = unpack_rows(x)
         distances = np.clip(rho_to_distance(rho, **self.bounds), self.bounds["d_min"], self.bounds["d_max"])
         pred = Prediction(angles, distances)
-        if self.m.recurrent:                 # the tracks move on to the prediction of block l+1
+        if self.plus.recurrent:                 # the tracks move on to the prediction of block l+1
             point = pred.point()
             self.tracks.advance(point.angles, distance_to_rho(point.distances, **self.bounds))
         return pred
@@ -214,13 +214,13 @@ class PlusTracker(Tracker):
         if not self._training:                   # frozen after the training blocks
             return
         x = pack_rows(next_truth.angles, distance_to_rho(next_truth.distances, **self.bounds))
-        if not self.m.recurrent:          # label of row q: the true target assigned to base row q
+        if not self.plus.recurrent:          # label of row q: the true target assigned to base row q
             x = x[assign_truth(unpack_rows(self._base)[0], next_truth)]
-        target = x - self._base if self.m.residual else x
+        target = x - self._base if self.plus.residual else x
         for c_row, x_row in zip(self._c, target):
             self.buffer.push(c_row, x_row)
         c_raw, x_raw = self.buffer.tensors()
-        if not self.norm_c.fitted or (self.m.pretrain_scenes <= 0 and self._training):
+        if not self.norm_c.fitted or (self.plus.pretrain_scenes <= 0 and self._training):
             # no pre-training: Norm_c / Norm_x fitted on the online rows so far, frozen after training
             self.norm_c.fit(c_raw.cpu().numpy())
             self.norm_x.fit(x_raw.cpu().numpy())
@@ -269,7 +269,7 @@ class DDPMPlusTracker(PlusTracker):
 
     name = "ddpm_plus"
     section = "ddpm_plus"
-    sections = frozenset({"ddpm_plus", "cv"})
+    sections = frozenset({"plus", "ddpm_plus", "cv"})
 
     def __init__(self, params, n_targets: int, *, seed: int, bare: bool = False):
         m = params[self.section]
@@ -317,7 +317,7 @@ class CNNPlusTracker(PlusTracker):
 
     name = "cnn_plus"
     section = "cnn_plus"
-    sections = frozenset({"cnn_plus", "cv"})
+    sections = frozenset({"plus", "cnn_plus", "cv"})
 
     def _build_model(self):
         return CNNRegressor(3, kernel_size=self.m.kernel_size)

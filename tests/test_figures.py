@@ -36,14 +36,77 @@ def test_regimes_has_one_axis_per_score_and_the_display_names():
     fig = figs.regimes({"(a) loud": s, "(b) clutter": bands(["grid", "esprit", "ddpm_plus"], seeds=1)})
     try:
         axes = np.array(fig.axes).reshape(2, 2)
-        assert axes[0, 0].get_ylabel() == "angle RSSE [deg]" and axes[1, 0].get_ylabel() == figs.GOSPA_LABEL
+        assert axes[0, 0].get_ylabel() == "angle RSSE [deg], log" and axes[1, 0].get_ylabel() == figs.GOSPA_LABEL
         assert "deg" not in axes[1, 0].get_ylabel().replace("loss in deg", "")     # GOSPA is not an angle
         names = [t.get_text() for t in axes[1, 0].get_xticklabels()]
         assert names == ["grid", "train-mean", "persistence", "gated CV", "ESPRIT", "DDPM+"]
-        assert axes[0, 0].get_title() == "(a) loud (5 seeds)" and axes[0, 1].get_title() == "(b) clutter (1 seed)"
-        assert all(ax.get_ylim()[0] == 0 for ax in axes.ravel())
+        assert axes[0, 0].get_title() == "(a) loud (5 seeds; bars)" and axes[0, 1].get_title().startswith("(b) clutter (1 seed")
+        assert all(ax.get_yscale() == "log" for ax in axes[0]) and all(ax.get_ylim()[0] == 0 for ax in axes[1])
+        grey = [ln for ln in axes[0, 0].lines if ln.get_color() == "0.55"]
+        assert len(grey) >= 3                             # the references in grey, the trackers in blue
     finally:
         plt.close(fig)
+
+
+def test_two_or_three_seeds_are_drawn_each_not_as_a_t_interval():
+    """With fewer than FEW_SEEDS seeds the t interval (12.7 standard errors over two seeds) gives
+    way to the seeds themselves, in every figure with a spread over seeds."""
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    from rfstudy.plots import evaluation as ev
+    from rfstudy.study import runner
+
+    rng = np.random.default_rng(5)
+
+    def table(n_seeds):
+        return pd.DataFrame([dict(method=m, seed=s, block=b, Q=q, phase="training" if b < 3 else "inference",
+                                  rsse_angle_deg=rng.uniform(1, 10), rsse_distance_m=rng.uniform(1, 5),
+                                  gospa=rng.uniform(5, 20), rsse_angle_deg_assign=rng.uniform(1, 10))
+                             for m in ("ddpm", "kf", "esprit") for s in range(n_seeds) for b in range(6) for q in (3, 9)])
+
+    assert ev.spread_words(2) == "thin lines: each of the 2 seeds"
+    assert ev.spread_words(5) == "band: 95 % Student t over 5 seeds" and ev.spread_words(1) == "one seed"
+    for n, few in ((2, True), (3, True), (ev.FEW_SEEDS, False)):
+        t = table(n)
+        t9 = t[t["Q"] == 9]
+        fig = ev.over_blocks(t9, n_train=3, title="Q = 9")
+        try:
+            bands_drawn = any(isinstance(c, PolyCollection) for c in fig.axes[0].collections)
+            assert bands_drawn is not few
+            assert len(fig.axes[0].lines) == 3 + 1 + (n if few else 0)   # the method, the others, L_train, each seed
+            assert ("each of the" in fig._suptitle.get_text()) is few
+        finally:
+            plt.close(fig)
+        s = runner.summarise(t)
+        fig = ev.versus_q(s, table=t, title="Fig. 3")
+        try:
+            ax = fig.axes[0]
+            assert (len(ax.containers) == 0) is few      # no error bars with few seeds: the seeds as dots
+            dots = [ln for ln in ax.lines if ln.get_linestyle() == "None" and ln.get_marker() == "."]
+            assert len(dots) == (3 if few else 0) and all(len(d.get_xdata()) == 2 * n for d in dots)
+        finally:
+            plt.close(fig)
+        sb = pd.DataFrame(s[s["Q"] == 9].set_index("method"))
+        sb["rsse_angle_deg_assign"], sb["rsse_angle_deg_assign_ci95"] = 1.0, 0.5
+        fig = figs.regimes({"(b)": sb}, tables={"(b)": t9})
+        try:
+            assert ("dots" in fig.axes[0].get_title()) is few
+        finally:
+            plt.close(fig)
+        from rfstudy.plots import regimes as rg
+        from rfstudy.study import sweep
+
+        blocks = pd.DataFrame([dict(offset_db=o, clutter_dbm=-55.0, method=m, seed=sd, phase="inference",
+                                    rsse_angle_deg_assign=rng.uniform(1, 10), rsse_distance_m_assign=rng.uniform(1, 5),
+                                    gospa=rng.uniform(5, 20))
+                               for o in (0.0, 100.0) for m in ("esprit", "grid") for sd in range(n) for _ in range(3)])
+        fig = rg.regime_map(sweep.summarise(blocks), clutter_labels={-55.0: "-55 dBm"}, seeds=sweep.per_seed(blocks))
+        try:
+            assert ("each of the" in fig._suptitle.get_text()) is few
+            assert any(isinstance(c, PolyCollection) for c in fig.axes[0].collections) is not few
+        finally:
+            plt.close(fig)
 
 
 @pytest.mark.parametrize("method", ["ddpm_plus", "cnn_plus", "esprit", "stonesoup_gnn"])
@@ -141,7 +204,7 @@ def test_rsse_over_blocks_is_small_multiples_by_default():
     fig = ev.over_blocks(t, n_train=3, title="Q = 3")
     try:
         assert len(fig.axes) == 6 and [ax.get_title() for ax in fig.axes[:3]] == ["C-DDPM", "KF", "MUSIC"]
-        assert len(fig.axes[0].lines) == 3 + 1          # the method, the two others in grey, L_train
+        assert len(fig.axes[0].lines) == 3 + 1 + 2      # the method, the two others in grey, L_train, each seed
     finally:
         plt.close(fig)
     fig = ev.over_blocks(t, n_train=3, layout="overlay")
@@ -161,7 +224,7 @@ def test_gospa_is_small_multiples_next_to_the_mean_against_q_with_the_regime_in_
 
     rng = np.random.default_rng(3)
     methods = ("ddpm", "cnn", "kf", "music", "esprit", "stonesoup_gnn")
-    t = pd.DataFrame([dict(method=m, seed=s, block=b, Q=q, gospa=rng.uniform(5, 20))
+    t = pd.DataFrame([dict(method=m, seed=s, block=b, Q=q, phase="inference", gospa=rng.uniform(5, 20))
                       for m in methods for s in (0, 1) for b in range(6) for q in (3, 9)])
     summary = pd.DataFrame([dict(method=m, Q=q, gospa=rng.uniform(5, 20), gospa_ci95=1.0) for m in methods for q in (3, 9)])
     P = load("ci")
@@ -171,7 +234,7 @@ def test_gospa_is_small_multiples_next_to_the_mean_against_q_with_the_regime_in_
     try:
         assert len(fig.axes) == len(methods) + 1          # a panel per method, then GOSPA against Q
         assert [ax.get_title() for ax in fig.axes[:2]] == ["C-DDPM", "CNN"]
-        assert len(fig.axes[0].lines) == len(methods) + 1  # the method, the others in grey, L_train
+        assert len(fig.axes[0].lines) == len(methods) + 1 + 2  # the method, the others in grey, L_train, each seed
         against_q = fig.axes[-1]
         assert against_q.get_xlabel() == "number of targets Q" and len(against_q.get_legend().get_texts()) == len(methods)
         assert "clutter -55 dBm, seeds [0, 1]" in fig._suptitle.get_text()

@@ -6,7 +6,7 @@ import pandas as pd
 import matplotlib.pyplot as plt
 
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
-from rfstudy.plots.evaluation import METRIC_LABELS
+from rfstudy.plots.evaluation import FEW_SEEDS, METRIC_LABELS
 
 #: the references that do not read the echo: horizontal lines (colour, dashes, label)
 REFERENCE_STYLE = {"train-mean": ("0.45", (0, (4, 2)), "train-mean (echo-free, by index)"),
@@ -32,15 +32,19 @@ def _color(m: str, i: int) -> str:
 
 def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_angle_deg_assign",
                "rsse_distance_m_assign", "gospa"), bounds=("crb_full_deg", "crb_rx_deg"), logy=(True, False, False),
-               title: str | None = None):
+               title: str | None = None, seeds: pd.DataFrame | None = None):
     """Inference averages against the reflectivity offset: one row of panels per metric, one
     column per clutter power; one line per method with its 95 % band over seeds, the echo-free
     references as horizontal bands, and on the angle panels the CRBs (root-sum over the lit
-    targets, mean over every method's inference blocks).
+    targets, mean over every method's inference blocks). With ``seeds`` (the per-seed averages,
+    :func:`rfstudy.study.sweep.per_seed`) and fewer than FEW_SEEDS of them, every seed is drawn
+    as a thin line instead of the band (a t interval over two seeds is 12.7 standard errors wide).
 
     ``summary`` is :func:`rfstudy.study.sweep.summarise`'s table; ``clutter_labels`` maps each
     ``clutter_dbm`` to its panel title.
     """
+    seeds = seeds.reset_index() if seeds is not None else None
+    few = seeds is not None and 2 <= seeds["seed"].nunique() < FEW_SEEDS
     clutters = sorted(summary["clutter_dbm"].unique(), reverse=True)
     fig, axes = plt.subplots(len(metrics), len(clutters), figsize=(5.2 * len(clutters), 3.1 * len(metrics)),
                              sharex=True, sharey="row", squeeze=False)
@@ -55,15 +59,24 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
                 r = s[s["method"] == ref]
                 if len(r):
                     mean, band = r[metric].mean(), r[f"{metric}_band"].mean()
-                    ax.axhspan(mean - band, mean + band, color=col, alpha=0.2, lw=0)
+                    if few:
+                        for v in seeds[(seeds["method"] == ref) & (seeds["clutter_dbm"] == c)].groupby("seed")[metric].mean():
+                            ax.axhline(v, color=col, ls=dashes, lw=0.6, alpha=0.6)
+                    else:
+                        ax.axhspan(mean - band, mean + band, color=col, alpha=0.2, lw=0)
                     ax.axhline(mean, color=col, ls=dashes, lw=1.6, label=lab)
             for k, m in enumerate(methods):
                 d = s[s["method"] == m].sort_values("offset_db")
                 col = _color(m, k)
                 ax.plot(d["offset_db"], d[metric], marker="o", ms=3.5, lw=1.3, color=col,
                         label=METHOD_LABELS.get(m, m))
-                ax.fill_between(d["offset_db"], d[metric] - d[f"{metric}_band"], d[metric] + d[f"{metric}_band"],
-                                color=col, alpha=0.18, lw=0)
+                if few:
+                    e = seeds[(seeds["method"] == m) & (seeds["clutter_dbm"] == c)].sort_values("offset_db")
+                    for _, one in e.groupby("seed"):
+                        ax.plot(one["offset_db"], one[metric], lw=0.6, alpha=0.55, color=col)
+                else:
+                    ax.fill_between(d["offset_db"], d[metric] - d[f"{metric}_band"], d[metric] + d[f"{metric}_band"],
+                                    color=col, alpha=0.18, lw=0)
             if i == 0:
                 top = s[s["method"].isin(methods)][metric].max()
                 for b in bounds:
@@ -86,8 +99,10 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
             handles.setdefault(lab, h)
     fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=4, fontsize="small",
                bbox_to_anchor=(0.5, 0.0), frameon=False)
-    if title:
-        fig.suptitle(title, fontsize="medium")
+    n = int(summary["n_seeds"].max()) if "n_seeds" in summary else 0
+    spread = (f"thin lines: each of the {n} seeds" if few else
+              f"bands: 95 % Student t over {n} seeds" if n >= 2 else "one seed")
+    fig.suptitle((f"{title}\n" if title else "") + spread, fontsize="medium")
     n_rows = int(np.ceil(len(handles) / 4))
     fig.tight_layout(rect=(0, 0.035 * n_rows + 0.01, 1, 0.97 if title else 1))
     return fig
@@ -130,6 +145,7 @@ def detection_vs_snr(curve: pd.DataFrame, *, clutter_labels: dict, tol_deg: floa
             Line2D([], [], color="0.2", ls="--", marker="o", ms=3, label="unlit targets"),
             Line2D([], [], color="0.4", ls=":", label="chance (random angles)")]
     fig.legend(handles=keys, loc="lower center", ncol=3, fontsize="small", frameon=False)
-    fig.suptitle((title + "; " if title else "") + "per-target SNR after integration", fontsize="medium")
+    fig.suptitle((title + "; " if title else "") + "per-target SNR after integration; bands: 95 % binomial "
+                 "(normal approximation) over the target-blocks of each SNR bin", fontsize="medium")
     fig.tight_layout(rect=(0, 0.06, 1, 1))
     return fig

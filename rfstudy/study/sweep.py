@@ -263,20 +263,26 @@ def load_sweep(out, *, table_name: str = TABLE_NAME) -> tuple[pd.DataFrame, pd.D
 
 
 # ------------------------------------------------------------------------ summaries
-def summarise(table: pd.DataFrame, metrics=("rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa",
-                                            "crb_rx_deg", "crb_full_deg", "crb_rx_noise_deg",
-                                            "crb_full_noise_deg")) -> pd.DataFrame:
-    """Inference averages per (regime, method, seed), then mean and 95 % half-width (Student t,
-    :func:`rfstudy.estimators.metrics.band95`; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method). The CRB
-    columns average the blocks where they are finite (a block whose lit targets include one with
-    no angle information, e.g. two lit targets on one angle, is left out of the bound's mean)."""
+SUMMARY_METRICS = ("rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa", "crb_rx_deg", "crb_full_deg",
+                   "crb_rx_noise_deg", "crb_full_noise_deg")
+
+
+def per_seed(table: pd.DataFrame, metrics=SUMMARY_METRICS) -> pd.DataFrame:
+    """Inference averages per (offset_db, clutter_dbm, method, seed): what :func:`summarise`
+    takes the mean and the band of (the CRB columns over the blocks where they are finite)."""
     t = table[table["phase"].astype(str) == "inference"]
     metrics = [m for m in metrics if m in t.columns]
     crb = [m for m in metrics if m.startswith("crb_")]
     t = t.assign(**{m: t[m].replace([np.inf, -np.inf], np.nan) for m in crb})   # a bound without information
-    keys = ["offset_db", "clutter_dbm", "method"]
-    per_seed = t.groupby(keys + ["seed"], observed=True)[metrics].mean()
-    g = per_seed.groupby(keys, observed=True)
+    return t.groupby(["offset_db", "clutter_dbm", "method", "seed"], observed=True)[metrics].mean()
+
+
+def summarise(table: pd.DataFrame, metrics=SUMMARY_METRICS) -> pd.DataFrame:
+    """Inference averages per (regime, method, seed), then mean and 95 % half-width (Student t,
+    :func:`rfstudy.estimators.metrics.band95`; 0 with one seed) over seeds: one row per (offset_db, clutter_dbm, method). The CRB
+    columns average the blocks where they are finite (a block whose lit targets include one with
+    no angle information, e.g. two lit targets on one angle, is left out of the bound's mean)."""
+    g = per_seed(table, metrics).groupby(["offset_db", "clutter_dbm", "method"], observed=True)
     n = g.size()
     std = g.std(ddof=1).fillna(0.0)
     band = pd.DataFrame(band95(std.to_numpy(), n.to_numpy()[:, None]), index=std.index, columns=std.columns)

@@ -104,12 +104,41 @@ def limit_threads(blas_threads: int | None = None) -> int:
     ``run.torch_threads``. Returns the limit applied (0: none).
     """
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    retain_freed_memory()
     n = envvars.blas_threads() if blas_threads is None else int(blas_threads)   # a bad value: one message
     if n > 0:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(limits=n, user_api="blas")
     return n
+
+
+#: glibc's mallopt parameters (malloc.h) and the values :func:`retain_freed_memory` sets
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+HEAP_SETTINGS = {_M_MMAP_THRESHOLD: 32 << 20,   # blocks up to 32 MiB (glibc's maximum) from the heap
+                 _M_TRIM_THRESHOLD: 1 << 30,    # the heap's free top returned to the OS above 1 GiB only
+                 _M_TOP_PAD: 64 << 20}          # and grown 64 MiB at a time
+
+
+def retain_freed_memory() -> bool:
+    """Keep freed memory in this process's heap instead of returning it to the OS (glibc only;
+    elsewhere nothing changes). By default glibc maps every block above 128 KiB afresh and unmaps it
+    when freed, so each new tensor of a few MB (Adam's ``sqrt(v)`` of the VAE's 1M-weight layers,
+    every step's activations and gradients) page-faults on its first touch. Measured on the online
+    VAE update of the quick profile (8 steps of batch 64, one torch thread): 163 -> 120 ms per
+    block, the ELBO bit-identical (the arithmetic is the same; only where the memory comes from
+    changes). The process keeps its peak heap (a few hundred MB for a run). Returns whether the
+    settings took."""
+    import ctypes
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return all(mallopt(k, v) == 1 for k, v in HEAP_SETTINGS.items())
 
 
 def apply_torch_threads(params) -> int:

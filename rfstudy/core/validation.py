@@ -242,7 +242,8 @@ def _plus(_, m: dict, d: dict):
     yield "plus.pretrain_epochs", m["pretrain_epochs"] >= 0, "must not be negative"
     yield "plus.pretrain_rollouts", m["pretrain_rollouts"] >= 0, "must not be negative"
     for model in ("ddpm_plus", "cnn_plus"):     # the rehearsal rows fill each model's replay buffer
-        yield "plus.rehearsal_rows", 0 <= m["rehearsal_rows"] <= d[model]["buffer_size"], \
+        size = d[model]["buffer_size"]          # (a bad size is named by its own section's check)
+        yield "plus.rehearsal_rows", m["rehearsal_rows"] >= 0 and (size < 1 or m["rehearsal_rows"] <= size), \
             f"must be in 0..{model}.buffer_size"
     yield "plus.history_blocks", m["history_blocks"] >= 0, "must not be negative"
     yield "plus.base_tracker", m["base_tracker"] == "none" or not m["recurrent"], \

@@ -6,7 +6,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rfstudy.plots.evaluation import FEW_SEEDS, per_seed_means
+from rfstudy.plots.evaluation import FEW_SEEDS, draws_seeds, per_seed_means, spread_words
 
 #: the order of the methods in the figures (those present are drawn)
 REFERENCES = ["grid", "train-mean", "persistence", "truth_cv", "genie_cv", "kf", "cv", "stonesoup_gnn", "stonesoup_jpda",
@@ -25,7 +25,7 @@ def _colour(method: str) -> str:
 
 def _seeds(table, metric: str):
     """Per-seed inference means of ``metric`` by method when ``table`` has 2 to FEW_SEEDS - 1 seeds, else None."""
-    if table is None or not 2 <= table["seed"].nunique() < FEW_SEEDS:
+    if not draws_seeds(table):
         return None
     return per_seed_means(table, metric).groupby("method")[metric].apply(list)
 
@@ -45,9 +45,10 @@ def _mark(ax, at: float, s, m: str, metric: str, seeds, *, horizontal: bool) -> 
     ax.errorbar(*xy(at, v), fmt="o", capsize=3, color=c, **kw)
 
 
-def _spread_note(table, seeds_total) -> str:
-    n = table["seed"].nunique() if table is not None else seeds_total
-    return f"dots: each of the {n} seeds" if table is not None and 2 <= n < FEW_SEEDS else "bars: 95 % Student t over the seeds"
+def _spread_note(table) -> str:
+    """What shows the spread over seeds: :func:`~rfstudy.plots.evaluation.spread_words` of ``table``
+    (without one, the bars of the bands)."""
+    return spread_words(table["seed"].nunique(), "dots", "bars") if table is not None else "bars: 95 % Student t over the seeds"
 
 
 def ablation(s, steps, *, title: str, table=None,
@@ -73,7 +74,7 @@ def ablation(s, steps, *, title: str, table=None,
         ax.grid(alpha=0.3, which="both")
     np.atleast_1d(axes)[0].invert_yaxis()
     fig.suptitle(f"{title}\ngrey: references (echo-free, oracle, genie); blue: trackers; red: DDPM+; "
-                 f"{_spread_note(table, None)}", fontsize="medium")
+                 f"{_spread_note(table)}", fontsize="medium")
     fig.tight_layout()
     return fig
 
@@ -113,8 +114,8 @@ def regimes(bands_by_regime: dict, tables: dict | None = None):
             ax.grid(axis="y", alpha=0.3, which="both")
             if j == 0:
                 ax.set_ylabel(ylab)
-        how = _spread_note(table, n).split(":")[0]
-        axes[0, j].set_title(f"{name}" + (f" ({n} seed{'s' if n != 1 else ''}; {how})" if n else ""))
+        how = _spread_note(table).split(":")[0]
+        axes[0, j].set_title(f"{name}" + ((f" ({n} seeds; {how})" if n > 1 else f" ({n} seed)") if n else ""))
         axes[1, j].set_xticks(x, [label(m) for m in ms], rotation=45, ha="right")
     fig.text(0.01, 0.005, "Angle RSSE with the assignment on angle alone; GOSPA in the per-target loss expressed in "
              "degrees (1 m weighs as sqrt(eta) rad).\nGrey: references (echo-free, oracle, genie); blue: trackers; "

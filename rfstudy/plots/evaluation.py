@@ -22,6 +22,11 @@ METRIC_LABELS = {
 FEW_SEEDS = 4
 
 
+def draws_seeds(table: pd.DataFrame | None) -> bool:
+    """Whether a figure of ``table`` draws every seed (2 to FEW_SEEDS - 1 of them) instead of a band."""
+    return table is not None and 2 <= table["seed"].nunique() < FEW_SEEDS
+
+
 def spread_words(n_seeds: int, few: str = "thin lines", many: str = "band") -> str:
     """How a figure over ``n_seeds`` seeds shows their spread (its subtitle says so): ``few``
     (each seed drawn) below :data:`FEW_SEEDS` seeds, else ``many`` (the 95 % Student t interval)."""
@@ -78,8 +83,7 @@ def _spread(ax, s: pd.DataFrame, seeds: pd.DataFrame | None, m: str, color, *, a
 
 
 def _few_seeds(table: pd.DataFrame, metric: str, window: int) -> pd.DataFrame | None:
-    n = table["seed"].nunique()
-    return smoothed_seeds(table, metric, window=window) if 2 <= n < FEW_SEEDS else None
+    return smoothed_seeds(table, metric, window=window) if draws_seeds(table) else None
 
 
 def over_blocks(table: pd.DataFrame, *, metrics=("rsse_angle_deg", "rsse_distance_m"), n_train: int,
@@ -171,7 +175,7 @@ def _against_q(ax, summary: pd.DataFrame, table, metric: str, methods) -> None:
     """Each method's inference mean against Q with its spread over seeds: the seeds' own means
     as dots when there are fewer than :data:`FEW_SEEDS` (and ``table`` is given), else the 95 %
     Student t interval as error bars."""
-    few = table is not None and 2 <= table["seed"].nunique() < FEW_SEEDS
+    few = draws_seeds(table)
     pts = per_seed_means(table, metric) if few else None
     qs = sorted(summary["Q"].unique())
     step = (min(b - a for a, b in zip(qs, qs[1:])) if len(qs) > 1 else 1.0) * 0.25

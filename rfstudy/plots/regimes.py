@@ -6,7 +6,7 @@ import pandas as pd
 import matplotlib.pyplot as plt
 
 from rfstudy.plots import METHOD_COLORS, METHOD_LABELS
-from rfstudy.plots.evaluation import FEW_SEEDS, METRIC_LABELS
+from rfstudy.plots.evaluation import METRIC_LABELS, draws_seeds
 
 #: the references that do not read the echo: horizontal lines (colour, dashes, label)
 REFERENCE_STYLE = {"train-mean": ("0.45", (0, (4, 2)), "train-mean (echo-free, by index)"),
@@ -44,7 +44,7 @@ def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_an
     ``clutter_dbm`` to its panel title.
     """
     seeds = seeds.reset_index() if seeds is not None else None
-    few = seeds is not None and 2 <= seeds["seed"].nunique() < FEW_SEEDS
+    few = draws_seeds(seeds)
     clutters = sorted(summary["clutter_dbm"].unique(), reverse=True)
     fig, axes = plt.subplots(len(metrics), len(clutters), figsize=(5.2 * len(clutters), 3.1 * len(metrics)),
                              sharex=True, sharey="row", squeeze=False)

@@ -421,10 +421,23 @@ def regenerate(args) -> int:
                 os.environ[k] = v
         if cluster is not None:
             cluster.close()
+        if executor != "dask" or cluster is not None:   # every writer was this machine's (not a remote scheduler's)
+            _remove_interrupted_writes(out)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").exists() else []
     print(f"regenerate: {len(figs)} figure(s) in {out / 'figures'}")
     print(f"regenerate: report {_write_index(out, params)}", flush=True)
     return 0
+
+
+def _remove_interrupted_writes(out: Path) -> None:
+    """The temp files of the writers this call stopped (a kernel killed by a signal in the middle of
+    a run's checkpoint or metadata, a local worker closed): the interrupted writes go, their
+    targets stay as they were. A live writer's temp file (another regenerate on the same folder)
+    is kept (:func:`rfstudy.core.safeio.remove_stale_temps`)."""
+    runs = sorted(p for p in (out / "runs").glob("*") if p.is_dir()) if (out / "runs").is_dir() else []
+    for folder in [out / "notebooks", out / "tables", out / "figures", *runs]:
+        if folder.is_dir():
+            safeio.remove_stale_temps(folder)
 
 
 def _write_index(out: Path, params) -> Path:

@@ -410,3 +410,28 @@ def test_sighup_stops_the_kernel_like_sigterm_and_a_rerun_completes(small_refere
     assert again.returncode == 0, err[-2000:]
     check_tables(tmp_path, small_reference)
     assert not temps(tmp_path)
+
+
+def test_an_interrupted_regenerate_removes_the_writes_of_the_writers_it_stopped(tmp_path):
+    """A kernel killed by a signal in the middle of a checkpoint leaves its temp file; the regenerate
+    that killed it removes it on the way out, and keeps a live writer's (another regenerate's)."""
+    import os
+    import subprocess
+    import sys
+
+    from rfstudy import cli
+    from rfstudy.core import safeio
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    run = tmp_path / "runs" / "music-Q3-s0-0123456789abcdef"
+    for folder in (run, tmp_path / "tables", tmp_path / "notebooks"):
+        folder.mkdir(parents=True)
+    stopped = [run / f".tmp-{dead}-00c0ffee-meta.json", tmp_path / "tables" / f".tmp-{dead}-00c0ffee-a.csv"]
+    live = safeio.temp_path(run / "checkpoint.pt")             # this process: alive
+    for p in stopped + [live]:
+        p.write_text("partial")
+    (run / "meta.json").write_text("{}")
+    cli._remove_interrupted_writes(tmp_path)
+    assert not any(p.exists() for p in stopped) and live.exists() and (run / "meta.json").exists()
+    assert os.getpid() == int(live.name.split("-")[1])

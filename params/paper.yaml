@@ -172,8 +172,10 @@ doa:
   music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid, uniform in sin(theta) over [-1, 1), before Newton refinement
   esprit: tls               # STUDY DECISION: tls | ls
   restrict_to_sector: true  # STUDY DECISION: MUSIC searches (ESPRIT clips to) |theta| <= sector_half_width_deg, where targets live; false = full (-pi/2, pi/2)
-  clutter_suppression: none # BEYOND THE PAPER: none (the paper's) | cancel = MUSIC/ESPRIT (and every tracker on their estimates) on the echo minus its LS fit on the known probing at the Doppler bins |k| <= cancel_doppler_bins (rfstudy.estimators.doa.cancel_static): the static clutter patches go, moving targets stay
+  clutter_suppression: none # BEYOND THE PAPER: none (the paper's) | cancel = MUSIC/ESPRIT (and every tracker on their estimates) on the echo minus its LS fit on the known probing at the Doppler bins |k| <= cancel_doppler_bins (rfstudy.estimators.doa.cancel_static): the static clutter patches go, moving targets stay | monostatic = the same with the clutter's channel Toeplitz, as every monostatic scatterer's a_r a_t^H is (rfstudy.estimators.doa.cancel_monostatic): 189 instead of 1792 regressors of 2048 at K = 1, so a moving target keeps about 90 % of its power instead of 12 %
   cancel_doppler_bins: 3    # BEYOND THE PAPER (tuned on seeds 100-104, docs/decisions.md): K of cancel, bins of 1/(N T_s) = 15.6 Hz around zero Doppler (needs (2K+1) M_s < N)
+  monostatic_terms: 3       # BEYOND THE PAPER (docs/decisions.md): K of monostatic, the polynomial terms of the clutter's slow variation within a block (rfstudy.estimators.doa.slow_basis; needs K (N_r+N_t-1) < N_r N)
+  monostatic_iterations: 6 # BEYOND THE PAPER (docs/decisions.md): rounds of monostatic's alternating fit, targets at the estimated angles out, the clutter fitted again (rfstudy.estimators.doa.separate_clutter); 0 = the clutter fit alone
 
 metrics:
   eta: 1.0e-3               # STUDY DECISION: eta of eq:per-target-loss-split (rad^2 per m^2)
@@ -251,6 +253,7 @@ sweep:                      # notebook 06, the sensing-regime map (beyond the pa
   offsets_db: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]   # STUDY DECISION: system.reflectivity_offset_db of the regimes (absolute values) for the methods of sweep.fine_methods
   coarse_offsets_db: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]   # STUDY DECISION: the offsets at which every other (costly) method runs; the paper profile runs all methods everywhere
   fine_methods: [kf, music, esprit]   # STUDY DECISION: the cheap methods that run at every offset of sweep.offsets_db (any other method, a new one included, runs at sweep.coarse_offsets_db)
+  clutter_methods: [music_clutter]   # BEYOND THE PAPER (chosen over esprit_clutter on the tuning seeds, docs/decisions.md): clutter-aware estimators (rfstudy.trackers.METHODS) that run at every offset of sweep.offsets_db in the regimes with clutter only (without clutter they only lose the targets of near-zero Doppler, and the budget)
   clutter_dbm: [-55.0, -200.0]   # STUDY DECISION: clutter.total_power_dbm of the regimes; the paper's -55 dBm and -200 dBm (110 dB below the noise: "no clutter", as in notebook 05's no-clutter study)
   crb_every: 1              # STUDY DECISION: the CRBs are computed on every crb_every-th inference block (cost: about 5 ms per block with 100 clutter patches at the paper's array)
   detection_tol_deg: 2.0    # STUDY DECISION: per-target view, a target counts as detected when some estimate lies within this angle

@@ -51,3 +51,90 @@ def test_the_angles_come_from_the_echo_without_its_static_part(method):
         est = doa.estimate_targets(echo, X, 3, q, method=method)
         err[mode] = np.degrees(np.abs(np.sort(est.angles) - np.sort(truth))).max()
     assert err["cancel"] < 0.5 < err["none"], err
+
+
+# doa.clutter_suppression: monostatic ---------------------------------------------------------------
+def _dense_monostatic(echo, X, basis):
+    """The reference: least squares on the explicit regressors E_m X h_k, one loop per diagonal."""
+    nr, n = echo.shape
+    nt = X.shape[0]
+    atoms = []
+    for m in range(-(nt - 1), nr):
+        shifted = np.zeros((nr, n), complex)
+        for i in range(nr):
+            if 0 <= i - m < nt:
+                shifted[i] = X[i - m]
+        atoms += [(shifted * h).ravel() for h in basis]
+    A = np.array(atoms).T
+    c = np.linalg.lstsq(A, echo.ravel(), rcond=1e-10)[0]
+    return echo - (A @ c).reshape(nr, n)
+
+
+@pytest.mark.parametrize("n_tx, n_rx, n_slots, n_beams, terms", [(32, 32, 64, 8, 5), (16, 16, 16, 4, 3), (8, 12, 20, 3, 2)])
+def test_the_structured_monostatic_fit_is_the_least_squares_fit(n_tx, n_rx, n_slots, n_beams, terms):
+    rng = np.random.default_rng(n_tx + terms)
+    X = _probing(rng, n_tx, n_beams, n_slots)
+    Y = rng.standard_normal((n_rx, n_slots)) + 1j * rng.standard_normal((n_rx, n_slots))
+    H = doa.slow_basis(n_slots, terms)
+    assert np.allclose(H @ H.T, np.eye(terms), atol=1e-12)
+    fast, dense = doa.cancel_monostatic(Y, X, H), _dense_monostatic(Y, X, H)
+    assert np.abs(fast - dense).max() < 1e-10 * np.abs(Y).max()
+
+
+def _patches(rng, X, n_patches=100, doppler_std_hz=5.0, slot_s=1e-3):
+    n = X.shape[1]
+    angles = rng.uniform(-np.pi / 3, np.pi / 3, n_patches)
+    gains = rng.standard_normal(n_patches) + 1j * rng.standard_normal(n_patches)
+    f = rng.normal(0.0, doppler_std_hz, n_patches)
+    return sum(g * np.outer(steering(a, 32), steering(a, 32).conj() @ X) * np.exp(2j * np.pi * fp * slot_s * np.arange(n))
+               for a, g, fp in zip(angles, gains, f))
+
+
+def test_the_monostatic_fit_takes_the_clutter_and_leaves_a_moving_target():
+    """100 patches with the paper's 5 Hz Doppler spread go to below -45 dB with 5 terms, while a
+    target 12 bins away keeps over 80 % of its power (the regressors are 315 of the 2048
+    dimensions); cancel_static, to reach the clutter, keeps under a fifth of it."""
+    rng = np.random.default_rng(3)
+    X = _probing(rng)
+    n = X.shape[1]
+    C = _patches(rng, X)
+    H = doa.slow_basis(n, 5)
+    left = np.linalg.norm(doa.cancel_monostatic(C, X, H)) ** 2 / np.linalg.norm(C) ** 2
+    assert 10 * np.log10(left) < -45, 10 * np.log10(left)
+    a = steering(np.radians(20.0), 32)
+    target = np.outer(a, a.conj() @ X) * np.exp(2j * np.pi * 12.0 * np.arange(n) / n)
+    kept = np.linalg.norm(doa.cancel_monostatic(target, X, H)) ** 2 / np.linalg.norm(target) ** 2
+    kept_static = np.linalg.norm(doa.cancel_static(target, X, 3)) ** 2 / np.linalg.norm(target) ** 2
+    assert kept > 0.8 and kept_static < 0.2, (kept, kept_static)
+    # a static scatterer is clutter to it, exactly
+    static = np.outer(a, a.conj() @ X)
+    assert np.abs(doa.cancel_monostatic(static, X, doa.slow_basis(n, 1))).max() < 1e-9 * np.abs(static).max()
+
+
+def _lit(rng, angles_deg, n_slots=64):
+    """X with codebook-like beams towards ``angles_deg`` and QPSK symbols."""
+    V = steering(np.radians(angles_deg), 32).T
+    S = (rng.choice([-1, 1], (len(angles_deg), n_slots)) + 1j * rng.choice([-1, 1], (len(angles_deg), n_slots))) / np.sqrt(2)
+    return V @ S
+
+
+def test_the_alternating_rounds_give_back_the_weak_targets_a_strong_targets_leakage_hides():
+    """A target 20 dB above three weak ones among 100 patches (5 terms): the clutter fit takes a few per cent
+    of the strong target's echo and spreads it over the array, so ESPRIT on the fit's residual
+    puts estimates next to the strong target and misses weak ones; with the targets taken out
+    before the clutter is fitted again (doa.monostatic_iterations), it finds every one."""
+    p = load("quick").with_overrides(**{"doa.clutter_suppression": "monostatic", "doa.monostatic_terms": 5})
+    truth_deg = [-35.0, -12.0, 8.0, 31.0]
+    truth = np.radians(truth_deg)
+    found = {0: 0, 3: 0}
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        X = _lit(rng, truth_deg + [-50.0, 20.0, 45.0, 0.0])
+        n = X.shape[1]
+        echo = sum(g * np.outer(steering(t, 32), steering(t, 32).conj() @ X) * np.exp(2j * np.pi * f * 1e-3 * np.arange(n))
+                   for t, g, f in zip(truth, [10.0, 1.0, 1.0, 1.0], [170.0, -230.0, 310.0, 140.0]))
+        echo = echo + _patches(rng, X) + 1e-3 * (rng.standard_normal(echo.shape) + 1j * rng.standard_normal(echo.shape))
+        for rounds in found:
+            est = doa.estimate_targets(echo, X, 4, p.with_overrides(**{"doa.monostatic_iterations": rounds}), method="esprit")
+            found[rounds] += int((np.degrees(np.abs(truth[:, None] - est.angles[None, :]).min(1)) < 1.0).sum())
+    assert found[3] == 32 and found[0] <= 20, found

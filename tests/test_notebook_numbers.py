@@ -202,6 +202,7 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'crb_gap_db.kf.none': 65.3550622861213,
         'crb_gap_db.music.-55 dBm': 57.68874273535759,
         'crb_gap_db.music.none': 49.323657158217,
+        'crb_gap_db.music_clutter.-55 dBm': 76.90622311544749,
         'crb_gap_db.stonesoup_gnn.-55 dBm': 62.85920435003885,
         'crb_gap_db.stonesoup_gnn.none': 47.22744268799641,
         'crb_gap_db.stonesoup_jpda.-55 dBm': 62.8957039571208,
@@ -220,14 +221,15 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'first_below_ref_db.kf.none': 0.0,
         'first_below_ref_db.music.-55 dBm': None,
         'first_below_ref_db.music.none': 100.0,
+        'first_below_ref_db.music_clutter.-55 dBm': None,
         'first_below_ref_db.stonesoup_gnn.-55 dBm': None,
         'first_below_ref_db.stonesoup_gnn.none': 100.0,
         'first_below_ref_db.stonesoup_jpda.-55 dBm': None,
         'first_below_ref_db.stonesoup_jpda.none': 100.0,
         'full_le_rx_share': 1.0,
-        'n_block_rows': 948.0,
+        'n_block_rows': 996.0,
         'n_regimes': 4.0,
-        'n_target_rows': 864.0,
+        'n_target_rows': 936.0,
         'ref_grid_deg': 26.734408556679085,
         'ref_train_mean_deg': 9.687988778641136,
         'rsse_angle_assign.cnn.-55 dBm.100': 9.624916018531213,
@@ -254,6 +256,8 @@ EXPECTED: dict[str, dict[str, float | None]] = {
         'rsse_angle_assign.music.-55 dBm.100': 26.458037570873284,
         'rsse_angle_assign.music.none.0': 38.982542200951464,
         'rsse_angle_assign.music.none.100': 1.571083690332827,
+        'rsse_angle_assign.music_clutter.-55 dBm.0': 43.40710944764979,
+        'rsse_angle_assign.music_clutter.-55 dBm.100': 49.167176143272165,
         'rsse_angle_assign.persistence.-55 dBm.0': 1.5686691671990598,
         'rsse_angle_assign.persistence.-55 dBm.100': 1.5686691671990598,
         'rsse_angle_assign.persistence.none.0': 1.5686691671990598,
@@ -580,7 +584,7 @@ def test_06_sensing_regimes_numbers(summaries):
     assert s["full_le_rx_share"] == 1.0 and s["clutter_ge_noise_share"] == 1.0
     grid = set(P.sweep.offsets_db) | set(P.sweep.coarse_offsets_db)
     firsts = {k: v for k, v in s.items() if k.startswith("first_below_ref_db.")}
-    assert len(firsts) == len(sweep.methods(P)) * len(P.sweep.clutter_dbm)
+    assert len(firsts) == len({(m, r["clutter_dbm"]) for r in sweep.regimes(P) for m in r["methods"]})
     assert all(v is None or v in grid for v in firsts.values())
     hi, lo = max(P.sweep.offsets_db), min(P.sweep.offsets_db)
     ref = min(s["ref_train_mean_deg"], s["ref_grid_deg"])

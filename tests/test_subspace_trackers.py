@@ -65,3 +65,30 @@ def test_too_many_targets_for_the_array_raises():
     P = load("ci")
     with pytest.raises(ValueError):
         make_tracker("music", P, P.system.n_rx, seed=0)
+
+
+@pytest.mark.parametrize("base", ["music", "esprit"])
+def test_the_clutter_methods_are_their_estimator_on_the_echo_without_its_monostatic_clutter_fit(base):
+    """``music_clutter`` / ``esprit_clutter`` are MUSIC / ESPRIT with ``doa.clutter_suppression:
+    monostatic`` whatever the profile says, and with clutter they find what the plain one misses."""
+    P = load("ci", **{"system.reflectivity_offset_db": 100.0})
+    truth = TargetState(np.radians([20.0, -35.0, 5.0]), np.array([22.0, 14.0, 41.0]))
+    rng = np.random.default_rng(3)
+    obs = _block(P, truth, rng)
+    n = P.system.n_tx
+    patches = np.radians(rng.uniform(-60, 60, 30))
+    a = np.exp(1j * np.pi * np.sin(patches)[:, None] * np.arange(n)) / np.sqrt(n)
+    clutter = 3e2 * np.abs(obs.echo).max() * (a.T * rng.standard_normal(30)) @ (a.conj() @ obs.transmit)
+    obs = Observation(block=0, echo=obs.echo + clutter, transmit=obs.transmit, beams=obs.beams, powers=obs.powers,
+                      training=False, truth=None)
+    got = {}
+    for name, method, params in (("clutter", f"{base}_clutter", P), ("override", base, P.with_overrides(**{"doa.clutter_suppression": "monostatic"})),
+                                 ("plain", base, P)):
+        tr = make_tracker(method, params, 3, seed=0)
+        tr.observe(obs)
+        got[name] = tr.predict()
+    assert METHODS[f"{base}_clutter"].endswith(f"{base.capitalize()}ClutterTracker")
+    assert np.array_equal(got["clutter"].angles, got["override"].angles)
+    assert np.array_equal(got["clutter"].distances, got["override"].distances)
+    err = {k: np.degrees(np.abs(truth.angles[:, None] - v.angles[0][None, :]).min(1)).max() for k, v in got.items()}
+    assert err["clutter"] < 2.0 and err["plain"] > 10.0, err

@@ -10,7 +10,7 @@ from rfstudy.study import runner, sweep
 from rfstudy.core.params import ParamsError
 
 SMALL = {"system.n_blocks": 10, "system.n_train_blocks": 5, "run.methods": ["music", "kf"], "run.extra_methods": [],
-         "run.beyond_methods": [],
+         "run.beyond_methods": [], "sweep.clutter_methods": [],
          "sweep.offsets_db": [0.0, 100.0], "sweep.coarse_offsets_db": [100.0], "sweep.fine_methods": ["music"],
          "sweep.clutter_dbm": [-55.0, -200.0], "run.checkpoint_every": 5}
 
@@ -36,12 +36,18 @@ def test_regimes_fine_and_coarse_methods():
     assert sweep.methods(P.with_overrides(**{"run.extra_methods": ["esprit"], "run.beyond_methods": ["cnn_plus"]})) \
         == ["music", "kf", "esprit", "cnn_plus"]
     assert sweep.clutter_label(P, -200.0) == "none" and sweep.clutter_label(P, -55.0) == "-55 dBm"
+    # a clutter-aware method runs at the fine offsets of the regimes with clutter only
+    regs = sweep.regimes(P.with_overrides(**{"sweep.clutter_methods": ["music_clutter"]}))
+    got = {(r["offset_db"], r["clutter_dbm"]): r["methods"] for r in regs}
+    assert got == {(0.0, -55.0): ["music", "music_clutter"], (100.0, -55.0): ["music", "kf", "music_clutter"],
+                   (0.0, -200.0): ["music"], (100.0, -200.0): ["music", "kf"]}
 
 
 @pytest.mark.parametrize("key, value", [("sweep.offsets_db", []), ("sweep.fine_methods", ["nope"]),
                                         ("sweep.clutter_dbm", [-55.0, -55.0]), ("sweep.crb_every", 0),
                                         ("sweep.detection_tol_deg", 0.0), ("sweep.offsets_db", ["a"]),
-                                        ("run.extra_methods", ["nope"])])
+                                        ("run.extra_methods", ["nope"]), ("sweep.clutter_methods", ["nope"]),
+                                        ("sweep.clutter_methods", ["music_clutter", "music_clutter"])])
 def test_bad_sweep_parameters_name_the_key(key, value):
     with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
         rfstudy.core.params.load("ci", **{key: value})

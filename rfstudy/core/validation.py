@@ -39,6 +39,7 @@ CHOICES: dict[str, str] = {
     "ddpm.sampler": "rfstudy.models.sampling:SAMPLERS",
     "run.extra_methods": "rfstudy.trackers:METHODS",
     "sweep.fine_methods": "rfstudy.trackers:METHODS",
+    "sweep.clutter_methods": "rfstudy.trackers:METHODS",
     "run.beyond_methods": "rfstudy.trackers:METHODS",
     "plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
     "plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
@@ -204,6 +205,11 @@ def _doa(_, o: dict, d: dict):
     yield "doa.cancel_doppler_bins", 0 <= o["cancel_doppler_bins"] and (o["clutter_suppression"] != "cancel" or
         (2 * o["cancel_doppler_bins"] + 1) * d["system"]["n_beams"] < d["system"]["n_slots"]), \
         "(2K + 1) M_s regressors must be fewer than the N slots of a block"
+    yield "doa.monostatic_terms", 1 <= o["monostatic_terms"] <= d["system"]["n_slots"] and (
+        o["clutter_suppression"] != "monostatic" or o["monostatic_terms"]
+        * (d["system"]["n_rx"] + d["system"]["n_tx"] - 1) < d["system"]["n_rx"] * d["system"]["n_slots"]), \
+        "must be at least 1, and K (N_r + N_t - 1) regressors fewer than the N_r N values of an echo"
+    yield "doa.monostatic_iterations", o["monostatic_iterations"] >= 0, "must not be negative"
 
 
 @_section("metrics")
@@ -355,7 +361,7 @@ PROFILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}")
 # seed would double every row of the study table, a repeated Q or method every run of it.
 # (sweep.offsets_db, sweep.coarse_offsets_db and sweep.clutter_dbm are checked with the sweep.)
 DISTINCT_LISTS = ("seeds", "scene.q_values", "run.methods", "run.extra_methods", "run.beyond_methods",
-                  "sweep.fine_methods")
+                  "sweep.fine_methods", "sweep.clutter_methods")
 
 def leaves(tree: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:
     """``(dotted key, value)`` of every leaf of a nested parameter mapping."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import scipy.linalg
 
 from rfstudy.sim.array import steering
 from rfstudy.core.types import TargetState
@@ -280,7 +281,7 @@ def distance_from_amplitude(magnitude, *, wavelength: float, r_min: float, r_max
 
 
 # What the trackers call -------------------------------------------------------------------------
-CLUTTER_SUPPRESSIONS = ("none", "cancel")   # doa.clutter_suppression
+CLUTTER_SUPPRESSIONS = ("none", "cancel", "monostatic")   # doa.clutter_suppression
 
 
 def cancel_static(echo, transmit, doppler_bins: int = 3) -> np.ndarray:
@@ -299,25 +300,166 @@ def cancel_static(echo, transmit, doppler_bins: int = 3) -> np.ndarray:
     return Y - (Y @ W) @ W.conj().T
 
 
+def slow_basis(n_slots: int, terms: int) -> np.ndarray:
+    r"""The slow variation of a block: the orthonormal polynomials of degree 0 .. ``terms`` - 1 in
+    the slot index (the discrete Gram polynomials, the limit of the prolate spheroidal sequences
+    as their bandwidth goes to zero), rows (terms, N). A clutter patch's Doppler of a few Hz turns
+    its phase by a fraction of a cycle in a block (5 Hz: 0.32 cycles in 64 ms), which a few terms
+    capture to a tiny residual, where as many DFT bins leave its leakage (a 0.3-bin tone loses only
+    15-17 dB to 3-7 bins)."""
+    t = np.linspace(-1.0, 1.0, int(n_slots))
+    q, _ = np.linalg.qr(np.vander(t, int(terms), increasing=True))
+    return q.T * np.sign(q[-1])[:, None]                              # (terms, N), orthonormal rows
+
+
+class MonostaticClutter:
+    r"""The least-squares fit of a *monostatic* channel that varies slowly in the block, for one
+    transmit matrix X (N_t, N), ``n_rx`` receive antennas and the slow ``basis`` (K, N).
+
+    A scatterer seen by the co-located arrays adds :math:`\gamma\,\mathbf a_r(\theta)\mathbf
+    a_t(\theta)^H\mathbf X`, and :math:`[\mathbf a_r(\theta)\mathbf a_t(\theta)^H]_{ij} =
+    e^{j\pi(i-j)\sin\theta}/\sqrt{N_rN_t}` depends on :math:`i - j` only: every sum of such
+    terms, the clutter's channel whatever its patches, is a Toeplitz matrix, :math:`N_r + N_t - 1`
+    complex numbers instead of the :math:`N_r N_t` of any channel (:func:`cancel_static`). So the
+    regressors are :math:`\mathbf E_m\mathbf X \odot \mathbf h_k` for the :math:`N_r + N_t - 1`
+    diagonals :math:`\mathbf E_m` and the rows :math:`\mathbf h_k` of ``basis``, the slow
+    variation within the block (:func:`slow_basis`): :math:`K(N_r + N_t - 1)` of the :math:`N_r N`
+    dimensions of the echo (315 of 2048 for K = 5 on the paper's array), so a target whose Doppler
+    is tens of Hz or more keeps about 85-95 % of its power, where :func:`cancel_static` with 7 bins
+    keeps :math:`1 - 7M_s/N` = 12 %.
+
+    The normal equations are formed from the structure (the Gram matrix from the
+    :math:`N_t \times N_t` products :math:`\mathbf X\,\mathrm{diag}(\bar{\mathbf h}_k \odot
+    \mathbf h_{l})\mathbf X^H` and prefix sums along their diagonals, the right-hand side from
+    :math:`\mathbf R\,\mathrm{diag}(\bar{\mathbf h}_k)\mathbf X^H`), never from the
+    :math:`N_r N \times K(N_r+N_t-1)` regressor matrix, and solved by Cholesky (by the
+    pseudo-inverse where the Gram matrix is singular). :meth:`residual` is the echo minus its fit.
+    """
+
+    def __init__(self, transmit, n_rx: int, basis):
+        X, H = np.asarray(transmit), np.atleast_2d(np.asarray(basis))
+        self.X, self.H, self.n_rx = X, H, int(n_rx)
+        nr, nt, nk = self.n_rx, X.shape[0], H.shape[0]
+        m = np.arange(-(nt - 1), nr)                                  # the diagonals m = i - j
+        self.m = m
+        # Gram: <E_m X h_k, E_m' X h_l> = sum_i W_kl[i - m', i - m] over the rows i where both
+        # diagonals exist, W_kl = X diag(conj(h_k) h_l) X^H: a contiguous stretch of W_kl's diagonal
+        # m - m', summed from prefix sums along its diagonals
+        self._Xh = X.conj().T
+        W = (X * (H.conj()[:, None, :] * H[None, :, :])[:, :, None, :]) @ self._Xh   # (k, l, N_t, N_t)
+        a = np.arange(nt)
+        b = a[None, :] - np.arange(-(nt - 1), nt)[:, None]            # b = a - delta of W[a, b]
+        diag = np.where((b >= 0) & (b < nt), W[..., a[None, :], np.clip(b, 0, nt - 1)], 0)   # (k, l, a - b, a)
+        prefix = np.concatenate([np.zeros(diag.shape[:-1] + (1,), diag.dtype), np.cumsum(diag, -1)], -1)
+        mm, mp = m[:, None], m[None, :]
+        lo = np.maximum(0, np.maximum(mm, mp))                        # the rows i both have
+        hi = np.minimum(nr - 1, np.minimum(mm, mp) + nt - 1)
+        d = np.clip(mm - mp + nt - 1, 0, 2 * nt - 2)
+        start, stop = np.clip(lo - mp, 0, nt), np.clip(hi - mp + 1, 0, nt)
+        T = np.where((hi >= lo) & (np.abs(mm - mp) < nt), prefix[..., d, stop] - prefix[..., d, start], 0)
+        self.gram = T.transpose(2, 0, 3, 1).reshape(m.size * nk, -1)  # rows (m, k), columns (m', l)
+        J = np.arange(nr)[None, :] - m[:, None]                       # (m, i) -> the transmit row j = i - m
+        self._valid, self._J = (J >= 0) & (J < nt), np.clip(J, 0, nt - 1)
+        self._solve = _psd_solver(self.gram)
+
+    def project(self, echo) -> np.ndarray:
+        """<E_m X h_k, R> for every regressor, rows (m, k): sum_i V_k[i, i - m], V_k = R diag(conj(h_k)) X^H."""
+        nr = self.n_rx
+        V = (np.asarray(echo) * self.H.conj()[:, None, :]) @ self._Xh  # (k, N_r, N_t)
+        return np.where(self._valid[None], V[:, np.arange(nr)[None, :], self._J], 0).sum(-1).T.reshape(-1)
+
+    def synthesize(self, coefficients) -> np.ndarray:
+        """sum c_mk E_m X h_k: the channel's echo (N_r, N)."""
+        nr, (nt, n), nk = self.n_rx, self.X.shape, self.H.shape[0]
+        c = np.asarray(coefficients).reshape(self.m.size, nk)
+        toeplitz = c[np.arange(nr)[:, None] - np.arange(nt)[None, :] + nt - 1]   # (N_r, N_t, K)
+        return toeplitz.reshape(nr, nt * nk) @ (self.X[:, None, :] * self.H[None, :, :]).reshape(nt * nk, n)
+
+    def residual(self, echo) -> np.ndarray:
+        """The echo minus its least-squares fit by the channel."""
+        return np.asarray(echo) - self.synthesize(self._solve(self.project(echo)))
+
+
+def cancel_monostatic(echo, transmit, basis) -> np.ndarray:
+    """The echo minus its least-squares fit by a monostatic channel on the slow ``basis``
+    (:class:`MonostaticClutter`). ``echo`` (N_r, N), ``transmit`` X (N_t, N) -> (N_r, N)."""
+    return MonostaticClutter(transmit, np.asarray(echo).shape[0], basis).residual(echo)
+
+
+def _psd_solver(G):
+    """x -> G^{-1} x for a Hermitian positive semi-definite G (vectors or matrices of columns):
+    Cholesky where G is well conditioned, else the pseudo-inverse (eigenvalues below 1e-10 of the
+    largest dropped)."""
+    try:
+        factor = scipy.linalg.cho_factor(G, check_finite=False)
+        if np.abs(np.diag(factor[0])).min() ** 2 > 1e-10 * np.abs(np.diag(G)).max():
+            return lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False)
+    except np.linalg.LinAlgError:
+        pass
+    w, U = np.linalg.eigh(G)
+    U, w = U[:, w > w[-1] * 1e-10], w[w > w[-1] * 1e-10]
+    return lambda x: U @ ((U.conj().T @ x) / (w if np.ndim(x) == 1 else w[:, None]))
+
+
+def separate_clutter(echo, transmit, estimate, params):
+    r"""The angles of one block and the echo they were estimated on, under ``doa.clutter_suppression``.
+
+    ``estimate`` maps an echo to angles (MUSIC or ESPRIT with the study's settings). ``none``: the
+    echo itself. ``cancel``: :func:`cancel_static` of the echo (K = ``doa.cancel_doppler_bins``).
+    ``monostatic``: the echo split into a slowly varying Toeplitz channel (:func:`cancel_monostatic`
+    on the :func:`slow_basis` of ``doa.monostatic_terms`` terms: the clutter, and any target with
+    a Doppler of a few Hz) and targets at the estimated angles, by alternating least squares
+    (``doa.monostatic_iterations`` rounds): the targets' echo (each a free time signal at its angle,
+    :math:`\mathbf A_r(\hat\theta)\mathbf A_r(\hat\theta)^+(\mathbf R - \hat{\mathbf C})`) is
+    taken out before the clutter is fitted again, so the clutter fit no longer takes the ~5 % of a
+    strong target's echo that it shares with the regressors, whose smear masks weak targets (ESPRIT
+    within 2 deg of 81 % of the targets without the rounds, 92 % after 3, on quick, +100 dB, the
+    paper's clutter; 99.6 % on the target echo alone). Starting from the clutter fit, a static
+    scatterer at a target's angle stays in the clutter. Returns ``(angles, echo)`` with ``echo``
+    the echo minus the clutter fit (the echo itself for ``none``)."""
+    mode = params.doa.clutter_suppression
+    if mode == "none":
+        return estimate(echo), echo
+    if mode == "cancel":
+        y = cancel_static(echo, transmit, params.doa.cancel_doppler_bins)
+        return estimate(y), y
+    if mode != "monostatic":
+        raise ValueError(f"unknown doa.clutter_suppression {mode!r}; known: {CLUTTER_SUPPRESSIONS}")
+    clutter = MonostaticClutter(transmit, echo.shape[0], slow_basis(echo.shape[1], params.doa.monostatic_terms))
+    y = clutter.residual(echo)                                         # R - C
+    angles = estimate(y)
+    for _ in range(int(params.doa.monostatic_iterations)):
+        A = steering(angles, echo.shape[0]).T                         # (N_r, Q)
+        targets = A @ np.linalg.lstsq(A, y, rcond=None)[0]
+        y = targets + clutter.residual(echo - targets)                 # R - C(R - targets)
+        angles = estimate(y)
+    return angles, y
+
+
 def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music"):
     """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings.
 
     Uses ``doa.music_grid``, ``doa.esprit``, ``doa.restrict_to_sector`` (search only the sector
     |theta| <= system.sector_half_width_deg where targets live), ``doa.clutter_suppression``
-    (``cancel``: the angles from :func:`cancel_static` of the echo; the LS distances from the echo
-    itself) and the link budget of ``params``.
+    (the angles from :func:`separate_clutter`; the LS distances from the echo itself, or from the
+    echo without its clutter fit for ``monostatic``) and the link budget of ``params``.
     Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle.
     """
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
-    # doa.clutter_suppression (beyond the paper): the angles from the echo without its near-zero-Doppler part
-    y = echo if params.doa.clutter_suppression == "none" else cancel_static(echo, transmit, params.doa.cancel_doppler_bins)
     if method == "music":
-        angles = music(y, n_sources, grid=params.doa.music_grid, sector=sector)
+        def estimate(y):
+            return music(y, n_sources, grid=params.doa.music_grid, sector=sector)
     elif method == "esprit":
-        angles = esprit(y, n_sources, method=params.doa.esprit, sector=sector)
+        def estimate(y):
+            return esprit(y, n_sources, method=params.doa.esprit, sector=sector)
     else:
         raise ValueError(f"unknown DOA method {method!r}; known: {DOA_METHODS}")
-    amp = ls_amplitudes(echo, transmit, angles, noise_power=params.noise_power_w)
+    # doa.clutter_suppression (beyond the paper): the angles from the echo without its clutter fit
+    angles, y = separate_clutter(echo, transmit, estimate, params)
+    # the LS amplitudes from the echo without the clutter fit where the fit keeps the targets
+    # (monostatic: 85-95 % of their power), from the echo itself where it takes most (cancel)
+    amp = ls_amplitudes(y if params.doa.clutter_suppression == "monostatic" else echo, transmit, angles,
+                        noise_power=params.noise_power_w)
     d = distance_from_amplitude(amp.magnitude, wavelength=params.wavelength,
                                 r_min=params.system.r_min_m, r_max=params.system.r_cell_m,
                                 offset_db=params.system.reflectivity_offset_db)

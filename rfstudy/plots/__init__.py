@@ -19,7 +19,8 @@ METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit":
                  "genie_cv": "k"}
 METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "esprit": "ESPRIT",
                  "stonesoup_gnn": "Stone Soup GNN", "stonesoup_jpda": "Stone Soup JPDA", "ddpm_plus": "DDPM+",
-                 "cnn_plus": "CNN+", "cv": "gated CV"}
+                 "cnn_plus": "CNN+", "cv": "gated CV",
+                 "music_clutter": "MUSIC, clutter fit out", "esprit_clutter": "ESPRIT, clutter fit out"}
 TYPE_COLORS = {"pedestrian": "C0", "car": "C1", "drone": "C2"}
 
 

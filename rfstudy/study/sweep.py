@@ -3,9 +3,11 @@ the echo-free references and the angle CRBs of :mod:`rfstudy.estimators.bounds` 
 
 A *regime* is one pair (``system.reflectivity_offset_db``, ``clutter.total_power_dbm``) from the
 profile's ``sweep`` section; every regime runs at Q = ``scene.n_targets`` over the profile's
-seeds. The methods are ``run.methods + run.extra_methods + run.beyond_methods``: those named in ``sweep.fine_methods``
-(the cheap ones) run at every offset of ``sweep.offsets_db``, every other method at the offsets
-of ``sweep.coarse_offsets_db`` (on the paper profile both grids are the same). Each regime is
+seeds. The methods are ``run.methods + run.extra_methods + run.beyond_methods + sweep.clutter_methods``:
+those named in ``sweep.fine_methods`` (the cheap ones) run at every offset of ``sweep.offsets_db``,
+those of ``sweep.clutter_methods`` (clutter-aware estimators) there too but only in the regimes
+with clutter, every other method at the offsets of ``sweep.coarse_offsets_db`` (on the paper
+profile both grids are the same). Each regime is
 one :func:`rfstudy.study.runner.run_study` call with exactly these two overrides, so its runs are
 computed, resumed or reused by :mod:`rfstudy.study.store` like all others; where a regime coincides
 with one of notebook 05 (offset 0 or +100 dB with the paper's clutter) its runs are reused.
@@ -62,14 +64,20 @@ NO_CLUTTER_BELOW_DB = 100.0   # a clutter power this far below the noise is labe
 
 
 def methods(params) -> list[str]:
-    """``run.methods + run.extra_methods + run.beyond_methods`` (order kept, duplicates dropped)."""
+    """``run.methods + run.extra_methods + run.beyond_methods + sweep.clutter_methods`` (order
+    kept, duplicates dropped)."""
     return list(dict.fromkeys([*params.run.methods, *params.run.get("extra_methods", []),
-                               *params.run.get("beyond_methods", [])]))
+                               *params.run.get("beyond_methods", []), *params.sweep.get("clutter_methods", [])]))
+
+
+def has_clutter(params, clutter_dbm: float) -> bool:
+    """Whether a regime of this clutter power has clutter (:func:`clutter_label` is not ``none``)."""
+    return clutter_dbm > params.system.noise_power_dbm - NO_CLUTTER_BELOW_DB
 
 
 def clutter_label(params, clutter_dbm: float) -> str:
     """``"none"`` for a clutter power at least 100 dB below the noise, else ``"<x> dBm"``."""
-    if clutter_dbm <= params.system.noise_power_dbm - NO_CLUTTER_BELOW_DB:
+    if not has_clutter(params, clutter_dbm):
         return "none"
     return f"{clutter_dbm:g} dBm"
 
@@ -83,14 +91,16 @@ def regime_params(params, offset_db: float, clutter_dbm: float):
 def regimes(params, method_list=None) -> list[dict]:
     """The regimes of the profile's ``sweep`` section, each ``{offset_db, clutter_dbm, methods}``:
     every offset of ``sweep.offsets_db`` and ``sweep.coarse_offsets_db`` (ascending) times every
-    clutter power; the methods of a regime are those that run at its offset."""
+    clutter power; the methods of a regime are those that run at its offset (those of
+    ``sweep.clutter_methods`` at the fine offsets of the regimes with clutter only)."""
     sw = params.sweep
     ms = methods(params) if method_list is None else list(method_list)
-    fine = set(sw.fine_methods)
+    fine, clutter_only = set(sw.fine_methods), set(sw.get("clutter_methods", []))
     out = []
     for c in sw.clutter_dbm:
         for o in sorted(set(sw.offsets_db) | set(sw.coarse_offsets_db)):
-            here = [m for m in ms if (o in sw.offsets_db if m in fine else o in sw.coarse_offsets_db)]
+            here = [m for m in ms if (o in sw.offsets_db and has_clutter(params, c) if m in clutter_only else
+                                      o in sw.offsets_db if m in fine else o in sw.coarse_offsets_db)]
             if here:
                 out.append({"offset_db": float(o), "clutter_dbm": float(c), "methods": here})
     return out

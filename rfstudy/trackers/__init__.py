@@ -16,6 +16,8 @@ METHODS: dict[str, str] = {
     "genie_cv": "rfstudy.trackers.cv:GenieCVTracker",
     "music": "rfstudy.trackers.subspace:MusicTracker",
     "esprit": "rfstudy.trackers.subspace:EspritTracker",
+    "music_clutter": "rfstudy.trackers.subspace:MusicClutterTracker",
+    "esprit_clutter": "rfstudy.trackers.subspace:EspritClutterTracker",
     "ddpm_plus": "rfstudy.trackers.plus.tracker:DDPMPlusTracker",
     "cnn_plus": "rfstudy.trackers.plus.tracker:CNNPlusTracker",
     "stonesoup_gnn": "rfstudy.trackers.stonesoup:StoneSoupGNNTracker",

@@ -20,6 +20,7 @@ from rfstudy.trackers.base import Observation, Prediction, Tracker
 class _SubspaceTracker(Tracker):
     keeps_identity = False
     method: str = ""
+    clutter_suppression: str | None = None    # None = the profile's doa.clutter_suppression
 
     def __init__(self, params, n_targets: int, *, seed: int):
         super().__init__(params, n_targets, seed=seed)
@@ -27,9 +28,11 @@ class _SubspaceTracker(Tracker):
             raise ValueError(f"{self.name} needs Q = {self.n_targets} < N_r = {params.system.n_rx}")
         self._angles: np.ndarray | None = None
         self._distances: np.ndarray | None = None
+        self._doa_params = params if self.clutter_suppression is None else \
+            params.with_overrides(**{"doa.clutter_suppression": self.clutter_suppression})
 
     def observe(self, obs: Observation) -> None:
-        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.method)
+        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self._doa_params, method=self.method)
         self._angles, self._distances = est.angles, est.distances
 
     def predict(self) -> Prediction:
@@ -65,3 +68,21 @@ class EspritTracker(_SubspaceTracker):
 
     name = "esprit"
     method = "esprit"
+
+
+class MusicClutterTracker(MusicTracker):
+    """``music_clutter`` (beyond the paper): MUSIC on the echo without its monostatic clutter fit,
+    ``doa.clutter_suppression: monostatic`` whatever the profile's (terms and rounds from
+    ``doa.monostatic_terms`` / ``doa.monostatic_iterations``), LS distances from the same echo:
+    the clutter-aware estimator of notebook 06's regime map (chosen over ``esprit_clutter`` on the
+    tuning seeds, docs/decisions.md)."""
+
+    name = "music_clutter"
+    clutter_suppression = "monostatic"
+
+
+class EspritClutterTracker(EspritTracker):
+    """``esprit_clutter`` (beyond the paper): :class:`MusicClutterTracker` with ESPRIT's angles."""
+
+    name = "esprit_clutter"
+    clutter_suppression = "monostatic"

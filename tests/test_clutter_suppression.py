@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rfstudy.bench.doa import monostatic_reference
 from rfstudy.core.params import load
 from rfstudy.estimators import doa
 from rfstudy.sim.array import steering
@@ -54,22 +55,6 @@ def test_the_angles_come_from_the_echo_without_its_static_part(method):
 
 
 # doa.clutter_suppression: monostatic ---------------------------------------------------------------
-def _dense_monostatic(echo, X, basis):
-    """The reference: least squares on the explicit regressors E_m X h_k, one loop per diagonal."""
-    nr, n = echo.shape
-    nt = X.shape[0]
-    atoms = []
-    for m in range(-(nt - 1), nr):
-        shifted = np.zeros((nr, n), complex)
-        for i in range(nr):
-            if 0 <= i - m < nt:
-                shifted[i] = X[i - m]
-        atoms += [(shifted * h).ravel() for h in basis]
-    A = np.array(atoms).T
-    c = np.linalg.lstsq(A, echo.ravel(), rcond=1e-10)[0]
-    return echo - (A @ c).reshape(nr, n)
-
-
 @pytest.mark.parametrize("n_tx, n_rx, n_slots, n_beams, terms", [(32, 32, 64, 8, 5), (16, 16, 16, 4, 3), (8, 12, 20, 3, 2)])
 def test_the_structured_monostatic_fit_is_the_least_squares_fit(n_tx, n_rx, n_slots, n_beams, terms):
     rng = np.random.default_rng(n_tx + terms)
@@ -77,8 +62,8 @@ def test_the_structured_monostatic_fit_is_the_least_squares_fit(n_tx, n_rx, n_sl
     Y = rng.standard_normal((n_rx, n_slots)) + 1j * rng.standard_normal((n_rx, n_slots))
     H = doa.slow_basis(n_slots, terms)
     assert np.allclose(H @ H.T, np.eye(terms), atol=1e-12)
-    fast, dense = doa.cancel_monostatic(Y, X, H), _dense_monostatic(Y, X, H)
-    assert np.abs(fast - dense).max() < 1e-10 * np.abs(Y).max()
+    fast, dense = doa.cancel_monostatic(Y, X, H), monostatic_reference(Y, X, H)
+    assert np.abs(fast - dense).max() < 1e-6 * np.abs(Y).max()       # the ridge of 1e-10 (doa._psd_solver)
 
 
 def _patches(rng, X, n_patches=100, doppler_std_hz=5.0, slot_s=1e-3):
@@ -108,7 +93,7 @@ def test_the_monostatic_fit_takes_the_clutter_and_leaves_a_moving_target():
     assert kept > 0.8 and kept_static < 0.2, (kept, kept_static)
     # a static scatterer is clutter to it, exactly
     static = np.outer(a, a.conj() @ X)
-    assert np.abs(doa.cancel_monostatic(static, X, doa.slow_basis(n, 1))).max() < 1e-9 * np.abs(static).max()
+    assert np.abs(doa.cancel_monostatic(static, X, doa.slow_basis(n, 1))).max() < 1e-6 * np.abs(static).max()
 
 
 def _lit(rng, angles_deg, n_slots=64):

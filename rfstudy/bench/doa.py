@@ -1,5 +1,6 @@
 """MUSIC and ESPRIT time per block against a straightforward grid-only, loop-based MUSIC, measured in
-the same run; and the time to score a 5000-block, Q = 15 run with every metric.
+the same run; the monostatic clutter fit (``doa.clutter_suppression: monostatic``) against least
+squares on its explicit regressors; and the time to score a 5000-block, Q = 15 run with every metric.
 
 ``python -m rfstudy.bench doa [--nr 32] [--slots 64] [--q 9] [--blocks 20] [--grid 2048]``
 
@@ -20,6 +21,24 @@ from rfstudy.estimators import doa, metrics
 from rfstudy.sim.array import dft_codebook, steering
 from rfstudy.sim.echo import echo, probing_symbols, transmit
 from rfstudy.core.params import load
+
+
+def monostatic_reference(echo_, X, basis):
+    """The reference of :class:`rfstudy.estimators.doa.MonostaticClutter`: the regressors
+    E_m X h_k built one diagonal at a time and the echo's least-squares fit on them
+    (``numpy.linalg.lstsq``); returns the echo minus the fit."""
+    nr, n = echo_.shape
+    nt = X.shape[0]
+    atoms = []
+    for m in range(-(nt - 1), nr):
+        shifted = np.zeros((nr, n), complex)
+        for i in range(nr):
+            if 0 <= i - m < nt:
+                shifted[i] = X[i - m]
+        atoms += [(shifted * h).ravel() for h in basis]
+    A = np.array(atoms).T
+    c = np.linalg.lstsq(A, echo_.ravel(), rcond=1e-10)[0]
+    return echo_ - (A @ c).reshape(nr, n)
 
 
 def music_loop(R, n_sources, grid=2048):
@@ -91,6 +110,24 @@ def main(argv=None):
     print(f"speed-up reference / music  : {t_ref / t_music:8.1f}x")
     print(f"speed-up reference / esprit : {t_ref / t_esprit:8.1f}x")
 
+    # the monostatic clutter fit: M_s = 8 DFT beams, 100 static patches, the default slow basis
+    P = load("quick")
+    ms, terms = P.system.n_beams, P.doa.monostatic_terms
+    cb = dft_codebook(a.nr)
+    blocks = []
+    for _ in range(a.blocks):
+        X = transmit(cb[rng.choice(a.nr, ms, replace=False)], np.full(ms, 1.0 / ms), probing_symbols(ms, a.slots, rng))
+        ang = rng.uniform(-np.pi / 3, np.pi / 3, 100)
+        blocks.append((X, echo(X, ang, rng.standard_normal(100) + 1j * rng.standard_normal(100), rng.normal(0, 5, 100),
+                               n_rx=a.nr, slot_duration=1e-3, noise_power=1e-3, rng=rng)))
+    H = doa.slow_basis(a.slots, terms)
+    t_fast, fast = _time(lambda b: doa.cancel_monostatic(b[1], b[0], H), blocks)
+    t_dense, dense = _time(lambda b: monostatic_reference(b[1], b[0], H), blocks[: max(2, a.blocks // 4)], repeats=1)
+    agree = max(float(np.abs(f - d).max() / np.abs(b[1]).max()) for f, d, b in zip(fast, dense, blocks))
+    print(f"doa.cancel_monostatic ({terms} terms, M_s = {ms} DFT beams): {t_fast * 1e3:8.3f} ms/block, "
+          f"least squares on the regressors {t_dense * 1e3:8.3f} ms/block: {t_dense / t_fast:.1f}x; "
+          f"largest difference {agree:.1e} of the echo")
+
     # metrics: a 5000-block, Q = 15 run scored with every metric (RSSE by index and assignment, GOSPA)
     P = load("paper")
     B, Q = 5000, 15
@@ -100,4 +137,4 @@ def main(argv=None):
     metrics.score(ta, ea, td, ed, P)
     t_score = time.perf_counter() - t0
     print(f"metrics.score, {B} blocks x Q={Q}: {t_score:.3f} s (RSSE by index + assignment + GOSPA)")
-    return 0 if t_ref > t_music and t_score < 1.0 else 1
+    return 0 if t_ref > t_music and t_dense > t_fast and agree < 1e-6 and t_score < 1.0 else 1

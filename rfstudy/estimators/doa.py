@@ -332,8 +332,8 @@ class MonostaticClutter:
     :math:`N_t \times N_t` products :math:`\mathbf X\,\mathrm{diag}(\bar{\mathbf h}_k \odot
     \mathbf h_{l})\mathbf X^H` and prefix sums along their diagonals, the right-hand side from
     :math:`\mathbf R\,\mathrm{diag}(\bar{\mathbf h}_k)\mathbf X^H`), never from the
-    :math:`N_r N \times K(N_r+N_t-1)` regressor matrix, and solved by Cholesky (by the
-    pseudo-inverse where the Gram matrix is singular). :meth:`residual` is the echo minus its fit.
+    :math:`N_r N \times K(N_r+N_t-1)` regressor matrix, and solved by Cholesky with a ridge
+    of 1e-10 of the largest diagonal (the Gram matrix is singular under M_s DFT beams). :meth:`residual` is the echo minus its fit.
     """
 
     def __init__(self, transmit, n_rx: int, basis):
@@ -386,19 +386,14 @@ def cancel_monostatic(echo, transmit, basis) -> np.ndarray:
     return MonostaticClutter(transmit, np.asarray(echo).shape[0], basis).residual(echo)
 
 
-def _psd_solver(G):
-    """x -> G^{-1} x for a Hermitian positive semi-definite G (vectors or matrices of columns):
-    Cholesky where G is well conditioned, else the pseudo-inverse (eigenvalues below 1e-10 of the
-    largest dropped)."""
-    try:
-        factor = scipy.linalg.cho_factor(G, check_finite=False)
-        if np.abs(np.diag(factor[0])).min() ** 2 > 1e-10 * np.abs(np.diag(G)).max():
-            return lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False)
-    except np.linalg.LinAlgError:
-        pass
-    w, U = np.linalg.eigh(G)
-    U, w = U[:, w > w[-1] * 1e-10], w[w > w[-1] * 1e-10]
-    return lambda x: U @ ((U.conj().T @ x) / (w if np.ndim(x) == 1 else w[:, None]))
+def _psd_solver(G, ridge: float = 1e-10):
+    """x -> G^{-1} x for a Hermitian positive semi-definite G (vectors or matrices of columns), by
+    Cholesky of G + ``ridge`` max(diag G) I: directions of G far below the ridge (the regressors
+    that are combinations of others: the Gram matrix of the monostatic fit under M_s DFT beams is
+    singular) give nothing, as in a pseudo-inverse, at a tenth of an eigendecomposition's cost."""
+    G = np.asarray(G)
+    factor = scipy.linalg.cho_factor(G + ridge * np.abs(np.diag(G)).max() * np.eye(G.shape[0]), check_finite=False)
+    return lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False)
 
 
 def separate_clutter(echo, transmit, estimate, params):

@@ -116,6 +116,17 @@ def _parser() -> argparse.ArgumentParser:
                     help="remove the runs of this status (partial: checkpoints only; a run in use is kept)")
     rn.add_argument("--prune-method", action="append", default=[], metavar="METHOD",
                     help="remove every run of this method (e.g. after changing it)")
+    cp = sub.add_parser("compare", help="run labelled configurations (a method with overrides) on the same scenes "
+                                        "and compare them, paired by seed, with the echo-free references")
+    common(cp)
+    cp.add_argument("--config", action="append", default=[], metavar="LABEL=METHOD[:OVERRIDES]",
+                    help="a configuration, e.g. --config mc=music_clutter or "
+                         "--config 'gnn=stonesoup_gnn:{stonesoup.detector: music, doa.clutter_suppression: monostatic}'")
+    cp.add_argument("--seeds", default="", help="seeds, e.g. 0-4 or 100,101 (default: the profile's)")
+    cp.add_argument("--q", type=int, default=0, help="number of targets Q (default scene.n_targets)")
+    cp.add_argument("--against", default="grid,train-mean",
+                    help="labels every other is paired with (references or configurations)")
+    cp.add_argument("--write", default="", metavar="FILE.csv", help="also write the per-seed table here")
     rp = sub.add_parser("report", help="write a document whose numbers come from a results folder "
                                        "(default: docs/findings.template.md -> results/<profile>/findings.md)")
     common(rp)
@@ -124,6 +135,36 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--write", default="", metavar="FILE",
                     help="where to write it (default <results>/findings.md; docs/findings.md is the ci one)")
     return ap
+
+
+def _compare(args) -> int:
+    """``rfstudy compare``: the configurations on the seeds, then the paired summary as Markdown."""
+    from rfstudy import trackers
+    from rfstudy.study import compare
+
+    p = load(args.params or args.profile, **parse_overrides(_overrides(args.set)))
+    if not args.config:
+        raise CommandError("--config: give at least one configuration (LABEL=METHOD[:OVERRIDES])")
+    try:
+        configs = dict(compare.parse_config(c, parse_overrides) for c in args.config)
+        if len(configs) != len(args.config):
+            raise ValueError("--config: every label must be distinct")
+        seeds = compare.seed_list(args.seeds) if args.seeds else list(p.seeds)
+        against = [a.strip() for a in args.against.split(",") if a.strip()]
+        for label, (method, overrides) in configs.items():   # every configuration valid before any run
+            try:
+                p.with_overrides(**overrides)
+                trackers.tracker_class(method)
+            except (ParamsError, ValueError) as exc:
+                raise CommandError(f"--config {label}: {exc}") from None
+        table = compare.run_configs(p, configs, seeds, args.q or None, progress=lambda m: print(f"  {m}", flush=True))
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.write:
+        safeio.write_text(Path(args.write), table.to_csv(index=False))
+    print(f"compare: profile {p.profile}, hash {p.digest()}, seeds {seeds}; {compare.METRICS[0]} (inference means)")
+    print(compare.markdown(compare.summarise(table, against), against), flush=True)
+    return 0
 
 
 def _runs(args) -> int:
@@ -577,6 +618,8 @@ def main(argv: list[str] | None = None) -> int:
             return _report(args)
         if args.command == "runs":
             return _runs(args)
+        if args.command == "compare":
+            return _compare(args)
         if args.command == "notebooks":
             for nb in nbs.NOTEBOOKS:
                 print(f"{nb.name}{'' if nb.path.exists() else '  (missing)'}")

@@ -324,8 +324,8 @@ class MonostaticClutter:
     regressors are :math:`\mathbf E_m\mathbf X \odot \mathbf h_k` for the :math:`N_r + N_t - 1`
     diagonals :math:`\mathbf E_m` and the rows :math:`\mathbf h_k` of ``basis``, the slow
     variation within the block (:func:`slow_basis`): :math:`K(N_r + N_t - 1)` of the :math:`N_r N`
-    dimensions of the echo (315 of 2048 for K = 5 on the paper's array), so a target whose Doppler
-    is tens of Hz or more keeps about 85-95 % of its power, where :func:`cancel_static` with 7 bins
+    dimensions of the echo (189 of 2048 for K = 3 on the paper's array), so a target whose Doppler
+    is tens of Hz or more keeps about 90-97 % of its power, where :func:`cancel_static` with 7 bins
     keeps :math:`1 - 7M_s/N` = 12 %.
 
     The normal equations are formed from the structure (the Gram matrix from the

@@ -338,7 +338,7 @@ class MonostaticClutter:
 
     def __init__(self, transmit, n_rx: int, basis):
         X, H = np.asarray(transmit), np.atleast_2d(np.asarray(basis))
-        self.X, self.H, self.n_rx = X, H, int(n_rx)
+        self.H, self.n_rx = H, int(n_rx)
         nr, nt, nk = self.n_rx, X.shape[0], H.shape[0]
         m = np.arange(-(nt - 1), nr)                                  # the diagonals m = i - j
         self.m = m
@@ -360,20 +360,21 @@ class MonostaticClutter:
         self.gram = T.transpose(2, 0, 3, 1).reshape(m.size * nk, -1)  # rows (m, k), columns (m', l)
         J = np.arange(nr)[None, :] - m[:, None]                       # (m, i) -> the transmit row j = i - m
         self._valid, self._J = (J >= 0) & (J < nt), np.clip(J, 0, nt - 1)
+        self._rows = np.arange(nr)[None, :]
+        self._diagonal_of = np.arange(nr)[:, None] - np.arange(nt)[None, :] + nt - 1   # (i, j) -> index of m = i - j
+        self._XH = (X[:, None, :] * H[None, :, :]).reshape(nt * nk, X.shape[1])        # the rows of X h_k, (N_t K, N)
         self._solve = _psd_solver(self.gram)
 
     def project(self, echo) -> np.ndarray:
         """<E_m X h_k, R> for every regressor, rows (m, k): sum_i V_k[i, i - m], V_k = R diag(conj(h_k)) X^H."""
-        nr = self.n_rx
         V = (np.asarray(echo) * self.H.conj()[:, None, :]) @ self._Xh  # (k, N_r, N_t)
-        return np.where(self._valid[None], V[:, np.arange(nr)[None, :], self._J], 0).sum(-1).T.reshape(-1)
+        return np.where(self._valid[None], V[:, self._rows, self._J], 0).sum(-1).T.reshape(-1)
 
     def synthesize(self, coefficients) -> np.ndarray:
         """sum c_mk E_m X h_k: the channel's echo (N_r, N)."""
-        nr, (nt, n), nk = self.n_rx, self.X.shape, self.H.shape[0]
-        c = np.asarray(coefficients).reshape(self.m.size, nk)
-        toeplitz = c[np.arange(nr)[:, None] - np.arange(nt)[None, :] + nt - 1]   # (N_r, N_t, K)
-        return toeplitz.reshape(nr, nt * nk) @ (self.X[:, None, :] * self.H[None, :, :]).reshape(nt * nk, n)
+        c = np.asarray(coefficients).reshape(self.m.size, self.H.shape[0])
+        toeplitz = c[self._diagonal_of]                               # (N_r, N_t, K)
+        return toeplitz.reshape(self.n_rx, -1) @ self._XH
 
     def residual(self, echo) -> np.ndarray:
         """The echo minus its least-squares fit by the channel."""
@@ -406,10 +407,11 @@ def separate_clutter(echo, transmit, estimate, params):
     a Doppler of a few Hz) and targets at the estimated angles, by alternating least squares
     (``doa.monostatic_iterations`` rounds): the targets' echo (each a free time signal at its angle,
     :math:`\mathbf A_r(\hat\theta)\mathbf A_r(\hat\theta)^+(\mathbf R - \hat{\mathbf C})`) is
-    taken out before the clutter is fitted again, so the clutter fit no longer takes the ~5 % of a
-    strong target's echo that it shares with the regressors, whose smear masks weak targets (ESPRIT
-    within 2 deg of 81 % of the targets without the rounds, 92 % after 3, on quick, +100 dB, the
-    paper's clutter; 99.6 % on the target echo alone). Starting from the clutter fit, a static
+    taken out before the clutter is fitted again, so the clutter fit no longer takes the few per cent
+    of a strong target's echo that it shares with the regressors, whose smear masks weak targets
+    (ESPRIT within 2 deg of a target, quick, +100 dB, the paper's clutter, 25 blocks: 78 % without
+    the rounds, 85 % after 6 at 3 terms, 81 % -> 92 % after 3 at 5 terms; 98 % with the clutter
+    known and subtracted exactly). Starting from the clutter fit, a static
     scatterer at a target's angle stays in the clutter. Returns ``(angles, echo)`` with ``echo``
     the echo minus the clutter fit (the echo itself for ``none``)."""
     mode = params.doa.clutter_suppression

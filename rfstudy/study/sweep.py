@@ -96,11 +96,16 @@ def regimes(params, method_list=None) -> list[dict]:
     sw = params.sweep
     ms = methods(params) if method_list is None else list(method_list)
     fine, clutter_only = set(sw.fine_methods), set(sw.get("clutter_methods", []))
+
+    def runs_at(m, offset, clutter):
+        if m in clutter_only:
+            return offset in sw.offsets_db and has_clutter(params, clutter)
+        return offset in (sw.offsets_db if m in fine else sw.coarse_offsets_db)
+
     out = []
     for c in sw.clutter_dbm:
         for o in sorted(set(sw.offsets_db) | set(sw.coarse_offsets_db)):
-            here = [m for m in ms if (o in sw.offsets_db and has_clutter(params, c) if m in clutter_only else
-                                      o in sw.offsets_db if m in fine else o in sw.coarse_offsets_db)]
+            here = [m for m in ms if runs_at(m, o, c)]
             if here:
                 out.append({"offset_db": float(o), "clutter_dbm": float(c), "methods": here})
     return out

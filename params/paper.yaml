@@ -138,6 +138,7 @@ cv:                         # BEYOND THE PAPER: method cv, a gated constant-velo
   gate_deg: 4.0             # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): association angle: an estimate updates the track it is assigned to only within this many degrees
   gate_prob: 0.9999         # STUDY DECISION: association mahalanobis: gate probability P_G, the pair kept inside sqrt(chi2_2(P_G)) (1.0 = no gate)
   restart_misses: 3         # STUDY DECISION: a track that many blocks in a row without an estimate restarts on the nearest free estimate
+  max_step_deg: 0.0         # STUDY DECISION: an assigned estimate farther than this in angle from the track's prediction does not update it (0 = no limit, the statistical gate only); 2 in the clutter (docs/decisions.md, tuned on seeds 100-104)
   accel_std_angle_deg_s2: 300.0   # STUDY DECISION (tuned on seeds 100-104): CV process noise, angular acceleration std (the targets turn: 30 lags behind)
   accel_std_distance_mps2: 5.0    # STUDY DECISION: CV process noise, radial acceleration std
   meas_std_angle_deg: 0.5         # STUDY DECISION: measurement noise of the ESPRIT angle (lit targets: near the CRB)

@@ -135,3 +135,25 @@ def test_mahalanobis_association_is_the_hungarian_on_the_innovation_nis(loud):
     # it runs in the closed loop and scores like a tracker (regime (a), ci)
     t = ClosedLoop(load("ci", **LOUD, **{"cv.association": "mahalanobis"}), "cv", 3, 0).run()
     assert np.isfinite(t["rsse_angle_deg_assign"]).all()
+
+
+def test_the_largest_step_keeps_a_track_from_a_far_estimate():
+    """cv.max_step_deg: an estimate inside the statistical gate but farther than the largest step
+    from the track's prediction does not update it (the track coasts and counts a miss); 0 = none."""
+    from rfstudy.trackers.cv import GatedCVTracker
+
+    start = np.column_stack([[-0.3, 0.1, 0.5], [20.0, 30.0, 40.0]])
+    # track 1's estimate 3 deg away (inside the gate of a freshly started track), the others on it
+    z = start.copy()
+    z[1, 0] += np.radians(3.0)
+    got = {}
+    for step in (0.0, 2.0, 4.0):
+        tr = GatedCVTracker(load("ci", **LOUD, **{"cv.max_step_deg": step}), 3, seed=0)
+        tr.start(start, tr.meas_std)
+        tr.track(z, None)
+        got[step] = (list(tr.associated), tr.kf.x[1, 0] - start[1, 0], tr.missed[1])
+    assert got[0.0][0] == [True, True, True] and got[0.0][1] > np.radians(1.0)
+    assert got[2.0][0] == [True, False, True] and abs(got[2.0][1]) < 1e-12 and got[2.0][2] == 1
+    assert got[4.0][0] == [True, True, True] and np.isclose(got[4.0][1], got[0.0][1])
+    with pytest.raises(Exception, match="cv.max_step_deg"):
+        load("ci", **{"cv.max_step_deg": -1.0})

@@ -10,6 +10,12 @@ block's subspace estimates (``cv.detector``: ESPRIT or MUSIC angles with LS dist
   hypothesis per track at the chi^2_2 gate of probability ``cv.gate_prob`` (``mahalanobis``:
   :func:`rfstudy.trackers.association.assign` with ``misses``); a track with no estimate coasts
   on its prediction;
+* **a largest step** (``cv.max_step_deg``, 0 = none): an assigned estimate farther than this in
+  angle from the track's prediction does not update it (the track coasts). The statistical gate
+  alone grows with the track's uncertainty (at 300 deg/s² of process noise a track that coasted a
+  block accepts an estimate 9 deg away); in the paper's clutter, where two targets within a
+  beamwidth give one estimate and a false one takes the other track's place, that jump is how
+  tracks are lost (docs/decisions.md, "`cv` in the clutter");
 * **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
   restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
   (its range kept where the LS distance is the only measurement, as for every other update);
@@ -58,6 +64,7 @@ class GatedCVTracker(Tracker):
         self.gate_rad = float(np.radians(c.gate_deg))
         self.gate_nis = nis_gate(c.gate_prob)
         self.restart_misses = int(c.restart_misses)
+        self.max_step_rad = float(np.radians(c.max_step_deg))
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
         self.n_restarts = 0
         self._associated = float("nan")
@@ -91,6 +98,8 @@ class GatedCVTracker(Tracker):
         self.prior = self.kf.x.copy()
         cost, gate, misses = self._association_cost(z, obs)
         idx, ok = assign(cost, gate, misses=misses)
+        if self.max_step_rad > 0:                                     # cv.max_step_deg
+            ok &= np.abs(z[idx, 0] - self.kf.x[:, 0]) < self.max_step_rad
         self.assigned, self.associated = idx, ok
         self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
         self.missed = np.where(ok, 0, self.missed + 1)

@@ -174,3 +174,29 @@ def test_music_variance_reaches_receive_only_bound():
     assert ratio_esprit > 1.0 + tol, ratio_esprit          # ESPRIT is not efficient (about 3x)
     gain = np.mean(crb_rx) / np.mean(crb_full)
     assert 1.5 < gain < 3.0, gain                          # the transmit aperture's information (about 2.2x)
+
+
+def test_the_bound_with_the_clutter_estimated_is_the_bound_of_a_clutter_that_fills_its_model():
+    """fitted_clutter_crb(terms=1): the clutter an unknown static Toeplitz channel. 63 zero-Doppler
+    patches at distinct sin(angle) span exactly that channel's space, so the full bound with them
+    as known-covariance interference of a power far above the noise (which then removes their span)
+    is the same bound; more slow terms take more information, never less than noise alone; a
+    target without Doppler is itself a static channel and keeps no angle information."""
+    rng = np.random.default_rng(0)
+    X = (rng.standard_normal((32, 64)) + 1j * rng.standard_normal((32, 64))) / np.sqrt(2)
+    ang, g, dop = np.radians([-30.0, 5.0, 40.0]), np.array([1.0, 0.5j, 0.3]), np.array([150.0, -220.0, 80.0])
+    kw = dict(n_rx=32, slot_duration=1e-3, noise_power=1e-2)
+    u = -1 + 2 * (np.arange(63) + 0.5) / 63
+    known = bounds.full_crb(X, ang, g, dop, clutter=(np.arcsin(u), np.full(63, 1e8), np.zeros(63)), **kw)
+    f1 = bounds.fitted_clutter_crb(X, ang, g, dop, terms=1, **kw)
+    np.testing.assert_allclose(f1, known, rtol=1e-8)
+    f3 = bounds.fitted_clutter_crb(X, ang, g, dop, terms=3, **kw)
+    white = bounds.full_crb(X, ang, g, dop, **kw)
+    assert (white < f1).all() and (f1 < f3).all()
+    still = bounds.fitted_clutter_crb(X, ang, g, np.array([150.0, 0.0, 80.0]), terms=1, **kw)
+    assert still[1] > 1e6 * f1[1] and np.allclose(still[[0, 2]], f1[[0, 2]], rtol=1e-3)
+    # batched over blocks: the same as one block at a time
+    Xb, ab = np.stack([X, X[:, ::-1]]), np.stack([ang, ang[::-1]])
+    both = bounds.fitted_clutter_crb(Xb, ab, g, dop, terms=2, **kw)
+    for b in range(2):
+        np.testing.assert_allclose(both[b], bounds.fitted_clutter_crb(Xb[b], ab[b], g, dop, terms=2, **kw), rtol=1e-12)

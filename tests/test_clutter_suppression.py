@@ -123,3 +123,40 @@ def test_the_alternating_rounds_give_back_the_weak_targets_a_strong_targets_leak
             est = doa.estimate_targets(echo, X, 4, p.with_overrides(**{"doa.monostatic_iterations": rounds}), method="esprit")
             found[rounds] += int((np.degrees(np.abs(truth[:, None] - est.angles[None, :]).min(1)) < 1.0).sum())
     assert found[3] == 32 and found[0] <= 20, found
+
+
+def test_the_projection_of_rank_one_echoes_is_the_projection_of_their_matrices():
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((8, 24)) + 1j * rng.standard_normal((8, 24))
+    fit = doa.MonostaticClutter(X, 6, doa.slow_basis(24, 3))
+    p = rng.standard_normal((4, 6)) + 1j * rng.standard_normal((4, 6))
+    u = rng.standard_normal((4, 24)) + 1j * rng.standard_normal((4, 24))
+    ref = np.stack([fit.project(np.outer(a, b)) for a, b in zip(p, u)])
+    np.testing.assert_allclose(fit.project_outer(p, u), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+# doa.clutter_suppression: whiten -------------------------------------------------------------------
+def test_whitened_music_is_music_on_white_noise_and_whitening_finds_targets_among_static_clutter():
+    rng = np.random.default_rng(2)
+    truth = np.radians([-20.0, 10.0, 35.0])
+    A = steering(truth, 32).T
+    R = A @ (rng.standard_normal((3, 64)) + 1j * rng.standard_normal((3, 64)))
+    R = R + 0.01 * (rng.standard_normal(R.shape) + 1j * rng.standard_normal(R.shape))
+    np.testing.assert_allclose(doa.music_whitened(R, 3, np.eye(32) * 7.0), doa.music(R, 3), atol=np.radians(0.01))
+    # the test above's scene: three moving targets among 40 static patches 30 dB stronger
+    p = load("quick", **{"doa.clutter_suppression": "whiten"})
+    X = _probing(rng)
+    n = X.shape[1]
+    echo = sum(np.outer(steering(t, 32), steering(t, 32).conj() @ X) * np.exp(2j * np.pi * f * np.arange(n) / n)
+               for t, f in zip(truth, (10.0, -14.0, 20.0)))
+    echo = echo + 30 * sum(np.outer(steering(c, 32), steering(c, 32).conj() @ X) * rng.standard_normal()
+                           for c in np.radians(rng.uniform(-60, 60, 40)))
+    echo = echo + 0.01 * (rng.standard_normal(echo.shape) + 1j * rng.standard_normal(echo.shape))
+    W = doa.clutter_whitening(echo, X, p)
+    np.testing.assert_allclose(W, W.conj().T, atol=1e-9 * np.abs(W).max())    # Hermitian, (R_c + s2 I)^(-1/2)
+    est = doa.estimate_targets(echo, X, 3, p, method="music")
+    none = doa.estimate_targets(echo, X, 3, p.with_overrides(**{"doa.clutter_suppression": "none"}), method="music")
+    err = lambda e: np.degrees(np.abs(np.sort(e.angles) - np.sort(truth))).max()   # noqa: E731
+    assert err(est) < 1.0 < err(none), (err(est), err(none))
+    with pytest.raises(ValueError, match="MUSIC only"):
+        doa.estimate_targets(echo, X, 3, p, method="esprit")

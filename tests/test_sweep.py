@@ -76,6 +76,10 @@ def test_one_tidy_table_with_references_and_bounds(small):
     assert (inf["crb_rx_deg"] >= inf["crb_rx_noise_deg"] * (1 - 1e-9)).all()
     none = inf[inf["clutter_dbm"] == -200.0]
     np.testing.assert_allclose(none["crb_rx_deg"], none["crb_rx_noise_deg"])
+    # the bound with the clutter estimated: only with clutter, never below the noise-only bound
+    assert none["crb_fitted_deg"].isna().all()
+    some = inf[(inf["clutter_dbm"] != -200.0) & np.isfinite(inf["crb_fitted_deg"])]
+    assert len(some) and (some["crb_fitted_deg"] >= some["crb_full_noise_deg"] * (1 - 1e-9)).all()
     # per-target table: inference blocks x Q targets of every method and regime
     q = P.scene.n_targets
     assert len(targets) == q * (n - P.system.n_train_blocks) * len(counts[~counts.index.get_level_values(2).isin(

@@ -134,8 +134,28 @@ _ARGS_DOC = """
 """
 
 
-def _crbs(X, angles, gains, dopplers, *, n_rx, slot_duration, noise_power, clutter, want):
-    """Both bounds, sharing the waveforms and the clutter Gram matrices; ``want`` names which."""
+def _fitted_channel(G, X, U1, P1, U2, dA, n_rx: int, terms: int) -> np.ndarray:
+    """The full bound's Gram matrix G (B, 3Q, 3Q) of the target columns with the span of the
+    monostatic channel's K(N_r + N_t - 1) regressors projected out, block by block:
+    G - Y^H (M^H M)^+ Y with Y = M^H J (:class:`rfstudy.estimators.doa.MonostaticClutter`, whose
+    structured normal equations and ridge give the pseudo-inverse)."""
+    from rfstudy.estimators.doa import MonostaticClutter, slow_basis
+
+    Q, out = dA.shape[-1], G.copy()
+    basis = slow_basis(X.shape[-1], terms)
+    for b in range(G.shape[0]):
+        fit = MonostaticClutter(X[b], n_rx, basis)
+        Y = fit.project_outer(P1[b].T, U1[b].T)                           # columns p_c u_c^T, (3Q, K(N_r+N_t-1))
+        Y[:Q] += fit.project_outer(dA[b].T, U2[b].T)                      # + da_q (beta w_q)^T on the angles
+        Y = Y.T
+        out[b] -= Y.conj().T @ fit._solve(Y)
+    return out
+
+
+def _crbs(X, angles, gains, dopplers, *, n_rx, slot_duration, noise_power, clutter, want, fitted_terms: int = 0):
+    """Both bounds, sharing the waveforms and the clutter Gram matrices; ``want`` names which;
+    ``fitted_terms`` > 0: the full bound with the clutter an unknown monostatic channel of that many
+    slow terms (:func:`fitted_clutter_crb`)."""
     squeeze = np.ndim(X) == 2
     X, angles, gains, dopplers, c_ang, c_pow, c_dop = _inputs(X, angles, gains, dopplers, clutter)
     Q, P, n_slots = angles.shape[-1], c_ang.shape[-1], X.shape[-1]
@@ -179,6 +199,8 @@ def _crbs(X, angles, gains, dopplers, *, n_rx, slot_duration, noise_power, clutt
             YG[:, :Q] += (H(U2) @ v) * (H(dA) @ Ac)
             K = np.eye(P) + vv * AcAc
             G = G - YG @ np.linalg.solve(K, H(YG))
+        if fitted_terms:
+            G = _fitted_channel(G, X, U1, P1, U2, dA, n_rx, int(fitted_terms))
         psi, z = slice(0, 2 * Q), slice(2 * Q, 3 * Q)
         Gzz = G[:, z, z]
         ridge = 1e-12 * np.maximum(np.einsum("bii->b", Gzz.real) / Q, 1e-300)   # an unlit target's amplitude
@@ -233,6 +255,27 @@ def full_crb(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noi
     """
     return _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
                  clutter=clutter, want=("full",))["full"]
+
+
+def fitted_clutter_crb(X, angles, gains, dopplers, *, n_rx: int, slot_duration: float, noise_power: float,
+                      terms: int) -> np.ndarray:
+    r"""CRB on each target's angle [rad^2] for the full echo model when the clutter is *estimated
+    from the block*: an unknown monostatic channel varying slowly within the block, the model that
+    ``doa.clutter_suppression: monostatic`` fits (:class:`rfstudy.estimators.doa.MonostaticClutter`:
+    a Toeplitz channel on ``terms`` slow basis rows, K(N_r + N_t - 1) complex coefficients).
+
+    :func:`full_crb` with the clutter as interference of *known* covariance is optimistic: it knows
+    the patches' angles, Dopplers and powers. Here nothing of the clutter is known but its
+    structure, so its coefficients are deterministic nuisance parameters and the efficient
+    information is that of the target columns projected off the span of the regressors
+    :math:`\mathbf M`: :math:`\boldsymbol\Gamma = \mathbf J^H\boldsymbol\Pi^\perp_{\mathbf M}\mathbf J`,
+    then the amplitudes eliminated as in :func:`full_crb`. A target whose Doppler is within the
+    slow basis' reach (a few Hz) is a Toeplitz channel itself and gets an infinite bound; the
+    clutter's part outside the span (its fit's residual) is not in this bound, which therefore
+    bounds estimators of the targets under that model, with noise only besides.
+    """
+    return _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
+                 clutter=None, want=("full",), fitted_terms=int(terms))["full"]
 
 
 receive_only_crb.__doc__ += _ARGS_DOC

@@ -182,6 +182,50 @@ def music(echo, n_sources: int, *, grid: int = 2048, refine_steps: int = 5, sect
     return np.sort(np.arcsin(u_hat))
 
 
+def music_whitened(echo, n_sources: int, whitening, *, grid: int = 2048, sector: float | None = None) -> np.ndarray:
+    r"""MUSIC on a spatially whitened echo: ``n_sources`` angles [rad], ascending.
+
+    ``echo`` is :math:`\mathbf W\mathbf R` for a whitening matrix :math:`\mathbf W` (N_r, N_r)
+    (``whitening``); its sources lie along :math:`\mathbf W\mathbf a_r(\theta)`, so the null
+    spectrum is :math:`D(\theta) = \|\mathbf E_n^H\mathbf W\mathbf a_r\|^2 / \|\mathbf W
+    \mathbf a_r\|^2` (the whitened steering breaks the polynomial form of :func:`music`: it is
+    evaluated on ``grid`` points uniform in sin(theta) and its minima refined by a parabola
+    through the three grid points). Fewer minima than sources are filled as in :func:`music`."""
+    n_sources = _check_sources(echo, n_sources)
+    if n_sources == 0:
+        return np.zeros(0)
+    u_max = _u_limit(sector)
+    _, En, _ = subspaces(sample_covariance(echo), n_sources)
+    u = -1.0 + 2.0 * np.arange(int(grid)) / int(grid)
+    inside = np.flatnonzero(np.abs(u) <= u_max)
+    Wa = steering(np.arcsin(u[inside]), En.shape[0]) @ np.asarray(whitening).T      # (G, N_r): (W a)^T
+    D = np.sum(np.abs(Wa.conj() @ En) ** 2, -1) / np.sum(np.abs(Wa) ** 2, -1)
+    is_min = np.r_[False, (D[1:-1] < D[:-2]) & (D[1:-1] <= D[2:]), False]
+    cand = np.flatnonzero(is_min)
+    cand = cand[np.argsort(D[cand], kind="stable")][:n_sources]
+    a, b, c = D[cand - 1], D[cand], D[cand + 1]
+    denom = a - 2 * b + c
+    shift = np.where(denom > 0, 0.5 * (a - c) / np.where(denom > 0, denom, 1.0), 0.0)
+    picked = u[inside][cand] + np.clip(shift, -0.5, 0.5) * (2.0 / int(grid))
+    if cand.size < n_sources:
+        rest = np.setdiff1d(np.arange(inside.size), cand)
+        rest = rest[np.argsort(D[rest], kind="stable")][: n_sources - cand.size]
+        picked = np.concatenate([picked, u[inside][rest]])
+    return np.sort(np.arcsin(np.clip(picked, -u_max, u_max)))
+
+
+def clutter_whitening(echo, transmit, params) -> np.ndarray:
+    r"""The whitening matrix :math:`(\hat{\mathbf R}_c + \sigma_r^2\mathbf I)^{-1/2}` of
+    ``doa.clutter_suppression: whiten``: :math:`\hat{\mathbf R}_c = \hat{\mathbf C}\hat{\mathbf C}^H/N`
+    the receive covariance of the block's clutter as the monostatic fit estimates it
+    (:class:`MonostaticClutter` on ``doa.monostatic_terms`` slow terms, no rounds), the noise power
+    of the link budget added."""
+    fit = MonostaticClutter(transmit, echo.shape[0], slow_basis(echo.shape[1], params.doa.monostatic_terms))
+    C = echo - fit.residual(echo)
+    w, V = np.linalg.eigh(C @ C.conj().T / echo.shape[1] + params.noise_power_w * np.eye(echo.shape[0]))
+    return (V / np.sqrt(w)) @ V.conj().T
+
+
 # ESPRIT -----------------------------------------------------------------------------------------
 def esprit(echo, n_sources: int, *, method: str = "tls", sector: float | None = None,
            forward_backward: bool = False) -> np.ndarray:
@@ -281,7 +325,7 @@ def distance_from_amplitude(magnitude, *, wavelength: float, r_min: float, r_max
 
 
 # What the trackers call -------------------------------------------------------------------------
-CLUTTER_SUPPRESSIONS = ("none", "cancel", "monostatic")   # doa.clutter_suppression
+CLUTTER_SUPPRESSIONS = ("none", "cancel", "monostatic", "whiten")   # doa.clutter_suppression
 
 
 def cancel_static(echo, transmit, doppler_bins: int = 3) -> np.ndarray:
@@ -370,6 +414,16 @@ class MonostaticClutter:
         V = (np.asarray(echo) * self.H.conj()[:, None, :]) @ self._Xh  # (k, N_r, N_t)
         return np.where(self._valid[None], V[:, self._rows, self._J], 0).sum(-1).T.reshape(-1)
 
+    def project_outer(self, p, u) -> np.ndarray:
+        """:meth:`project` of the rank-one echoes p_c u_c^T, rows (C, K(N_r + N_t - 1)), for p (C, N_r)
+        and u (C, N): <E_m X h_k, p u^T> = sum_i p_i w_k[i - m] with w_k = conj(X) (conj(h_k) u),
+        never forming the C echoes (what the bound of :func:`rfstudy.estimators.bounds.fitted_clutter_crb`
+        needs for its target columns)."""
+        p, u = np.atleast_2d(p), np.atleast_2d(u)
+        w = (self.H.conj()[None] * u[:, None, :]) @ self._Xh              # (C, K, N_t)
+        g = np.where(self._valid[None, None], w[:, :, self._J], 0)         # (C, K, m, N_r): w_k[i - m]
+        return (g @ p[:, None, :, None])[..., 0].transpose(0, 2, 1).reshape(p.shape[0], -1)
+
     def synthesize(self, coefficients) -> np.ndarray:
         """sum c_mk E_m X h_k: the channel's echo (N_r, N)."""
         c = np.asarray(coefficients).reshape(self.m.size, self.H.shape[0])
@@ -420,6 +474,9 @@ def separate_clutter(echo, transmit, estimate, params):
     if mode == "cancel":
         y = cancel_static(echo, transmit, params.doa.cancel_doppler_bins)
         return estimate(y), y
+    if mode == "whiten":
+        raise ValueError("doa.clutter_suppression 'whiten' changes the steering vectors: its angles come "
+                         "from estimate_targets with MUSIC (music_whitened), not from another estimator")
     if mode != "monostatic":
         raise ValueError(f"unknown doa.clutter_suppression {mode!r}; known: {CLUTTER_SUPPRESSIONS}")
     clutter = MonostaticClutter(transmit, echo.shape[0], slow_basis(echo.shape[1], params.doa.monostatic_terms))
@@ -451,8 +508,16 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
             return esprit(y, n_sources, method=params.doa.esprit, sector=sector)
     else:
         raise ValueError(f"unknown DOA method {method!r}; known: {DOA_METHODS}")
-    # doa.clutter_suppression (beyond the paper): the angles from the echo without its clutter fit
-    angles, y = separate_clutter(echo, transmit, estimate, params)
+    # doa.clutter_suppression (beyond the paper): the angles from the echo without its clutter fit,
+    # or (whiten) from the echo whitened against the fitted clutter's receive covariance
+    if params.doa.clutter_suppression == "whiten":
+        if method != "music":
+            raise ValueError(f"doa.clutter_suppression 'whiten' works with MUSIC only, not {method!r}: "
+                             "whitening breaks the shift invariance ESPRIT needs")
+        W = clutter_whitening(echo, transmit, params)
+        angles, y = music_whitened(W @ echo, n_sources, W, grid=params.doa.music_grid, sector=sector), echo
+    else:
+        angles, y = separate_clutter(echo, transmit, estimate, params)
     # the LS amplitudes from the echo without the clutter fit where the fit keeps the targets
     # (monostatic: 85-95 % of their power), from the echo itself where it takes most (cancel)
     amp = ls_amplitudes(y if params.doa.clutter_suppression == "monostatic" else echo, transmit, angles,

@@ -18,7 +18,8 @@ ROW_LABELS = {"rsse_angle_deg_assign": "angle RSSE [deg]\n(assigned on angle)",
               "rsse_distance_m_assign": "distance RSSE [m]\n(assigned on distance)",
               "gospa": "GOSPA\n[loss in deg]"}
 BOUND_STYLE = {"crb_full_deg": ("k", "-", "CRB, full (known X)"),
-               "crb_rx_deg": ("k", "--", "CRB, receive-only")}
+               "crb_rx_deg": ("k", "--", "CRB, receive-only"),
+               "crb_fitted_deg": ("k", ":", "CRB, full, clutter estimated (monostatic)")}
 
 
 def _methods(summary: pd.DataFrame) -> list[str]:
@@ -31,7 +32,7 @@ def _color(m: str, i: int) -> str:
 
 
 def regime_map(summary: pd.DataFrame, *, clutter_labels: dict, metrics=("rsse_angle_deg_assign",
-               "rsse_distance_m_assign", "gospa"), bounds=("crb_full_deg", "crb_rx_deg"), logy=(True, False, False),
+               "rsse_distance_m_assign", "gospa"), bounds=("crb_full_deg", "crb_rx_deg", "crb_fitted_deg"), logy=(True, False, False),
                title: str | None = None, seeds: pd.DataFrame | None = None):
     """Inference averages against the reflectivity offset: one row of panels per metric, one
     column per clutter power; one line per method with its 95 % band over seeds, the echo-free

@@ -21,7 +21,10 @@ On top of the runs, per regime, from the blocks' own data (no method is rerun):
   X_l rebuilt from the ``beams`` column by the runner's block simulator
   (:class:`rfstudy.sim.scene.BlockWalk`: equal powers, symbols ``[seed, 1, l]``); then :func:`rfstudy.estimators.bounds.receive_only_crb` and :func:`rfstudy.estimators.bounds.full_crb`, with
   the regime's clutter as known-covariance interference (``crb_rx_deg``, ``crb_full_deg``) and
-  with noise only (``crb_rx_noise_deg``, ``crb_full_noise_deg``), each as the root-sum over the
+  with noise only (``crb_rx_noise_deg``, ``crb_full_noise_deg``), and in the regimes with clutter
+  :func:`rfstudy.estimators.bounds.fitted_clutter_crb`, the full bound with the clutter an unknown
+  monostatic channel estimated from the block (``crb_fitted_deg``: nothing of the patches known but
+  the structure ``doa.clutter_suppression: monostatic`` fits), each as the root-sum over the
   block's *lit* targets (those whose nearest codebook beam was probed), in degrees: the angle
   RSSE a perfect snapshot estimator would reach on them.
 
@@ -58,6 +61,7 @@ CRB_COLUMNS = {
     "crb_full_deg": "full CRB with the known X, same targets, clutter as interference [deg]",
     "crb_rx_noise_deg": "receive-only CRB, lit targets, noise only [deg]",
     "crb_full_noise_deg": "full CRB, lit targets, noise only [deg]",
+    "crb_fitted_deg": "full CRB, lit targets, the clutter an unknown monostatic channel of doa.monostatic_terms slow terms estimated from the block (bounds.fitted_clutter_crb; regimes with clutter only) [deg]",
     "n_lit": "number of targets of block l whose nearest codebook beam was probed in block l",
 }
 NO_CLUTTER_BELOW_DB = 100.0   # a clutter power this far below the noise is labelled "none"
@@ -157,7 +161,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
     X, ang, gain, dop = data["X"], data["angles"], data["gains"], data["dopplers"]
     c_ang, c_pow, c_dop = data["c_ang"], data["c_pow"], data["c_dop"]
     kw = dict(n_rx=sy.n_rx, slot_duration=sy.slot_duration_s, noise_power=params.noise_power_w)
-    res = {k: np.full(ang.shape, np.nan) for k in ("rx", "full", "rx_noise", "full_noise")}
+    res = {k: np.full(ang.shape, np.nan) for k in ("rx", "full", "rx_noise", "full_noise", "fitted")}
     every = int(params.sweep.crb_every)
     with_clutter = c_ang.shape[1] > 0 and clutter_label(params, params.clutter.total_power_dbm) != "none"
     todo = np.flatnonzero((blocks - blocks.min() if len(blocks) else blocks) % every == 0)
@@ -169,6 +173,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
         if with_clutter:
             col = bounds.angle_crbs(*args, clutter=(c_ang[sl], c_pow[sl], c_dop[sl]), **kw)
             res["rx"][sl], res["full"][sl] = col["rx"], col["full"]
+            res["fitted"][sl] = bounds.fitted_clutter_crb(*args, terms=params.doa.monostatic_terms, **kw)
         else:
             res["rx"][sl], res["full"][sl] = white["rx"], white["full"]
     a_t = steering(ang, sy.n_tx)                                                  # (B, Q, Nt)
@@ -177,7 +182,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
     snr = np.abs(gain) ** 2 * np.sum(np.abs(a_t.conj() @ X) ** 2, axis=-1) / params.noise_power_w
     per_block = pd.DataFrame({"block": blocks, "n_lit": lit.sum(1)})
     for key, col in (("rx", "crb_rx_deg"), ("full", "crb_full_deg"), ("rx_noise", "crb_rx_noise_deg"),
-                     ("full_noise", "crb_full_noise_deg")):
+                     ("full_noise", "crb_full_noise_deg"), ("fitted", "crb_fitted_deg")):
         rs = bounds.root_sum_deg(np.nan_to_num(res[key], nan=0.0), lit)
         per_block[col] = np.where(np.isnan(res[key]).any(1), np.nan, rs)
     est = np.radians(parse_list(inf["est_angles_deg"]))                            # (B, K)
@@ -190,6 +195,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
         "lit": lit.ravel(), "detected": detected.ravel(),
         "crb_rx_deg": np.degrees(np.sqrt(res["rx"])).ravel(),
         "crb_full_deg": np.degrees(np.sqrt(res["full"])).ravel(),
+        "crb_fitted_deg": np.degrees(np.sqrt(res["fitted"])).ravel(),
     })
     return per_block, per_target
 
@@ -279,7 +285,7 @@ def load_sweep(out, *, table_name: str = TABLE_NAME) -> tuple[pd.DataFrame, pd.D
 
 # ------------------------------------------------------------------------ summaries
 SUMMARY_METRICS = ("rsse_angle_deg_assign", "rsse_distance_m_assign", "gospa", "crb_rx_deg", "crb_full_deg",
-                   "crb_rx_noise_deg", "crb_full_noise_deg")
+                   "crb_rx_noise_deg", "crb_full_noise_deg", "crb_fitted_deg")
 
 
 def per_seed(table: pd.DataFrame, metrics=SUMMARY_METRICS) -> pd.DataFrame:

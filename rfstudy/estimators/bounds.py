@@ -270,12 +270,17 @@ def fitted_clutter_crb(X, angles, gains, dopplers, *, n_rx: int, slot_duration: 
     information is that of the target columns projected off the span of the regressors
     :math:`\mathbf M`: :math:`\boldsymbol\Gamma = \mathbf J^H\boldsymbol\Pi^\perp_{\mathbf M}\mathbf J`,
     then the amplitudes eliminated as in :func:`full_crb`. A target whose Doppler is within the
-    slow basis' reach (a few Hz) is a Toeplitz channel itself and gets an infinite bound; the
-    clutter's part outside the span (its fit's residual) is not in this bound, which therefore
-    bounds estimators of the targets under that model, with noise only besides.
+    slow basis' reach (a few Hz) is a Toeplitz channel itself and keeps (next to) no angle
+    information: a bound of a standard deviation beyond pi, the whole angle domain, is returned as
+    infinite (no information; such values are also where the Schur complement cancels to its last
+    digits, so they are not reproducible across machines, while bounds below a degree agree to
+    1e-10 across the arithmetic settings of tests/arithmetic_spread.py). The clutter's part
+    outside the span (what the fit leaves: -29 dB at 3 terms on a quick block) is not in the model:
+    this is the bound of the model ``monostatic`` fits, with white noise besides.
     """
-    return _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
-                 clutter=None, want=("full",), fitted_terms=int(terms))["full"]
+    crb = _crbs(X, angles, gains, dopplers, n_rx=n_rx, slot_duration=slot_duration, noise_power=noise_power,
+                clutter=None, want=("full",), fitted_terms=int(terms))["full"]
+    return np.where(crb < np.pi ** 2, crb, np.inf)
 
 
 receive_only_crb.__doc__ += _ARGS_DOC

@@ -183,7 +183,7 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
     per_block = pd.DataFrame({"block": blocks, "n_lit": lit.sum(1)})
     for key, col in (("rx", "crb_rx_deg"), ("full", "crb_full_deg"), ("rx_noise", "crb_rx_noise_deg"),
                      ("full_noise", "crb_full_noise_deg"), ("fitted", "crb_fitted_deg")):
-        rs = bounds.root_sum_deg(np.nan_to_num(res[key], nan=0.0), lit)
+        rs = bounds.root_sum_deg(np.nan_to_num(res[key], nan=0.0, posinf=np.inf), lit)   # an infinite bound stays infinite
         per_block[col] = np.where(np.isnan(res[key]).any(1), np.nan, rs)
     est = np.radians(parse_list(inf["est_angles_deg"]))                            # (B, K)
     scored = np.radians(parse_list(inf["true_angles_deg"]))                         # block l+1, (B, Q)

@@ -168,6 +168,7 @@ stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines ston
   confirm_n: 3              # STUDY DECISION: N of M-of-N (blocks since the tentative track's first detection)
   delete_misses: 3          # STUDY DECISION: a confirmed track with no detection in its last this-many blocks is deleted
   jpda_max_q: 0             # STUDY DECISION: above this Q stonesoup_jpda associates by GNN (diag_ss_jpda = 0); 0 = JPDA at every Q
+  max_step_deg: 0.0         # STUDY DECISION: GNN (tracks and initiation): a detection farther than this in angle from a track's prediction is not a hypothesis (0 = no limit, the Mahalanobis gate only); as cv.max_step_deg
 
 doa:
   music_grid: 2048          # STUDY DECISION: MUSIC pseudo-spectrum grid, uniform in sin(theta) over [-1, 1), before Newton refinement

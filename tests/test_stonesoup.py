@@ -146,6 +146,24 @@ def test_gate_rejects_a_far_off_false_detection(ci, gate_prob, rejected):
     assert np.degrees(abs(pred.angles[0, 1] - ang[bad + 1, 1])) < 0.5
 
 
+@pytest.mark.parametrize("max_step,rejected", [(2.0, True), (0.0, False), (5.0, False)])
+def test_the_largest_step_rejects_a_detection_the_mahalanobis_gate_takes(ci, max_step, rejected):
+    """stonesoup.max_step_deg: a false detection 3 deg from target 0 (inside the chi2 gate of a
+    wide P_G) is not a hypothesis of its track when the largest step is 2 deg; 0 = no limit."""
+    n, n_train, bad = 40, 10, 20
+    dt = ci.system.n_slots * ci.system.slot_duration_s
+    ang, dist = _crossing(n, dt)
+    p = load("ci", **{"stonesoup.gate_prob": 1.0 - 1e-9, "stonesoup.max_step_deg": max_step})
+    tr = make_tracker("stonesoup_gnn", p, 2, seed=0)
+    _train(tr, ang, dist, n_train, p)
+    for l in range(n_train, bad + 1):
+        z = np.stack([ang[l], dist[l]], axis=1)
+        if l == bad:
+            z[0] = [ang[l, 0] + np.radians(3.0), dist[l, 0]]
+        tr.update_with_detections(l, z)
+    assert tr.diagnostics()["ss_associated"] == (1 if rejected else 2)
+
+
 @pytest.mark.parametrize("method", ["stonesoup_gnn", "stonesoup_jpda"])
 def test_a_dead_track_holds_its_last_prediction_then_adopts_a_new_track(ci, method):
     n_train = 10

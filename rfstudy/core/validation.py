@@ -355,7 +355,7 @@ FLOAT_RANGES: dict[str, tuple[float, float]] = {
     "system.r_cell_m": (0.0, 1e7), "scene.acceleration_std_mps2": (0.0, 1e4),
     "scene.heading_jitter_deg": (0.0, 360.0), "scene.glint_aspect_deg": (0.0, 180.0),
     "features.ema_eps": (1e-30, 1.0), "cv.gate_deg": (0.0, 180.0),
-    "cv.max_step_deg": (0.0, 180.0),
+    "cv.max_step_deg": (0.0, 180.0), "stonesoup.max_step_deg": (0.0, 180.0),
 }
 PROFILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}")
 # Lists that are sets (which runs exist, which methods run): each value at most once. A repeated

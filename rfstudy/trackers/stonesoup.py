@@ -16,7 +16,10 @@ confirmed M-of-N, tracks deleted when they go unupdated. Every piece is a Stone 
   ``stonesoup.meas_std_angle_deg`` / ``meas_std_distance_m`` (by default the KF's values, so the
   two differ by association only);
 * association: ``GNNWith2DAssignment`` over a ``DistanceHypothesiser`` (Mahalanobis) behind a
-  ``DistanceGater`` at :math:`\sqrt{\chi^2_{2}(P_G)}` (``stonesoup.gate_prob``), or ``JPDAwithEHM``
+  ``DistanceGater`` at :math:`\sqrt{\chi^2_{2}(P_G)}` (``stonesoup.gate_prob``) and, where
+  ``stonesoup.max_step_deg`` > 0, a second ``DistanceGater`` on the angle alone (``Euclidean`` on
+  the measurement's first component: a detection farther than that from the track's predicted
+  angle is not a hypothesis; ``cv.max_step_deg``, docs/decisions.md), or ``JPDAwithEHM``
   (exact JPDA marginals, efficient hypothesis management) over a ``PDAHypothesiser`` with
   :math:`P_D` = ``stonesoup.prob_detect``, :math:`P_G` = ``gate_prob`` and clutter density
   :math:`\lambda = Q(1-P_D)/V` (the estimator always returns Q points; those that are not
@@ -112,7 +115,7 @@ class _StoneSoupTracker(Tracker):
         from stonesoup.hypothesiser.distance import DistanceHypothesiser
         from stonesoup.hypothesiser.probability import PDAHypothesiser
         from stonesoup.initiator.simple import MultiMeasurementInitiator, SimpleMeasurementInitiator
-        from stonesoup.measures import Mahalanobis
+        from stonesoup.measures import Euclidean, Mahalanobis
         from stonesoup.models.measurement.linear import LinearGaussian
         from stonesoup.models.measurement.nonlinear import CartesianToBearingRange
         from stonesoup.models.transition.linear import (CombinedLinearGaussianTransitionModel,
@@ -157,7 +160,10 @@ class _StoneSoupTracker(Tracker):
         self.gate = gate
         dist = DistanceHypothesiser(self.predictor, updater, measure=Mahalanobis(),
                                     missed_distance=gate if np.isfinite(gate) else _BIG)
-        self.gnn = GNNWith2DAssignment(DistanceGater(dist, measure=Mahalanobis(), gate_threshold=gate))
+        gated = DistanceGater(dist, measure=Mahalanobis(), gate_threshold=gate)
+        if ss.max_step_deg > 0:                 # stonesoup.max_step_deg: and within this angle of the prediction
+            gated = DistanceGater(gated, measure=Euclidean(mapping=(0,)), gate_threshold=float(np.radians(ss.max_step_deg)))
+        self.gnn = GNNWith2DAssignment(gated)
         if self.jpda:
             volume = 2.0 * params.sector_half_width * (s.r_cell_m - s.r_min_m)
             density = self.n_targets * (1.0 - ss.prob_detect) / volume

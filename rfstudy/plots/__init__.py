@@ -16,7 +16,7 @@ from rfstudy.core import safeio  # noqa: E402
 
 METHOD_COLORS = {"ddpm": "C3", "cnn": "C1", "kf": "C2", "music": "C0", "esprit": "C4",
                  "stonesoup_gnn": "C5", "stonesoup_jpda": "C6", "ddpm_plus": "C8", "cnn_plus": "C9", "cv": "C7",
-                 "genie_cv": "k"}
+                 "genie_cv": "k", "music_clutter": "navy", "esprit_clutter": "darkmagenta"}
 METHOD_LABELS = {"ddpm": "C-DDPM", "cnn": "CNN", "kf": "KF", "music": "MUSIC", "esprit": "ESPRIT",
                  "stonesoup_gnn": "Stone Soup GNN", "stonesoup_jpda": "Stone Soup JPDA", "ddpm_plus": "DDPM+",
                  "cnn_plus": "CNN+", "cv": "gated CV",

@@ -19,7 +19,7 @@ ROW_LABELS = {"rsse_angle_deg_assign": "angle RSSE [deg]\n(assigned on angle)",
               "gospa": "GOSPA\n[loss in deg]"}
 BOUND_STYLE = {"crb_full_deg": ("k", "-", "CRB, full (known X)"),
                "crb_rx_deg": ("k", "--", "CRB, receive-only"),
-               "crb_fitted_deg": ("k", ":", "CRB, full, clutter estimated (monostatic)")}
+               "crb_fitted_deg": ("k", (0, (6, 1.5, 1, 1.5, 1, 1.5)), "CRB, full, clutter estimated from the block (monostatic)")}
 
 
 def _methods(summary: pd.DataFrame) -> list[str]:

@@ -148,7 +148,7 @@ def _fitted_channel(G, X, U1, P1, U2, dA, n_rx: int, terms: int) -> np.ndarray:
         Y = fit.project_outer(P1[b].T, U1[b].T)                           # columns p_c u_c^T, (3Q, K(N_r+N_t-1))
         Y[:Q] += fit.project_outer(dA[b].T, U2[b].T)                      # + da_q (beta w_q)^T on the angles
         Y = Y.T
-        out[b] -= Y.conj().T @ fit._solve(Y)
+        out[b] -= Y.conj().T @ fit.solve(Y)
     return out
 
 

@@ -430,6 +430,10 @@ class MonostaticClutter:
         toeplitz = c[self._diagonal_of]                               # (N_r, N_t, K)
         return toeplitz.reshape(self.n_rx, -1) @ self._XH
 
+    def solve(self, rhs) -> np.ndarray:
+        """(M^H M)^+ rhs for a vector or columns of projections (the normal equations' solver)."""
+        return self._solve(rhs)
+
     def residual(self, echo) -> np.ndarray:
         """The echo minus its least-squares fit by the channel."""
         return np.asarray(echo) - self.synthesize(self._solve(self.project(echo)))

@@ -38,8 +38,10 @@ def test_a_separate_scheduler_and_workers_give_the_local_tables_bit_for_bit(tmp_
     env = {**os.environ, **runtime.portable_settings(), "PYTHONPATH": str(REPO),
            "OPENBLAS_NUM_THREADS": "1", "RFSTUDY_BLAS_THREADS": "1"}
     info = tmp_path / "scheduler.json"
+    # loopback only (tests/test_network.py): --no-dashboard still serves the HTTP routes (health,
+    # metrics) on the dashboard address, every interface by default, so that address is given too
     procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                     "--scheduler-file", str(info)], env, tmp_path / "scheduler.log")]
+                     "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(info)], env, tmp_path / "scheduler.log")]
     try:
         deadline = time.monotonic() + 120
         while not info.is_file() and time.monotonic() < deadline:
@@ -49,12 +51,16 @@ def test_a_separate_scheduler_and_workers_give_the_local_tables_bit_for_bit(tmp_
         assert address.startswith("tcp://127.0.0.1:")
         for i in range(2):
             procs.append(_start(["worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
-                                 "--name", f"w{i}"], env, tmp_path / f"worker{i}.log"))
+                                 "--dashboard-address", "127.0.0.1:0", "--name", f"w{i}"], env, tmp_path / f"worker{i}.log"))
         from distributed import Client
 
         with Client(address, timeout=60) as c:
             c.wait_for_workers(2, timeout=120)
             assert len(c.scheduler_info()["workers"]) == 2
+        from test_network import LOOPBACK, listening
+
+        sockets = set().union(*(listening(p.pid) for p in procs))      # scheduler, nannies, workers
+        assert len(sockets) >= 5 and {ip for _, ip, _ in sockets} <= LOOPBACK, sorted(sockets)
 
         remote = _regenerate(tmp_path / "remote", "--scheduler", address)
         assert remote.returncode == 0, remote.stderr[-3000:]

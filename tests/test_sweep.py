@@ -138,3 +138,13 @@ def test_summaries(small):
     gap = sweep.gap_to_bound(s, 100.0)
     assert (gap["ratio"] > 0).all() and set(gap["method"]) == {"music", "kf"}
     pd.testing.assert_series_equal(gap["above_db"], 20 * np.log10(gap["ratio"]), check_names=False)
+    # the gap to the bound with the clutter estimated: clutter regimes only, medians over the same blocks
+    blocks, targets, _ = sweep.load_sweep(out)
+    fit = sweep.gap_to_fitted_bound(s, blocks, targets, 100.0)
+    assert set(fit["clutter_dbm"]) == {-55.0} and set(fit["method"]) == {"music", "kf"}
+    for _, r in fit.iterrows():
+        at = blocks[(blocks["phase"] == "inference") & (blocks["offset_db"] == 100.0) & (blocks["clutter_dbm"] == -55.0)
+                    & (blocks["method"] == r["method"]) & blocks["crb_fitted_deg"].notna()]
+        assert r["crb_fitted_deg_median"] == at["crb_fitted_deg"].median() >= at["crb_full_noise_deg"].median()
+        assert np.isclose(r["fitted_over_known_db"], 20 * np.log10(r["crb_fitted_deg_median"] / at["crb_full_deg"].median()))
+        assert 0.0 <= r["no_info_fitted"] <= 1.0 and r["no_info_known"] == 0.0

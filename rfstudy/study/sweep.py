@@ -338,6 +338,28 @@ def gap_to_bound(summary: pd.DataFrame, offset_db: float, metric: str = "rsse_an
     return out.reset_index(drop=True)
 
 
+def gap_to_fitted_bound(summary: pd.DataFrame, blocks: pd.DataFrame, targets: pd.DataFrame, offset_db: float,
+                        metric: str = "rsse_angle_deg_assign") -> pd.DataFrame:
+    """:func:`gap_to_bound` against ``crb_fitted_deg`` (the bound with the clutter estimated from
+    the block; regimes with clutter), with per (clutter, method) at ``offset_db`` the medians of both
+    full bounds over the same inference blocks (``crb_full_deg_median``, ``crb_fitted_deg_median``;
+    a lit target of near-zero Doppler keeps next to no information once the clutter is estimated,
+    and such blocks set the means, the fitted one's leaving out the blocks with none at all), their
+    ratio in dB (``fitted_over_known_db``), and the share of lit target-blocks without angle
+    information (an infinite bound) under each (``no_info_known``, ``no_info_fitted``)."""
+    out = gap_to_bound(summary, offset_db, metric, bound="crb_fitted_deg")
+    keys = ["clutter_dbm", "method"]
+    at = blocks[(blocks["phase"].astype(str) == "inference") & (blocks["offset_db"] == offset_db)
+                & blocks["crb_fitted_deg"].notna()]
+    med = at.groupby(keys, observed=True)[["crb_full_deg", "crb_fitted_deg"]].median()
+    out = out.join(med.add_suffix("_median"), on=keys)
+    out["fitted_over_known_db"] = 20 * np.log10(out["crb_fitted_deg_median"] / out["crb_full_deg_median"])
+    lit = targets[targets["lit"] & (targets["offset_db"] == offset_db) & targets["crb_fitted_deg"].notna()]
+    no_info = lit.assign(known=np.isinf(lit["crb_full_deg"]), fitted=np.isinf(lit["crb_fitted_deg"])).groupby(
+        keys, observed=True)[["known", "fitted"]].mean()
+    return out.join(no_info.add_prefix("no_info_"), on=keys)
+
+
 def detection_curve(targets: pd.DataFrame, *, edges_db=None, n_targets: int | None = None,
                     tol_deg: float = 2.0, sector_half_width: float = np.pi / 3) -> pd.DataFrame:
     """Detection probability against the per-target post-integration SNR, pooled over offsets and

@@ -49,10 +49,11 @@ def init_parameters_(module: torch.nn.Module, generator: torch.Generator) -> tor
 ADAM_KINDS = ("foreach", "loop", "fused")
 
 
-def adam(parameters, *, lr: float, kind: str = "foreach") -> torch.optim.Adam:
+def adam(parameters, *, lr: float, kind: str = "fused") -> torch.optim.Adam:
     """Adam (torch defaults: betas 0.9, 0.999, eps 1e-8, no weight decay) in the implementation
-    ``optim.adam``: ``foreach`` (multi-tensor; bit-identical to ``loop``, measured), ``loop``
-    (per-tensor, torch's CPU default) or ``fused`` (one kernel per step; float rounding differs)."""
+    ``optim.adam``: ``fused`` (one kernel per step, the default), ``foreach`` (multi-tensor;
+    bit-identical to ``loop``, measured) or ``loop`` (per-tensor, torch's CPU default); ``fused``
+    differs from the other two at float rounding."""
     if kind not in ADAM_KINDS:
         raise ValueError(f"unknown Adam implementation {kind!r}; known: {ADAM_KINDS}")
     if kind == "fused":

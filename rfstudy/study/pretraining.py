@@ -27,7 +27,7 @@ import torch
 from rfstudy.core.types import Observation, Prediction
 from rfstudy.estimators.beams import BeamSelector
 from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_bounds
-from rfstudy.models import generator, train_epochs
+from rfstudy.models import adam, generator, train_epochs
 from rfstudy.sim.scene import BlockWalk, Scene
 from rfstudy.trackers.plus.components import FrozenNorm, assign_truth
 from rfstudy.trackers.plus.history import CVHistory
@@ -233,7 +233,7 @@ def pretrained(tracker: PlusTracker) -> dict[str, Any]:
         norm_c, norm_x = FrozenNorm(tracker.cond_dim, eps), FrozenNorm(3, eps)
         norm_c.fit(c)
         norm_x.fit(x)
-        opt = torch.optim.Adam(model.parameters(), lr=m.lr)
+        opt = adam(model.parameters(), lr=m.lr, kind=params.optim.adam)
         gen = generator(s_gen, tracker.device)
         tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=tracker.device)  # noqa: E731
         loss = lambda xb, cb: tracker.loss(model, xb, cb, gen)  # noqa: E731

@@ -15,7 +15,7 @@ import torch
 from rfstudy.core.types import Observation, Prediction, TargetState
 from rfstudy.estimators.beams import BeamSelector
 from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_bounds
-from rfstudy.models import ReplayBuffer, generator, init_parameters_, resolve_device, train_epochs
+from rfstudy.models import ReplayBuffer, adam, generator, init_parameters_, resolve_device, train_epochs
 from rfstudy.models.cnn import CNNRegressor, cnn_loss
 from rfstudy.models.ddpm import Denoiser, Schedule, ddpm_loss
 from rfstudy.models.sampling import DDPMScheduler, guided_sample, needs_unconditional
@@ -72,7 +72,7 @@ class PlusTracker(Tracker):
             self.model = self.fresh_model(0)
         else:
             self.model = self.fresh_model(int(np.random.SeedSequence([self.seed, 15]).generate_state(1)[0]))
-        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=m.lr)
+        self.optimiser = adam(self.model.parameters(), lr=m.lr, kind=params.optim.adam)
         self.reset_tracks()
         self._training = True
         self._diag: dict[str, float] = {}
@@ -269,7 +269,7 @@ class DDPMPlusTracker(PlusTracker):
 
     name = "ddpm_plus"
     section = "ddpm_plus"
-    sections = frozenset({"plus", "ddpm_plus", "cv"})
+    sections = frozenset({"plus", "ddpm_plus", "cv", "optim"})
 
     def __init__(self, params, n_targets: int, *, seed: int, bare: bool = False):
         m = params[self.section]
@@ -317,7 +317,7 @@ class CNNPlusTracker(PlusTracker):
 
     name = "cnn_plus"
     section = "cnn_plus"
-    sections = frozenset({"plus", "cnn_plus", "cv"})
+    sections = frozenset({"plus", "cnn_plus", "cv", "optim"})
 
     def _build_model(self):
         return CNNRegressor(3, kernel_size=self.m.kernel_size)

@@ -661,17 +661,23 @@ def _numbers_within_print_precision(got: str, want: str) -> bool:
 
 @pytest.mark.notebooks
 def test_the_committed_findings_are_the_ci_tables(summaries, results):
-    """docs/findings.md is docs/findings.template.md rendered from the ci tables
-    (python -m rfstudy report --profile ci --results DIR --write docs/findings.md)."""
+    """docs/findings.md is docs/findings.template.md rendered from the recorded ci numbers
+    (``EXPECTED``; python -m rfstudy report --profile ci --results DIR --write docs/findings.md on
+    the run they were recorded from), and the template renders from this session's tables too.
+    This session's numbers are held to ``EXPECTED`` within their measured tolerances by
+    test_summary_matches_the_ci_measurement, not to the findings' print precision: where the
+    arithmetic of another CPU flips a discrete decision of a closed loop (tests/ci_spread.json) a
+    printed digit may differ, inside the tolerance."""
     from rfstudy.study import report
 
     for name in NAMES:                       # every notebook's summary, produced if missing
         summaries[name]
-    got = report.report(results, load("ci"))
+    report.report(results, load("ci"))      # every placeholder has its number in these tables
+    recorded = report.report_from(EXPECTED, load("ci"))
     committed = (report.REPO / "docs" / "findings.md").read_text(encoding="utf-8")
-    assert got == committed or _numbers_within_print_precision(got, committed), (
-        "docs/findings.md disagrees with the ci tables: regenerate it with python -m rfstudy report --profile ci "
-        "--results <ci results> --write docs/findings.md")
+    assert recorded == committed or _numbers_within_print_precision(recorded, committed), (
+        "docs/findings.md is not the recorded ci numbers: regenerate it with python -m rfstudy report --profile ci "
+        "--results <ci results> --write docs/findings.md from the run EXPECTED was recorded from")
 
 
 def test_the_findings_template_types_no_result_by_hand():

@@ -98,8 +98,14 @@ def profile_line(params) -> str:
 
 def report(results, params, *, template: Path = TEMPLATE) -> str:
     """The document of ``template`` for the results folder ``results`` of ``params``."""
+    return report_from(_summaries(Path(results)), params, template=template)
+
+
+def report_from(summaries: dict[str, dict], params, *, template: Path = TEMPLATE) -> str:
+    """The document of ``template`` for the notebook summaries ``summaries`` (notebook -> key ->
+    value) of a run of ``params``."""
     text = Path(template).read_text(encoding="utf-8")
-    body = render(text, _summaries(Path(results)), profile=profile_line(params), source=str(template))
+    body = render(text, summaries, profile=profile_line(params), source=str(template))
     return HEADER.format(profile=params.profile) + body
 
 

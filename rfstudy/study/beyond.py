@@ -125,6 +125,18 @@ def paired(table: pd.DataFrame, method="ddpm_plus", against=BASELINES + ("persis
     return pd.concat(out, names=["against", "metric"])
 
 
+
+def resolved(paired_table: pd.DataFrame) -> dict[str, dict[str, list[str]]]:
+    """What the seeds resolve in a :func:`paired` table, per metric: the baselines the method is
+    ``below`` (the whole 95 % t interval of the difference under zero), ``above`` (over zero) and
+    ``unresolved`` (the interval holds zero, or one seed: no interval)."""
+    out: dict[str, dict[str, list[str]]] = {}
+    for (against, metric), row in paired_table.iterrows():
+        side = ("unresolved" if row["seeds"] < 2 else "below" if row["hi"] < 0 else "above" if row["lo"] > 0
+                else "unresolved")
+        out.setdefault(metric, {"below": [], "unresolved": [], "above": []})[side].append(str(against))
+    return out
+
 def echo_decisions(tables: dict[str, pd.DataFrame], method="ddpm_plus") -> pd.DataFrame:
     """The ``validate_echo`` decision of ``method``'s run per regime and seed (echo_used,
     fallback_scene and the two validation RSSEs), indexed by (regime, seed)."""

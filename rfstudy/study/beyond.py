@@ -125,7 +125,6 @@ def paired(table: pd.DataFrame, method="ddpm_plus", against=BASELINES + ("persis
     return pd.concat(out, names=["against", "metric"])
 
 
-
 def resolved(paired_table: pd.DataFrame) -> dict[str, dict[str, list[str]]]:
     """What the seeds resolve in a :func:`paired` table, per metric: the baselines the method is
     ``below`` (the whole 95 % t interval of the difference under zero), ``above`` (over zero) and
@@ -136,6 +135,7 @@ def resolved(paired_table: pd.DataFrame) -> dict[str, dict[str, list[str]]]:
                 else "unresolved")
         out.setdefault(metric, {"below": [], "unresolved": [], "above": []})[side].append(str(against))
     return out
+
 
 def echo_decisions(tables: dict[str, pd.DataFrame], method="ddpm_plus") -> pd.DataFrame:
     """The ``validate_echo`` decision of ``method``'s run per regime and seed (echo_used,

@@ -223,9 +223,12 @@ def test_key_changes_only_with_what_matters(params):
                                        "ddpm_plus": {"ddpm_plus"}, "cnn_plus": {"cnn_plus"},
                                        "plus": {"ddpm_plus", "cnn_plus"},                  # their shared rows
                                        "cv": {"cv", "genie_cv", "ddpm_plus", "cnn_plus"},   # their rows are cv tracks
-                                       "optim": {"ddpm", "cnn"}}
+                                       "optim": {"ddpm", "cnn", "ddpm_plus", "cnn_plus"}}   # every learned model's Adam
     # the shared section of ddpm_plus and cnn_plus keys both; each model's own section only its model
     kp, kn = keys.run_key(params, "ddpm_plus", 3, 0), keys.run_key(params, "cnn_plus", 3, 0)
+    adam = params.with_overrides(**{"optim.adam": "foreach"})
+    assert keys.run_key(adam, "ddpm_plus", 3, 0) != kp and keys.run_key(adam, "cnn_plus", 3, 0) != kn
+    assert keys.run_key(adam, "kf", 3, 0) == k
     shared = params.with_overrides(**{"plus.gate_deg": 2.0})
     assert keys.run_key(shared, "ddpm_plus", 3, 0) != kp and keys.run_key(shared, "cnn_plus", 3, 0) != kn
     assert keys.run_key(shared, "kf", 3, 0) == k

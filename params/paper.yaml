@@ -118,7 +118,7 @@ cnn:
   device: auto              # auto | cpu | cuda: where the CNN tracker's network and VAE run (auto = cuda when present)
 
 optim:                      # the optimiser of every learned model (VAE, DDPM, CNN, ddpm_plus, cnn_plus and their pre-training): Adam with each model's lr (Table I)
-  adam: fused               # STUDY DECISION (implementation; docs/decisions.md, The optimiser): fused = one fused kernel per step (the VAE update 531 -> 352 ms per paper block, bench floor 70.3 -> 77.1 % and 72.6 -> 73.3 % in two runs), the same update as the others up to float rounding | foreach = torch's multi-tensor Adam, bit-identical to loop (the default until 2026-12-20) | loop = torch's per-tensor Adam (its CPU default)
+  adam: fused               # STUDY DECISION (implementation; docs/decisions.md, The optimiser): fused = one fused kernel per step (the VAE update 531 -> 352 ms per paper block, bench floor 70.3 -> 77.1 %, 72.6 -> 73.3 %, 56.9 -> 66.6 % in three runs), the same update as the others up to float rounding | foreach = torch's multi-tensor Adam, bit-identical to loop (the default until 2026-12-20) | loop = torch's per-tensor Adam (its CPU default)
 
 kf:
   mode: correct             # STUDY DECISION 8: correct (MUSIC+LS updates in inference) | predict (prediction only)

@@ -55,3 +55,38 @@ def test_detection_by_illumination(music_table):
     assert np.isclose(chance, 1 - (1 - 4.0 / 120.0) ** 3)
     with pytest.raises(ValueError):
         diagnostics.detection_by_illumination(t, P, method="kf")
+
+
+def _tracker_table(errors_deg, truth_deg=(-20.0, 0.0, 20.0)):
+    """A table of one method and seed whose block l estimates are the truth plus ``errors_deg[l]``,
+    listed in reverse order (the pairing on angle must not care)."""
+    rows = []
+    for l, e in enumerate(errors_deg):
+        est = (np.asarray(truth_deg) + np.asarray(e))[::-1]
+        rows.append({"method": "m", "Q": 3, "seed": 0, "block": l, "phase": "inference",
+                     "true_angles_deg": ",".join(map(repr, truth_deg)),
+                     "est_angles_deg": ",".join(repr(float(v)) for v in est)})
+    return pd.DataFrame(rows)
+
+
+def test_lost_targets_splits_the_lost_from_the_steady_state():
+    errs = [(0.1, -0.1, 0.1)] * 9 + [(0.1, 9.0, -0.1)]        # one target lost in one block of ten
+    r = diagnostics.lost_targets(_tracker_table(errs)).iloc[0]
+    assert r["lost"] == pytest.approx(1 / 30)
+    assert r["kept_rms_deg"] == pytest.approx(0.1)
+    assert r["blocks_above"] == pytest.approx(0.1)
+    rsse = np.sqrt([0.03] * 9 + [81.02])
+    assert r["rsse_angle_deg_assign"] == pytest.approx(rsse.mean())
+    assert r["share_of_mean_square"] == pytest.approx(81.02 / (81.02 + 9 * 0.03))
+    quiet = diagnostics.lost_targets(_tracker_table(errs[:9])).iloc[0]
+    assert quiet["lost"] == 0 and quiet["blocks_above"] == 0 and quiet["share_of_mean_square"] == 0
+
+
+def test_lost_targets_agrees_with_the_study_table(music_table):
+    P, t = music_table
+    per_seed = diagnostics.lost_targets(t)
+    inf = t[t["phase"] == "inference"]
+    assert per_seed["rsse_angle_deg_assign"].iloc[0] == pytest.approx(inf["rsse_angle_deg_assign"].mean(), rel=1e-9)
+    s = diagnostics.lost_summary(pd.concat([per_seed, per_seed.assign(seed=1, lost=per_seed["lost"] + 0.1)]))
+    assert s["n_seeds"].iloc[0] == 2 and s["lost"].iloc[0] == pytest.approx(per_seed["lost"].iloc[0] + 0.05)
+    assert s["lost_ci95"].iloc[0] == pytest.approx(12.706 * np.std([0.0, 0.1], ddof=1) / np.sqrt(2), rel=1e-3)

@@ -16,6 +16,12 @@ and whether a set estimator (MUSIC, ESPRIT) finds the targets its beams illumina
 * :func:`tracking_references`: what a tracker must beat, from the truth of the table:
   ``persistence`` and ``truth_cv`` (and the method ``genie_cv``, run in its own closed loop).
 
+* :func:`lost_targets`: where a tracker's angle RSSE comes from: per seed, the share of
+  target-blocks whose estimate (paired with the truth on angle alone) is off by more than a few
+  degrees (a lost track), the RMS of the others (the steady state), and the share of the mean
+  square that the blocks above a threshold carry; :func:`lost_summary` gives their means over
+  seeds with 95 % t bands.
+
 * :func:`detection_by_illumination`: for a set estimator whose block-l estimate is its
   prediction of block l+1 (``rfstudy.trackers.subspace``), how often each true target of block l
   has an estimate within ``tol_deg``, split by whether the target's nearest codebook beam was
@@ -163,3 +169,50 @@ def detection_by_illumination(table: pd.DataFrame, params, *, method: str = "mus
                            "found_rate": [1.0 - (1.0 - min(1.0, 2.0 * tol_deg / width)) ** q], "share": [np.nan]})
     out = pd.concat([res, tot, chance], ignore_index=True)
     return out[["illuminated", "distance_bin", "share", "found_rate", "n"]]
+
+
+LOST_COLUMNS = ("lost", "kept_rms_deg", "blocks_above", "share_of_mean_square", "rsse_angle_deg_assign")
+
+
+def lost_targets(table: pd.DataFrame, *, target_deg: float = 2.0, block_deg: float = 5.0,
+                 phase: str = "inference") -> pd.DataFrame:
+    """Where the angle RSSE of each method comes from, one row per (method, Q, seed) over the
+    ``phase`` blocks. Each block's estimates are paired with its truth on angle alone (sorted, the
+    pairing of ``rsse_angle_deg_assign``), and with those per-target errors:
+
+    * ``lost``: the share of target-blocks off by more than ``target_deg`` (a lost track);
+    * ``kept_rms_deg``: the RMS error of the other target-blocks (the steady state);
+    * ``blocks_above``: the share of blocks whose RSSE exceeds ``block_deg``, and
+      ``share_of_mean_square``: the share of the sum of squared block RSSEs those blocks carry;
+    * ``rsse_angle_deg_assign``: the mean block RSSE, as in the study's tables.
+
+    Rows without estimates (the echo-free references of :func:`reference_predictors`) are left out.
+    """
+    rows = []
+    sel = table[table["est_angles_deg"].notna()]
+    sel = sel if phase == "all" else sel[sel["phase"].astype(str) == phase]
+    for (method, q, seed), g in sel.groupby(["method", "Q", "seed"], observed=True, sort=True):
+        err = np.abs(np.sort(parse_list(g["est_angles_deg"]), axis=1) - np.sort(parse_list(g["true_angles_deg"]), axis=1))
+        rsse = np.sqrt(np.sum(err ** 2, axis=1))
+        above = rsse > block_deg
+        kept = err[err <= target_deg]
+        total = float(np.sum(rsse ** 2))
+        rows.append({"method": method, "Q": int(q), "seed": int(seed), "lost": float(np.mean(err > target_deg)),
+                     "kept_rms_deg": float(np.sqrt(np.mean(kept ** 2))) if kept.size else float("nan"),
+                     "blocks_above": float(np.mean(above)),
+                     "share_of_mean_square": float(np.sum(rsse[above] ** 2) / total) if total > 0 else 0.0,
+                     "rsse_angle_deg_assign": float(np.mean(rsse))})
+    return pd.DataFrame(rows)
+
+
+def lost_summary(per_seed: pd.DataFrame) -> pd.DataFrame:
+    """:func:`lost_targets` over seeds: per (method, Q) the mean of each column and its 95 %
+    Student t half-width (``<column>_ci95``), ``n_seeds``; sorted by the mean share of lost
+    target-blocks."""
+    g = per_seed.groupby(["method", "Q"], observed=True)
+    out = g[list(LOST_COLUMNS)].mean()
+    n = g.size()
+    for c in LOST_COLUMNS:
+        out[f"{c}_ci95"] = metrics.band95(g[c].std(ddof=1).fillna(0.0).to_numpy(), n.to_numpy())
+    out["n_seeds"] = n
+    return out.reset_index().sort_values(["Q", "lost"], ignore_index=True)

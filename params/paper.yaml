@@ -133,7 +133,7 @@ kf:
   gate_prob: 0.0            # STUDY DECISION (beyond the paper): chi-square gate on the inference corrections; a matched MUSIC+LS estimate corrects its track only if its squared Mahalanobis innovation is below the chi2(2) quantile of this probability; 0 = no gate (the default: the numbers of the study as it was)
 
 cv:                         # BEYOND THE PAPER: method cv, a gated constant-velocity tracker on the subspace estimates (rfstudy.trackers.cv); tuned on the tuning seeds 100-104 only
-  detector: esprit          # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (esprit | music)
+  detector: esprit          # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (esprit | music) | relax = the angle-Doppler fit of rfstudy.estimators.doa.angle_doppler (angles and amplitude distances; beyond the paper, docs/decisions.md)
   association: mahalanobis  # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): assignment of estimates to tracks: mahalanobis = global nearest neighbour on the squared Mahalanobis distance of the (theta, d) innovation with a missed-detection hypothesis per track at the chi2_2 gate of gate_prob (Stone Soup GNN's) | angle = Hungarian on |delta theta|, pairs kept inside gate_deg
   gate_deg: 4.0             # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): association angle: an estimate updates the track it is assigned to only within this many degrees
   gate_prob: 0.9999         # STUDY DECISION: association mahalanobis: gate probability P_G, the pair kept inside sqrt(chi2_2(P_G)) (1.0 = no gate)

@@ -157,3 +157,27 @@ def test_the_largest_step_keeps_a_track_from_a_far_estimate():
     assert got[4.0][0] == [True, True, True] and np.isclose(got[4.0][1], got[0.0][1])
     with pytest.raises(Exception, match="cv.max_step_deg"):
         load("ci", **{"cv.max_step_deg": -1.0})
+
+
+@pytest.mark.parametrize("method", ["cv", "stonesoup_gnn"])
+def test_the_angle_doppler_detector_feeds_the_trackers(loud, method):
+    """``cv.detector`` / ``stonesoup.detector: relax``: the tracker's detections are those of
+    :func:`rfstudy.estimators.doa.angle_doppler` (through estimate_targets), and the loop resumes
+    bit for bit on them."""
+    key = "cv.detector" if method == "cv" else "stonesoup.detector"
+    P = loud.with_overrides(**{key: "relax"})
+    a = ClosedLoop(P, method, 3, 0)
+    a.run(P.system.n_train_blocks + 2)
+    b = ClosedLoop(P, method, 3, 0)
+    b.load_state_dict(a.state_dict())
+    ta, tb = a.run(), b.run()
+    cols = [c for c in ta.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(ta[cols], tb[cols])
+    if method == "cv":
+        from rfstudy.sim.scene import BlockWalk
+        from rfstudy.estimators import doa
+        blk = BlockWalk(P, 3, seed=0).simulate()
+        z = make_tracker("cv", P, 3, seed=0).estimates(blk.observation(False))
+        ref = doa.estimate_targets(blk.echo, blk.transmit, 3, P, method="relax")
+        np.testing.assert_array_equal(z[:, 0], ref.angles)
+        np.testing.assert_array_equal(z[:, 1], ref.distances)

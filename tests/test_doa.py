@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rfstudy.estimators import doa
-from rfstudy.sim.array import dft_codebook
+from rfstudy.sim.array import dft_codebook, steering
 from rfstudy.sim.echo import echo, probing_symbols, transmit
 from rfstudy.core.params import load
 
@@ -140,3 +140,62 @@ def test_full_pipeline_distance_at_high_snr_with_offset():
 def test_distance_clipping():
     d = doa.distance_from_amplitude(np.array([0.0, 1e-30, 1.0]), wavelength=0.01, r_min=10.0, r_max=50.0)
     assert np.array_equal(d, [50.0, 50.0, 10.0])
+
+
+def beam_block(n, n_slots, beams_u, angles, gains, dopplers, noise_power, rng, power=1.0):
+    """M DFT-like beams steered at sin(theta) = ``beams_u`` with QPSK (rank M, as the study's blocks)."""
+    V = steering(np.arcsin(np.asarray(beams_u)), n)
+    m = len(beams_u)
+    X = transmit(V, np.full(m, power / m), probing_symbols(m, n_slots, rng))
+    R = echo(X, angles, gains, dopplers, n_rx=n, slot_duration=T_S, noise_power=noise_power, rng=rng)
+    return X, R
+
+
+def _omega(f_hz):
+    return np.angle(np.exp(2j * np.pi * np.asarray(f_hz) * T_S))
+
+
+@pytest.mark.parametrize("full_rank", [True, False])
+def test_relax_recovers_angles_dopplers_and_amplitudes(full_rank):
+    rng = np.random.default_rng(2)
+    if full_rank:
+        X, R = full_rank_block(32, 64, THREE, GAINS, DOPPLERS, 1e-6, rng)
+    else:
+        X, R = beam_block(32, 64, np.sin(THREE), THREE, GAINS, DOPPLERS, 1e-6, rng)
+    ad = doa.angle_doppler(R, X, 3, sector=np.radians(60.0))
+    assert np.max(np.abs(np.degrees(ad.angles - THREE))) < 0.01
+    assert np.max(np.abs(np.angle(np.exp(1j * (ad.omega - _omega(DOPPLERS)))))) < 2 * np.pi * 0.5 * T_S   # 0.5 Hz
+    assert np.allclose(ad.beta, GAINS, rtol=1e-2)
+
+
+def test_relax_separates_by_doppler_what_esprit_blurs():
+    """Two targets 0.3 receive beamwidths apart with Dopplers 100 Hz apart (6.4 bins of 1/(N T_s))
+    and a third far away, lit by 3 beams (a rank-3 block, as the study's), at a modest SNR: the
+    receive covariance alone (ESPRIT) places the close pair worse than 0.2 deg in one of three
+    blocks; the angle-Doppler fit stays within 0.1 deg in all three."""
+    n, bw = 32, 2.0 / 32
+    u = np.array([0.2, 0.2 + 0.3 * bw, -0.5])
+    angles = np.sort(np.arcsin(u))
+    gains = np.array([1.0, 0.8j, 0.5])
+    dopplers = np.array([310.0, 410.0, -120.0])
+    err_es, err_ad = [], []
+    for seed in range(3):
+        rng = np.random.default_rng(4 + seed)
+        X, R = beam_block(n, 64, [0.2, 0.22, -0.5], np.arcsin(u), gains, dopplers, 1e-2, rng)
+        err_es.append(np.max(np.abs(np.degrees(doa.esprit(R, 3) - angles))))
+        err_ad.append(np.max(np.abs(np.degrees(doa.angle_doppler(R, X, 3).angles - angles))))
+    assert max(err_es) > 0.2 and max(err_ad) < 0.1
+
+
+def test_relax_in_estimate_targets_gives_the_distances():
+    p = load("paper", **{"system.reflectivity_offset_db": 100.0})
+    d_true = np.array([12.0, 27.0, 46.0])
+    gains = 10 ** (100 / 20) * (p.wavelength / (4 * np.pi * d_true)) ** 2 * np.exp(1j * np.array([0.3, 2.0, -1.1]))
+    rng = np.random.default_rng(5)
+    X, R = full_rank_block(p.system.n_rx, p.system.n_slots, THREE, gains, DOPPLERS, p.noise_power_w, rng,
+                           power=p.tx_power_w)
+    est = doa.estimate_targets(R, X, 3, p, method="relax")
+    assert np.max(np.abs(np.degrees(est.angles - THREE))) < 0.05
+    assert np.max(np.abs(est.distances - d_true) / d_true) < 0.01
+    with pytest.raises(ValueError, match="relax"):
+        doa.estimate_targets(R, X, 3, load("paper", **{"doa.clutter_suppression": "cancel"}), method="relax")

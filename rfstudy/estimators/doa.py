@@ -15,6 +15,9 @@ estimators work in :math:`u` and map back with :math:`\theta = \arcsin u`.
   analytic derivatives, so the accuracy is not limited by the grid.
 * :func:`esprit`: rotational invariance of the two :math:`N_r - 1` element subarrays, solved by
   total least squares (default) or least squares.
+* :func:`angle_doppler` (beyond the paper): RELAX on the block's own model, angle and Doppler of
+  each scatterer with the known transmit matrix, so targets the receive array cannot separate are
+  separated by their Doppler (``method="relax"`` of :func:`estimate_targets`).
 * :func:`ls_amplitudes` and :func:`distance_from_amplitude`: distance from the least-squares
   amplitude (docs/decisions.md, distance of the set estimators).
 """
@@ -29,7 +32,7 @@ from rfstudy.sim.array import steering
 from rfstudy.core.types import TargetState
 
 ESPRIT_METHODS = ("tls", "ls")     # doa.esprit: total or ordinary least squares
-DOA_METHODS = ("music", "esprit")  # estimate_targets(method=...)
+DOA_METHODS = ("music", "esprit", "relax")  # estimate_targets(method=...)
 _U_EDGE = 1.0 - 1e-9          # keep arcsin(u) strictly inside (-pi/2, pi/2)
 
 
@@ -261,6 +264,132 @@ def esprit(echo, n_sources: int, *, method: str = "tls", sector: float | None = 
     u_hat = np.angle(phi) / np.pi
     u_hat = np.where(np.isfinite(u_hat), u_hat, 0.0)
     return np.sort(np.arcsin(np.clip(u_hat, -u_max, u_max)))
+
+
+# Angle and Doppler together (beyond the paper) -------------------------------------------------
+class AngleDoppler(NamedTuple):
+    angles: np.ndarray        # (K,) [rad], sorted ascending
+    omega: np.ndarray         # (K,) Doppler phase per slot 2 pi f' T_s [rad], in [-pi, pi) (aliased)
+    beta: np.ndarray          # (K,) complex amplitudes
+
+
+def _columns(X, n_rx: int, theta, omega) -> np.ndarray:
+    """The unit-amplitude echoes a_r(theta_k) c_k[n] e^{j omega_k n} of K scatterers, ``(K, N_r, N)``."""
+    theta, omega = np.atleast_1d(theta), np.atleast_1d(omega)
+    c = (steering(theta, X.shape[0]).conj() @ X) * np.exp(1j * omega[:, None] * np.arange(X.shape[1]))
+    return steering(theta, n_rx)[:, :, None] * c[:, None, :]
+
+
+def _energy(R, X, us, ws):
+    """For K residuals ``R`` ``(K, N_r, N)``, each on its own grid ``us`` ``(K, P)`` (sin theta) x
+    ``ws`` ``(K, P)`` (omega): the energy one scatterer there removes, :math:`|F|^2/e`, and its LS
+    amplitude :math:`F/e`, two arrays ``(K, P, P)``."""
+    n_rx, n_slots = R.shape[1:]
+    th = np.arcsin(us)
+    c = steering(th, X.shape[0]).conj() @ X                                  # (K, P, N) illumination
+    p = (steering(th, n_rx).conj() @ R) * c.conj()                           # (K, P, N): a_r^H r[n] conj(c[n])
+    F = p @ np.exp(-1j * np.arange(n_slots)[None, :, None] * ws[:, None, :])  # (K, P_u, P_w)
+    e = np.maximum(np.sum(np.abs(c) ** 2, axis=2), 1e-300)[:, :, None]
+    return np.abs(F) ** 2 / e, F / e
+
+
+def _vertex(fm, f0, fp) -> np.ndarray:
+    """Offsets in grid steps of the vertices of the parabolas through three values around maxima."""
+    den = fm - 2.0 * f0 + fp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den < 0, np.clip(0.5 * (fm - fp) / den, -0.5, 0.5), 0.0)
+
+
+def _refine(R, X, theta, omega, du: float, dw: float, points: int = 7, zooms: int = 2):
+    """The local maxima of the energy of one scatterer in each of K residuals ``R`` ``(K, N_r,
+    N)`` around ``(theta, omega)`` ``(K,)``: a (points x points) grid over +-du in sin(theta) and
+    +-dw in omega, zoomed in ``zooms`` times, then a parabola per axis through the last grid's
+    maximum (kept where it removes more). Returns ``(theta, omega, beta)``, each ``(K,)``."""
+    k = np.arange(R.shape[0])
+    u0, w0 = np.sin(np.asarray(theta, float)), np.asarray(omega, float).copy()
+    steps = np.linspace(-1.0, 1.0, points)
+    for _ in range(zooms):
+        us = np.clip(u0[:, None] + du * steps, -_U_EDGE, _U_EDGE)
+        ws = w0[:, None] + dw * steps
+        M, B = _energy(R, X, us, ws)
+        flat = M.reshape(len(k), -1).argmax(axis=1)
+        i, j = flat // points, flat % points
+        u0, w0, beta, best = us[k, i], ws[k, j], B[k, i, j], M[k, i, j]
+        hu, hw = du * (steps[1] - steps[0]), dw * (steps[1] - steps[0])
+        du, dw = du * 2.0 / (points - 1), dw * 2.0 / (points - 1)
+    im, ip = np.clip(i - 1, 0, points - 1), np.clip(i + 1, 0, points - 1)
+    jm, jp = np.clip(j - 1, 0, points - 1), np.clip(j + 1, 0, points - 1)
+    ou = np.where((i > 0) & (i < points - 1), _vertex(M[k, im, j], best, M[k, ip, j]), 0.0)
+    ow = np.where((j > 0) & (j < points - 1), _vertex(M[k, i, jm], best, M[k, i, jp]), 0.0)
+    u1 = np.clip(u0 + ou * hu, -_U_EDGE, _U_EDGE)
+    w1 = w0 + ow * hw
+    M1, B1 = _energy(R, X, u1[:, None], w1[:, None])
+    better = M1[:, 0, 0] >= best
+    u0, w0, beta = np.where(better, u1, u0), np.where(better, w1, w0), np.where(better, B1[:, 0, 0], beta)
+    return np.arcsin(u0), np.angle(np.exp(1j * w0)), beta
+
+
+def angle_doppler(echo, transmit, n_sources: int, *, sector: float | None = None, oversample: int = 4,
+                  sweeps: int = 2) -> AngleDoppler:
+    r"""Angles, Dopplers and amplitudes of ``n_sources`` scatterers by RELAX (Li & Stoica 1996) on
+    the block's own model, eq:vector-echo-mono-dopp:
+
+    .. math:: \mathbf r[n] = \sum_q \beta_q e^{j\omega_q n}\,\mathbf a_r(\theta_q)\,c_q[n]
+              + \mathbf z[n],\qquad c_q[n] = \mathbf a_t(\theta_q)^H\mathbf s[n]
+
+    with the transmit matrix known and the Doppler phase per slot :math:`\omega_q = 2\pi f'_q T_s`
+    constant over the block (aliased: only its value modulo 2 pi is seen). ESPRIT and MUSIC use the
+    receive covariance alone, so two targets closer than the receive array resolves are one to
+    them; here they also differ by their Doppler (the block's N slots resolve 1/(N T_s)) and by the
+    transmit illumination. For one scatterer at (theta, omega) the least-squares amplitude is
+    :math:`\hat\beta = F/e` and the energy it removes :math:`|F|^2/e`, with
+    :math:`F = \sum_n \overline{c_\theta[n]}\,e^{-j\omega n}\,\mathbf a_r(\theta)^H\mathbf r[n]`
+    (one FFT over n per angle) and :math:`e = \sum_n |c_\theta[n]|^2`.
+
+    RELAX adds the scatterers one at a time: the new one at the maximum of the energy map of the
+    residual (a grid ``oversample`` times finer than the receive beamwidth in sin theta and than
+    1/N in Doppler, then refined locally), after which every scatterer found so far is re-fitted
+    on the echo minus all the others (all at once, each on the others' last fit), ``sweeps`` times,
+    and once more one after the other at the end. ``sector`` (half width [rad]) bounds the search.
+    Returns :class:`AngleDoppler` sorted by angle.
+    """
+    R = np.asarray(echo)
+    X = np.asarray(transmit)
+    n_sources = _check_sources(R, n_sources)
+    if n_sources == 0:
+        return AngleDoppler(np.zeros(0), np.zeros(0), np.zeros(0, complex))
+    n_rx, n_slots = R.shape
+    u_max = _u_limit(sector)
+    du = 2.0 / (n_rx * oversample)
+    us = np.arange(-np.floor(u_max / du), np.floor(u_max / du) + 1) * du
+    th_grid = np.arcsin(us)
+    Ar = steering(th_grid, n_rx).conj()                                          # (G, N_r)
+    C = steering(th_grid, X.shape[0]).conj() @ X                                 # (G, N)
+    e = np.maximum(np.sum(np.abs(C) ** 2, axis=1), 1e-300)                       # (G,)
+    n_fft = n_slots * oversample
+    dw = 2 * np.pi / n_fft
+    th = np.zeros(0)
+    om = np.zeros(0)
+    b = np.zeros(0, complex)
+    resid = R.copy()                                                             # R minus every component
+    for q in range(n_sources):
+        F = np.fft.fft((Ar @ resid) * C.conj(), n=n_fft, axis=1)                 # (G, n_fft), omega_k = 2 pi k / n_fft
+        g, k = np.unravel_index(int(np.argmax(np.abs(F) ** 2 / e[:, None])), F.shape)
+        t1, o1, b1 = _refine(resid[None], X, th_grid[g:g + 1], np.array([2 * np.pi * k / n_fft]), du, dw)
+        th, om, b = np.append(th, t1), np.append(om, o1), np.append(b, b1)
+        resid = resid - b1[0] * _columns(X, n_rx, t1, o1)[0]
+        for _ in range(int(sweeps) if q else 0):                                 # RELAX: re-fit all on the rest
+            cols = b[:, None, None] * _columns(X, n_rx, th, om)                  # (q+1, N_r, N)
+            th, om, b = _refine(resid[None] + cols, X, th, om, du, dw)
+            resid = R - np.sum(b[:, None, None] * _columns(X, n_rx, th, om), axis=0)
+    for j in range(n_sources if n_sources > 1 else 0):                           # one cyclic sweep
+        rest = resid + b[j] * _columns(X, n_rx, th[j:j + 1], om[j:j + 1])[0]
+        t1, o1, b1 = _refine(rest[None], X, th[j:j + 1], om[j:j + 1], du, dw)
+        th[j], om[j], b[j] = t1[0], o1[0], b1[0]
+        resid = rest - b1[0] * _columns(X, n_rx, t1, o1)[0]
+    order = np.argsort(th)
+    th = np.arcsin(np.clip(np.sin(th[order]), -u_max, u_max))
+    return AngleDoppler(th, np.angle(np.exp(1j * om[order])), b[order].astype(complex))
 
 
 # Least-squares amplitudes and distance (study decision 7) ---------------------------------------
@@ -495,7 +624,8 @@ def separate_clutter(echo, transmit, estimate, params):
 
 
 def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music"):
-    """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings.
+    """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings, or
+    (``method="relax"``) the angles and amplitude distances of :func:`angle_doppler`.
 
     Uses ``doa.music_grid``, ``doa.esprit``, ``doa.restrict_to_sector`` (search only the sector
     |theta| <= system.sector_half_width_deg where targets live), ``doa.clutter_suppression``
@@ -504,6 +634,14 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
     Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle.
     """
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
+    if method == "relax":
+        if params.doa.clutter_suppression != "none":
+            raise ValueError(f"doa.clutter_suppression {params.doa.clutter_suppression!r} works with MUSIC and "
+                             "ESPRIT, not 'relax' (which fits the targets' Dopplers on the echo itself)")
+        ad = angle_doppler(echo, transmit, n_sources, sector=sector)
+        d = distance_from_amplitude(np.abs(ad.beta), wavelength=params.wavelength, r_min=params.system.r_min_m,
+                                    r_max=params.system.r_cell_m, offset_db=params.system.reflectivity_offset_db)
+        return TargetState(ad.angles, d)
     if method == "music":
         def estimate(y):
             return music(y, n_sources, grid=params.doa.music_grid, sector=sector)

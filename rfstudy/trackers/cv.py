@@ -1,7 +1,10 @@
 r"""Beyond the paper: ``cv``, the plain tracker a radar engineer would start from. One
 constant-velocity Kalman filter per target in (theta, d) (the KF of
 :mod:`rfstudy.trackers.kalman`, :class:`~rfstudy.trackers.kalman.ConstantVelocityKF`) on the
-block's subspace estimates (``cv.detector``: ESPRIT or MUSIC angles with LS distances), with:
+block's detections (``cv.detector``: ESPRIT or MUSIC angles with LS distances, or ``relax``: the
+angles and amplitude distances of the angle-Doppler fit on the block's own model,
+:func:`rfstudy.estimators.doa.angle_doppler`, which separates by their Doppler targets the receive
+array cannot), with:
 
 * **association** (``cv.association``): the optimal one-to-one assignment (Hungarian) of the
   estimates to the predicted tracks, on |delta theta| with a pair kept only inside ``cv.gate_deg``
@@ -40,7 +43,7 @@ from rfstudy.trackers.base import Observation, Prediction, Tracker
 from rfstudy.trackers.kalman import _H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
 from rfstudy.trackers.association import assign, mahalanobis_cost, nis_gate
 
-DETECTORS = ("esprit", "music")           # cv.detector
+DETECTORS = ("esprit", "music", "relax")  # cv.detector
 ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
 
 

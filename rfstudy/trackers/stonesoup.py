@@ -1,7 +1,8 @@
 r"""Detect-then-track baselines on Stone Soup: GNN (2-D assignment) and JPDA (beyond the paper).
 
 What a radar engineer would run on the study's echoes: per block, the subspace estimator's Q
-detections (``stonesoup.detector``: MUSIC or ESPRIT angles with LS distances,
+detections (``stonesoup.detector``: MUSIC or ESPRIT angles with LS distances, or ``relax``, the
+angle-Doppler fit of :func:`rfstudy.estimators.doa.angle_doppler`;
 :func:`rfstudy.estimators.doa.estimate_targets`), associated to the tracks with gating, tentative tracks
 confirmed M-of-N, tracks deleted when they go unupdated. Every piece is a Stone Soup component:
 
@@ -68,7 +69,7 @@ from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 COORDINATES = ("polar", "cartesian")
 UPDATERS = ("extended", "unscented")
-DETECTORS = ("music", "esprit")
+DETECTORS = ("music", "esprit", "relax")
 _EPOCH = datetime(2000, 1, 1)
 _BIG = 1e12            # "missed" cost of an ungated GNN: every track takes a detection if one is left
 

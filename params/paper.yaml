@@ -133,7 +133,7 @@ kf:
   gate_prob: 0.0            # STUDY DECISION (beyond the paper): chi-square gate on the inference corrections; a matched MUSIC+LS estimate corrects its track only if its squared Mahalanobis innovation is below the chi2(2) quantile of this probability; 0 = no gate (the default: the numbers of the study as it was)
 
 cv:                         # BEYOND THE PAPER: method cv, a gated constant-velocity tracker on the subspace estimates (rfstudy.trackers.cv); tuned on the tuning seeds 100-104 only
-  detector: esprit          # STUDY DECISION: detections per block = this estimator's Q angles with LS distances (esprit | music) | relax = the angle-Doppler fit of rfstudy.estimators.doa.angle_doppler (angles and amplitude distances; beyond the paper, docs/decisions.md)
+  detector: relax           # STUDY DECISION (tuned on seeds 100-119, docs/decisions.md, "The angle-Doppler detector"): detections per block: relax = the Q scatterers of the angle-Doppler fit on the block's own model (rfstudy.estimators.doa.angle_doppler: angles and amplitude distances; separates by Doppler what the receive array cannot) | esprit | music = that estimator's Q angles with LS distances (esprit: the default until 2026-12-20)
   association: mahalanobis  # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): assignment of estimates to tracks: mahalanobis = global nearest neighbour on the squared Mahalanobis distance of the (theta, d) innovation with a missed-detection hypothesis per track at the chi2_2 gate of gate_prob (Stone Soup GNN's) | angle = Hungarian on |delta theta|, pairs kept inside gate_deg
   gate_deg: 4.0             # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): association angle: an estimate updates the track it is assigned to only within this many degrees
   gate_prob: 0.9999         # STUDY DECISION: association mahalanobis: gate probability P_G, the pair kept inside sqrt(chi2_2(P_G)) (1.0 = no gate)
@@ -149,7 +149,7 @@ cv:                         # BEYOND THE PAPER: method cv, a gated constant-velo
   init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track (re)starts
 
 stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines stonesoup_gnn / stonesoup_jpda on Stone Soup (rfstudy.trackers.stonesoup)
-  detector: esprit          # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): detections per block = this estimator's Q angles with LS distances (music | esprit)
+  detector: esprit          # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): detections per block = this estimator's Q angles with LS distances (music | esprit), the field's detect-then-track on a subspace estimator; relax = cv's angle-Doppler detections (notebook 07 runs the GNN on them too: stonesoup_gnn_relax)
   coordinates: polar        # STUDY DECISION: state space: polar = nearly-constant velocity in (theta, d), linear (theta, d) measurement, Kalman update | cartesian = NCV in (x, y), bearing-range measurement
   updater: extended         # cartesian only: extended (EKF) | unscented (UKF)
   meas_std_angle_deg: 0.5         # STUDY DECISION (tuned on seeds 100-104): detection angle std (ESPRIT on a lit target at high SNR: near the CRB; = cv.meas_std_angle_deg)

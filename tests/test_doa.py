@@ -198,4 +198,4 @@ def test_relax_in_estimate_targets_gives_the_distances():
     assert np.max(np.abs(np.degrees(est.angles - THREE))) < 0.05
     assert np.max(np.abs(est.distances - d_true) / d_true) < 0.01
     with pytest.raises(ValueError, match="relax"):
-        doa.estimate_targets(R, X, 3, load("paper", **{"doa.clutter_suppression": "cancel"}), method="relax")
+        doa.estimate_targets(R, X, 3, load("paper", **{"doa.clutter_suppression": "whiten"}), method="relax")

@@ -625,7 +625,8 @@ def separate_clutter(echo, transmit, estimate, params):
 
 def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music"):
     """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings, or
-    (``method="relax"``) the angles and amplitude distances of :func:`angle_doppler`.
+    (``method="relax"``) the angles and amplitude distances of :func:`angle_doppler` (on the echo
+    without its clutter fit under ``doa.clutter_suppression`` cancel or monostatic).
 
     Uses ``doa.music_grid``, ``doa.esprit``, ``doa.restrict_to_sector`` (search only the sector
     |theta| <= system.sector_half_width_deg where targets live), ``doa.clutter_suppression``
@@ -634,14 +635,19 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
     Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle.
     """
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
-    if method == "relax":
-        if params.doa.clutter_suppression != "none":
-            raise ValueError(f"doa.clutter_suppression {params.doa.clutter_suppression!r} works with MUSIC and "
-                             "ESPRIT, not 'relax' (which fits the targets' Dopplers on the echo itself)")
-        ad = angle_doppler(echo, transmit, n_sources, sector=sector)
-        d = distance_from_amplitude(np.abs(ad.beta), wavelength=params.wavelength, r_min=params.system.r_min_m,
+    if method == "relax":      # angles and amplitudes of the last fit, on the echo without its clutter fit
+        if params.doa.clutter_suppression == "whiten":
+            raise ValueError("doa.clutter_suppression 'whiten' works with MUSIC only, not 'relax': "
+                             "whitening breaks the echo's model that the angle-Doppler fit uses")
+        fit: dict = {}
+
+        def relax(y):
+            fit["ad"] = angle_doppler(y, transmit, n_sources, sector=sector)
+            return fit["ad"].angles
+        angles, _ = separate_clutter(echo, transmit, relax, params)
+        d = distance_from_amplitude(np.abs(fit["ad"].beta), wavelength=params.wavelength, r_min=params.system.r_min_m,
                                     r_max=params.system.r_cell_m, offset_db=params.system.reflectivity_offset_db)
-        return TargetState(ad.angles, d)
+        return TargetState(angles, d)
     if method == "music":
         def estimate(y):
             return music(y, n_sources, grid=params.doa.music_grid, sector=sector)

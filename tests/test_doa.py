@@ -124,15 +124,17 @@ def test_ls_distance_recovers_true_distances_unit_reflectivity():
     assert np.allclose(d, d_true, rtol=1e-6)
 
 
-def test_full_pipeline_distance_at_high_snr_with_offset():
-    """estimate_targets: the paper's noise and power, +100 dB reflectivity offset -> accurate d."""
+@pytest.mark.parametrize("method", ["esprit", "relax"])
+def test_full_pipeline_distance_at_high_snr_with_offset(method):
+    """estimate_targets: the paper's noise and power, +100 dB reflectivity offset -> accurate d
+    (LS distances at ESPRIT's angles; relax: the angle-Doppler fit's own amplitudes)."""
     p = load("paper", **{"system.reflectivity_offset_db": 100.0})
     d_true = np.array([12.0, 27.0, 46.0])
     gains = 10 ** (100 / 20) * (p.wavelength / (4 * np.pi * d_true)) ** 2 * np.exp(1j * np.array([0.3, 2.0, -1.1]))
     rng = np.random.default_rng(5)
     X, R = full_rank_block(p.system.n_rx, p.system.n_slots, THREE, gains, DOPPLERS, p.noise_power_w, rng,
                            power=p.tx_power_w)
-    est = doa.estimate_targets(R, X, 3, p, method="esprit")
+    est = doa.estimate_targets(R, X, 3, p, method=method)
     assert np.max(np.abs(np.degrees(est.angles - THREE))) < 0.05
     assert np.max(np.abs(est.distances - d_true) / d_true) < 0.01
 
@@ -187,15 +189,8 @@ def test_relax_separates_by_doppler_what_esprit_blurs():
     assert max(err_es) > 0.2 and max(err_ad) < 0.1
 
 
-def test_relax_in_estimate_targets_gives_the_distances():
-    p = load("paper", **{"system.reflectivity_offset_db": 100.0})
-    d_true = np.array([12.0, 27.0, 46.0])
-    gains = 10 ** (100 / 20) * (p.wavelength / (4 * np.pi * d_true)) ** 2 * np.exp(1j * np.array([0.3, 2.0, -1.1]))
+def test_relax_refuses_the_whitened_echo():
     rng = np.random.default_rng(5)
-    X, R = full_rank_block(p.system.n_rx, p.system.n_slots, THREE, gains, DOPPLERS, p.noise_power_w, rng,
-                           power=p.tx_power_w)
-    est = doa.estimate_targets(R, X, 3, p, method="relax")
-    assert np.max(np.abs(np.degrees(est.angles - THREE))) < 0.05
-    assert np.max(np.abs(est.distances - d_true) / d_true) < 0.01
+    X, R = full_rank_block(32, 64, THREE, GAINS, DOPPLERS, 1e-4, rng)
     with pytest.raises(ValueError, match="relax"):
         doa.estimate_targets(R, X, 3, load("paper", **{"doa.clutter_suppression": "whiten"}), method="relax")

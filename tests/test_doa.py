@@ -170,6 +170,17 @@ def test_relax_recovers_angles_dopplers_and_amplitudes(full_rank):
     assert np.allclose(ad.beta, GAINS, rtol=1e-2)
 
 
+def test_relax_with_transmit_and_receive_arrays_of_different_sizes():
+    """N_t = 16 transmit antennas (all DFT beams), N_r = 32 receive: the transmit side's steering
+    is its own, not the receive array's."""
+    rng = np.random.default_rng(3)
+    X = transmit(dft_codebook(16), np.full(16, 1 / 16), probing_symbols(16, 64, rng))
+    R = echo(X, THREE, GAINS, DOPPLERS, n_rx=32, slot_duration=T_S, noise_power=1e-6, rng=rng)
+    ad = doa.angle_doppler(R, X, 3, sector=np.radians(60.0))
+    assert np.max(np.abs(np.degrees(ad.angles - THREE))) < 0.01
+    assert np.allclose(ad.beta, GAINS, rtol=1e-2)
+
+
 def test_relax_separates_by_doppler_what_esprit_blurs():
     """Two targets 0.3 receive beamwidths apart with Dopplers 100 Hz apart (6.4 bins of 1/(N T_s))
     and a third far away, lit by 3 beams (a rank-3 block, as the study's), at a modest SNR: the

@@ -273,24 +273,56 @@ class AngleDoppler(NamedTuple):
     beta: np.ndarray          # (K,) complex amplitudes
 
 
-def _columns(X, n_rx: int, theta, omega) -> np.ndarray:
-    """The unit-amplitude echoes a_r(theta_k) c_k[n] e^{j omega_k n} of K scatterers, ``(K, N_r, N)``."""
-    theta, omega = np.atleast_1d(theta), np.atleast_1d(omega)
-    c = (steering(theta, X.shape[0]).conj() @ X) * np.exp(1j * omega[:, None] * np.arange(X.shape[1]))
-    return steering(theta, n_rx)[:, :, None] * c[:, None, :]
+def _steer(u, n: int) -> np.ndarray:
+    """Steering vectors at electrical angles ``u`` (any shape), ``u.shape + (n,)``: those of
+    :func:`~rfstudy.sim.array.steering` at :math:`\theta = \arcsin u`, periodic beyond |u| = 1."""
+    return np.exp(1j * np.pi * np.asarray(u, float)[..., None] * np.arange(n)) / np.sqrt(n)
 
 
-def _energy(R, X, us, ws):
-    """For K residuals ``R`` ``(K, N_r, N)``, each on its own grid ``us`` ``(K, P)`` (sin theta) x
-    ``ws`` ``(K, P)`` (omega): the energy one scatterer there removes, :math:`|F|^2/e`, and its LS
-    amplitude :math:`F/e`, two arrays ``(K, P, P)``."""
-    n_rx, n_slots = R.shape[1:]
-    th = np.arcsin(us)
-    c = steering(th, X.shape[0]).conj() @ X                                  # (K, P, N) illumination
-    p = (steering(th, n_rx).conj() @ R) * c.conj()                           # (K, P, N): a_r^H r[n] conj(c[n])
-    F = p @ np.exp(-1j * np.arange(n_slots)[None, :, None] * ws[:, None, :])  # (K, P_u, P_w)
-    e = np.maximum(np.sum(np.abs(c) ** 2, axis=2), 1e-300)[:, :, None]
-    return np.abs(F) ** 2 / e, F / e
+def _columns(X, n_rx: int, u, omega) -> np.ndarray:
+    """The unit-amplitude echoes a_r(u_k) c_k[n] e^{j omega_k n} of K scatterers, ``(K, N_r, N)``."""
+    u, omega = np.atleast_1d(u), np.atleast_1d(omega)
+    c = (_steer(u, X.shape[0]).conj() @ X) * np.exp(1j * omega[:, None] * np.arange(X.shape[1]))
+    return _steer(u, n_rx)[:, :, None] * c[:, None, :]
+
+
+class _Grid(NamedTuple):
+    r"""A local search grid: P offsets in u by P in omega around each scatterer's estimate, held
+    as the factors of the steering vectors and Doppler phases that do not depend on the centre,
+    :math:`\mathbf a(u_0+\delta_i)^H = \mathbf a(u_0)^H \odot e^{-j\pi m\delta_i}\sqrt n` (likewise
+    :math:`e^{-j(\omega_0+\epsilon_j)n} = e^{-j\omega_0 n}e^{-j\epsilon_j n}`), so a search costs
+    no exponential per grid point."""
+    du: np.ndarray            # (P,) offsets in u
+    dw: np.ndarray            # (P,) offsets in omega [rad]
+    rx: np.ndarray            # (P, N_r) a_r(du_i)^H
+    tx: np.ndarray            # (P, N_t) a_t(du_i)^H
+    slots: np.ndarray         # (N, P) e^{-j dw_j n}
+
+
+def _grid(half_u: float, half_w: float, points: int, n_rx: int, n_tx: int, n_slots: int) -> _Grid:
+    steps = np.linspace(-1.0, 1.0, points) if points > 1 else np.zeros(1)
+    du, dw = half_u * steps, half_w * steps
+    return _Grid(du, dw, _steer(du, n_rx).conj(), _steer(du, n_tx).conj(),
+                 np.exp(-1j * np.arange(n_slots)[:, None] * dw))
+
+
+def _energy(R, X, u0, w0, grid: _Grid):
+    """For K residuals ``R`` ``(K, N_r, N)``, each on ``grid`` around its own centre ``(u0, w0)``
+    ``(K,)``: the energy one scatterer there removes, :math:`|F|^2/e`, and its LS amplitude
+    :math:`F/e`, two arrays ``(K, P_u, P_w)``."""
+    n_tx, n_slots = X.shape
+    n_rx = R.shape[1]
+    k = len(u0)
+    ar = grid.rx * np.exp(-1j * np.pi * u0[:, None, None] * np.arange(n_rx))      # (K, P, N_r): a_r(u0 + du_i)^H
+    at = ar if n_tx == n_rx else grid.tx * np.exp(-1j * np.pi * u0[:, None, None] * np.arange(n_tx))
+    c = (at.reshape(-1, n_tx) @ X).reshape(k, -1, n_slots)                   # (K, P, N) illumination
+    g = ar @ R
+    g *= c.conj()
+    g *= np.exp(-1j * w0[:, None, None] * np.arange(n_slots))
+    F = g @ grid.slots                                                       # (K, P_u, P_w)
+    e = np.maximum(np.einsum("kpn,kpn->kp", c.real, c.real) + np.einsum("kpn,kpn->kp", c.imag, c.imag),
+                   1e-300)[:, :, None]
+    return (F.real ** 2 + F.imag ** 2) / e, F / e
 
 
 def _vertex(fm, f0, fp) -> np.ndarray:
@@ -300,33 +332,30 @@ def _vertex(fm, f0, fp) -> np.ndarray:
         return np.where(den < 0, np.clip(0.5 * (fm - fp) / den, -0.5, 0.5), 0.0)
 
 
-def _refine(R, X, theta, omega, du: float, dw: float, points: int = 7, zooms: int = 2):
+def _refine(R, X, u, omega, grids):
     """The local maxima of the energy of one scatterer in each of K residuals ``R`` ``(K, N_r,
-    N)`` around ``(theta, omega)`` ``(K,)``: a (points x points) grid over +-du in sin(theta) and
-    +-dw in omega, zoomed in ``zooms`` times, then a parabola per axis through the last grid's
-    maximum (kept where it removes more). Returns ``(theta, omega, beta)``, each ``(K,)``."""
+    N)`` around ``(u, omega)`` ``(K,)``: the argmax over each of ``grids`` in turn (coarse to fine,
+    each around the last maximum; the last of ``grids`` is the single point at the centre), then a
+    parabola per axis through the finest search grid's maximum, kept where it removes more.
+    Returns ``(u, omega, beta)``, each ``(K,)``, u wrapped into [-1, 1)."""
     k = np.arange(R.shape[0])
-    u0, w0 = np.sin(np.asarray(theta, float)), np.asarray(omega, float).copy()
-    steps = np.linspace(-1.0, 1.0, points)
-    for _ in range(zooms):
-        us = np.clip(u0[:, None] + du * steps, -_U_EDGE, _U_EDGE)
-        ws = w0[:, None] + dw * steps
-        M, B = _energy(R, X, us, ws)
+    u0, w0 = np.asarray(u, float).copy(), np.asarray(omega, float).copy()
+    *search, point = grids
+    for grid in search:
+        M, B = _energy(R, X, u0, w0, grid)
+        p = len(grid.du)
         flat = M.reshape(len(k), -1).argmax(axis=1)
-        i, j = flat // points, flat % points
-        u0, w0, beta, best = us[k, i], ws[k, j], B[k, i, j], M[k, i, j]
-        hu, hw = du * (steps[1] - steps[0]), dw * (steps[1] - steps[0])
-        du, dw = du * 2.0 / (points - 1), dw * 2.0 / (points - 1)
-    im, ip = np.clip(i - 1, 0, points - 1), np.clip(i + 1, 0, points - 1)
-    jm, jp = np.clip(j - 1, 0, points - 1), np.clip(j + 1, 0, points - 1)
-    ou = np.where((i > 0) & (i < points - 1), _vertex(M[k, im, j], best, M[k, ip, j]), 0.0)
-    ow = np.where((j > 0) & (j < points - 1), _vertex(M[k, i, jm], best, M[k, i, jp]), 0.0)
-    u1 = np.clip(u0 + ou * hu, -_U_EDGE, _U_EDGE)
-    w1 = w0 + ow * hw
-    M1, B1 = _energy(R, X, u1[:, None], w1[:, None])
+        i, j = flat // p, flat % p
+        u0, w0, beta, best = u0 + grid.du[i], w0 + grid.dw[j], B[k, i, j], M[k, i, j]
+    hu, hw = grid.du[1] - grid.du[0], grid.dw[1] - grid.dw[0]
+    im, ip, jm, jp = np.clip(i - 1, 0, p - 1), np.clip(i + 1, 0, p - 1), np.clip(j - 1, 0, p - 1), np.clip(j + 1, 0, p - 1)
+    ou = np.where((i > 0) & (i < p - 1), _vertex(M[k, im, j], best, M[k, ip, j]), 0.0)
+    ow = np.where((j > 0) & (j < p - 1), _vertex(M[k, i, jm], best, M[k, i, jp]), 0.0)
+    u1, w1 = u0 + ou * hu, w0 + ow * hw
+    M1, B1 = _energy(R, X, u1, w1, point)
     better = M1[:, 0, 0] >= best
     u0, w0, beta = np.where(better, u1, u0), np.where(better, w1, w0), np.where(better, B1[:, 0, 0], beta)
-    return np.arcsin(u0), np.angle(np.exp(1j * w0)), beta
+    return np.mod(u0 + 1.0, 2.0) - 1.0, np.angle(np.exp(1j * w0)), beta
 
 
 def angle_doppler(echo, transmit, n_sources: int, *, sector: float | None = None, oversample: int = 4,
@@ -348,7 +377,8 @@ def angle_doppler(echo, transmit, n_sources: int, *, sector: float | None = None
 
     RELAX adds the scatterers one at a time: the new one at the maximum of the energy map of the
     residual (a grid ``oversample`` times finer than the receive beamwidth in sin theta and than
-    1/N in Doppler, then refined locally), after which every scatterer found so far is re-fitted
+    1/N in Doppler), then refined locally (a 7 x 7 grid over one map cell either side, another over
+    a third of it, a parabola per axis), after which every scatterer found so far is re-fitted
     on the echo minus all the others (all at once, each on the others' last fit), ``sweeps`` times,
     and once more one after the other at the end. ``sector`` (half width [rad]) bounds the search.
     Returns :class:`AngleDoppler` sorted by angle.
@@ -359,36 +389,41 @@ def angle_doppler(echo, transmit, n_sources: int, *, sector: float | None = None
     if n_sources == 0:
         return AngleDoppler(np.zeros(0), np.zeros(0), np.zeros(0, complex))
     n_rx, n_slots = R.shape
+    n_tx = X.shape[0]
     u_max = _u_limit(sector)
     du = 2.0 / (n_rx * oversample)
     us = np.arange(-np.floor(u_max / du), np.floor(u_max / du) + 1) * du
-    th_grid = np.arcsin(us)
-    Ar = steering(th_grid, n_rx).conj()                                          # (G, N_r)
-    C = steering(th_grid, X.shape[0]).conj() @ X                                 # (G, N)
+    Ar = _steer(us, n_rx).conj()                                                 # (G, N_r)
+    C = _steer(us, n_tx).conj() @ X                                              # (G, N)
     e = np.maximum(np.sum(np.abs(C) ** 2, axis=1), 1e-300)                       # (G,)
     n_fft = n_slots * oversample
     dw = 2 * np.pi / n_fft
-    th = np.zeros(0)
+    grids = (_grid(du, dw, 7, n_rx, n_tx, n_slots), _grid(du / 3, dw / 3, 7, n_rx, n_tx, n_slots),
+             _grid(0.0, 0.0, 1, n_rx, n_tx, n_slots))
+    u = np.zeros(0)
     om = np.zeros(0)
     b = np.zeros(0, complex)
+    comps = np.zeros((0, n_rx, n_slots), complex)                                # b_k times scatterer k's echo
     resid = R.copy()                                                             # R minus every component
     for q in range(n_sources):
         F = np.fft.fft((Ar @ resid) * C.conj(), n=n_fft, axis=1)                 # (G, n_fft), omega_k = 2 pi k / n_fft
-        g, k = np.unravel_index(int(np.argmax(np.abs(F) ** 2 / e[:, None])), F.shape)
-        t1, o1, b1 = _refine(resid[None], X, th_grid[g:g + 1], np.array([2 * np.pi * k / n_fft]), du, dw)
-        th, om, b = np.append(th, t1), np.append(om, o1), np.append(b, b1)
-        resid = resid - b1[0] * _columns(X, n_rx, t1, o1)[0]
+        g, k = np.unravel_index(int(np.argmax((F.real ** 2 + F.imag ** 2) / e[:, None])), F.shape)
+        u1, o1, b1 = _refine(resid[None], X, us[g:g + 1], np.array([2 * np.pi * k / n_fft]), grids)
+        c1 = b1[:, None, None] * _columns(X, n_rx, u1, o1)
+        u, om, b, comps = np.append(u, u1), np.append(om, o1), np.append(b, b1), np.concatenate([comps, c1])
+        resid = resid - c1[0]
         for _ in range(int(sweeps) if q else 0):                                 # RELAX: re-fit all on the rest
-            cols = b[:, None, None] * _columns(X, n_rx, th, om)                  # (q+1, N_r, N)
-            th, om, b = _refine(resid[None] + cols, X, th, om, du, dw)
-            resid = R - np.sum(b[:, None, None] * _columns(X, n_rx, th, om), axis=0)
+            u, om, b = _refine(resid[None] + comps, X, u, om, grids)
+            comps = b[:, None, None] * _columns(X, n_rx, u, om)
+            resid = R - comps.sum(axis=0)
     for j in range(n_sources if n_sources > 1 else 0):                           # one cyclic sweep
-        rest = resid + b[j] * _columns(X, n_rx, th[j:j + 1], om[j:j + 1])[0]
-        t1, o1, b1 = _refine(rest[None], X, th[j:j + 1], om[j:j + 1], du, dw)
-        th[j], om[j], b[j] = t1[0], o1[0], b1[0]
-        resid = rest - b1[0] * _columns(X, n_rx, t1, o1)[0]
-    order = np.argsort(th)
-    th = np.arcsin(np.clip(np.sin(th[order]), -u_max, u_max))
+        rest = resid + comps[j]
+        u1, o1, b1 = _refine(rest[None], X, u[j:j + 1], om[j:j + 1], grids)
+        u[j], om[j], b[j] = u1[0], o1[0], b1[0]
+        comps[j] = b1[0] * _columns(X, n_rx, u1, o1)[0]
+        resid = rest - comps[j]
+    order = np.argsort(u)
+    th = np.arcsin(np.clip(u[order], -u_max, u_max))
     return AngleDoppler(th, np.angle(np.exp(1j * om[order])), b[order].astype(complex))
 
 

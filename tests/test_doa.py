@@ -181,6 +181,22 @@ def test_relax_with_transmit_and_receive_arrays_of_different_sizes():
     assert np.allclose(ad.beta, GAINS, rtol=1e-2)
 
 
+@pytest.mark.parametrize("n_tx", [32, 16])
+def test_relax_local_search_equals_the_energy_point_by_point(n_tx):
+    """The factored grid of the local search (centre times fixed offsets) gives the energy
+    |F|^2/e of the textbook formula at every grid point (rfstudy.bench.doa's reference loop)."""
+    from rfstudy.bench.doa import relax_energy_loop
+    rng = np.random.default_rng(8)
+    X = rng.standard_normal((n_tx, 64)) + 1j * rng.standard_normal((n_tx, 64))
+    R = rng.standard_normal((2, 32, 64)) + 1j * rng.standard_normal((2, 32, 64))
+    u0, w0 = np.array([0.31, -0.72]), np.array([1.3, -2.9])
+    grid = doa._grid(0.05, 0.04, 7, 32, n_tx, 64)
+    M, B = doa._energy(R, X, u0, w0, grid)
+    for k in range(2):
+        ref = relax_energy_loop(R[k], X, u0[k] + grid.du, w0[k] + grid.dw)
+        assert np.allclose(M[k], ref, rtol=1e-12, atol=0)
+
+
 def test_relax_separates_by_doppler_what_esprit_blurs():
     """Two targets 0.3 receive beamwidths apart with Dopplers 100 Hz apart (6.4 bins of 1/(N T_s))
     and a third far away, lit by 3 beams (a rank-3 block, as the study's), at a modest SNR: the

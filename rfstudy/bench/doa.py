@@ -1,5 +1,6 @@
 """MUSIC and ESPRIT time per block against a straightforward grid-only, loop-based MUSIC, measured in
-the same run; the monostatic clutter fit (``doa.clutter_suppression: monostatic``) against least
+the same run; the angle-Doppler fit (``relax``) on the study's rank-M blocks against ESPRIT on the
+same blocks, and its local search against the energy evaluated point by point; the monostatic clutter fit (``doa.clutter_suppression: monostatic``) against least
 squares on its explicit regressors; and the time to score a 5000-block, Q = 15 run with every metric.
 
 ``python -m rfstudy.bench doa [--nr 32] [--slots 64] [--q 9] [--blocks 20] [--grid 2048]``
@@ -8,6 +9,12 @@ Each block: Q targets at random well-separated angles in the sector, all N_r DFT
 (full rank), unknown Dopplers, 30 dB per-element SNR. The reference evaluates the pseudo-spectrum
 angle by angle in a Python loop on a grid uniform in theta and picks the Q largest local maxima,
 with no refinement; its error is grid-limited. Angle RMSE against the truth is printed for all.
+
+The ``relax`` blocks are the study's kind: M = 8 DFT beams with QPSK (rank 8), six of them on
+targets, Q targets at random in the sector with random Dopplers, the noise of the full-rank
+blocks. Its reference is the local search's energy :math:`|F|^2/e` computed grid point by grid point
+from the textbook formula (:func:`relax_energy_loop`, steering vectors and Doppler phases built at
+every point), against the factored grid of :func:`rfstudy.estimators.doa._energy`.
 """
 from __future__ import annotations
 
@@ -62,6 +69,39 @@ def music_loop(R, n_sources, grid=2048):
     return np.sort(np.array(est))
 
 
+def relax_energy_loop(R, X, us, ws):
+    r"""Reference of the angle-Doppler fit's local search: for one residual ``R`` ``(N_r, N)``, the
+    energy one scatterer removes at every (u, omega) of the grid ``us`` x ``ws``,
+    :math:`|F|^2/e` with :math:`F = \sum_n \overline{c_u[n]}e^{-j\omega n}\mathbf a_r(u)^H\mathbf r[n]`,
+    :math:`c_u[n] = \mathbf a_t(u)^H\mathbf x[n]` and :math:`e = \sum_n |c_u[n]|^2`, one point at a time."""
+    n = np.arange(R.shape[1])
+    out = np.empty((len(us), len(ws)))
+    for i, u in enumerate(us):
+        th = np.arcsin(u)
+        c = steering(th, X.shape[0]).conj() @ X
+        y = (steering(th, R.shape[0]).conj() @ R) * c.conj()
+        for j, w in enumerate(ws):
+            out[i, j] = abs(np.sum(y * np.exp(-1j * w * n))) ** 2 / np.sum(np.abs(c) ** 2)
+    return out
+
+
+def beam_blocks(nr, n_slots, q, n_blocks, rng, n_beams=8, lit=6):
+    """Blocks of the study's kind for ``relax``: ``n_beams`` DFT beams with QPSK, ``lit`` of them at
+    targets; returns ``[(X, R)]`` and the true angles ``(n_blocks, q)``."""
+    cb = dft_codebook(nr)
+    blocks, truth = [], []
+    for _ in range(n_blocks):
+        th = np.sort(rng.uniform(-np.pi / 3, np.pi / 3, q))
+        on = np.rint((np.sin(th[rng.permutation(q)[:lit]]) + 1.0) * nr / 2).astype(int) % nr
+        rest = rng.permutation(np.setdiff1d(np.arange(nr), on))[: n_beams - len(set(on))]
+        beams = np.concatenate([np.unique(on), rest])
+        X = transmit(cb[beams], np.full(n_beams, 1.0 / n_beams), probing_symbols(n_beams, n_slots, rng))
+        R = echo(X, th, np.exp(1j * rng.uniform(0, 2 * np.pi, q)), rng.uniform(-3000, 3000, q), n_rx=nr,
+                 slot_duration=1e-3, noise_power=1e-3 / nr, rng=rng)
+        blocks.append((X, R)), truth.append(th)
+    return blocks, np.array(truth)
+
+
 def _blocks(nr, n_slots, q, n_blocks, rng):
     X_all, R_all, truth = [], [], []
     for _ in range(n_blocks):
@@ -110,6 +150,25 @@ def main(argv=None):
     print(f"speed-up reference / music  : {t_ref / t_music:8.1f}x")
     print(f"speed-up reference / esprit : {t_ref / t_esprit:8.1f}x")
 
+    # the angle-Doppler fit on rank-8 blocks, against ESPRIT on the same blocks; its local search
+    # (one 7 x 7 grid) against the energy point by point
+    blocks, truth8 = beam_blocks(a.nr, a.slots, a.q, a.blocks, rng)
+    t_relax, est_relax = _time(lambda b: doa.angle_doppler(b[1], b[0], a.q, sector=np.pi / 3).angles, blocks)
+    t_esp8, est_esp8 = _time(lambda b: doa.esprit(b[1], a.q, sector=np.pi / 3), blocks)
+    lit = np.abs(np.degrees(est_relax - truth8)) < 1.0
+    X, R = blocks[0]
+    grid = doa._grid(2.0 / (4 * a.nr), 2 * np.pi / (4 * a.slots), 7, a.nr, X.shape[0], a.slots)
+    u0, w0 = np.sin(truth8[0, :1]), np.zeros(1)
+    t_grid = wall_times(lambda: doa._energy(R[None], X, u0, w0, grid), 20).min()
+    t_point = wall_times(lambda: relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw), 3).min()
+    gap = float(np.max(np.abs(doa._energy(R[None], X, u0, w0, grid)[0][0] - relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw)))
+                / np.max(relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw)))
+    print(f"doa.angle_doppler (relax, M = 8 DFT beams, 6 on targets): {t_relax * 1e3:8.3f} ms/block, "
+          f"ESPRIT on the same blocks {t_esp8 * 1e3:.3f} ms/block ({t_relax / t_esp8:.0f}x); "
+          f"targets within 1 deg: relax {lit.mean():.1%}, ESPRIT {(np.abs(np.degrees(est_esp8 - truth8)) < 1.0).mean():.1%}")
+    print(f"relax's local search, one 7 x 7 grid: {t_grid * 1e6:8.1f} us factored, {t_point * 1e6:.1f} us point by point: "
+          f"{t_point / t_grid:.1f}x; largest difference {gap:.1e} of the peak")
+
     # the monostatic clutter fit: M_s = 8 DFT beams, 100 static patches, the default slow basis
     P = load("quick")
     ms, terms = P.system.n_beams, P.doa.monostatic_terms
@@ -137,4 +196,4 @@ def main(argv=None):
     metrics.score(ta, ea, td, ed, P)
     t_score = time.perf_counter() - t0
     print(f"metrics.score, {B} blocks x Q={Q}: {t_score:.3f} s (RSSE by index + assignment + GOSPA)")
-    return 0 if t_ref > t_music and t_dense > t_fast and agree < 1e-6 and t_score < 1.0 else 1
+    return 0 if t_ref > t_music and t_dense > t_fast and agree < 1e-6 and t_point > t_grid and gap < 1e-9 and t_score < 1.0 else 1

@@ -138,6 +138,7 @@ cv:                         # BEYOND THE PAPER: method cv, a gated constant-velo
   gate_deg: 4.0             # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): association angle: an estimate updates the track it is assigned to only within this many degrees
   gate_prob: 0.9999         # STUDY DECISION: association mahalanobis: gate probability P_G, the pair kept inside sqrt(chi2_2(P_G)) (1.0 = no gate)
   restart_misses: 3         # STUDY DECISION: a track that many blocks in a row without an estimate restarts on the nearest free estimate
+  reflect_at_edges: true    # STUDY DECISION (tuned on seeds 100-119, docs/decisions.md, "Targets that turn at the sector's edge"): the filter's time update reflects a prediction that leaves the sector (theta) or [r_min, R_cell] (d) as the scene reflects its targets, negating that rate (false: the plain constant-velocity prediction, clipped for the beams only)
   max_step_deg: 0.0         # STUDY DECISION: an assigned estimate farther than this in angle from the track's prediction does not update it (0 = no limit, the statistical gate only); 2 in the clutter (docs/decisions.md, tuned on seeds 100-104)
   accel_std_angle_deg_s2: 300.0   # STUDY DECISION (tuned on seeds 100-104): CV process noise, angular acceleration std (the targets turn: 30 lags behind)
   accel_std_distance_mps2: 5.0    # STUDY DECISION: CV process noise, radial acceleration std
@@ -150,6 +151,7 @@ cv:                         # BEYOND THE PAPER: method cv, a gated constant-velo
 
 stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines stonesoup_gnn / stonesoup_jpda on Stone Soup (rfstudy.trackers.stonesoup)
   detector: esprit          # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): detections per block = this estimator's Q angles with LS distances (music | esprit), the field's detect-then-track on a subspace estimator; relax = cv's angle-Doppler detections (notebook 07 runs the GNN on them too: stonesoup_gnn_relax)
+  reflect_at_edges: true    # STUDY DECISION (tuned on seeds 100-109, as cv.reflect_at_edges; polar only): the transition reflects a prediction that leaves the sector or [r_min, R_cell] (rfstudy.trackers.stonesoup.reflecting_transition, Stone Soup's ExtendedKalmanPredictor)
   coordinates: polar        # STUDY DECISION: state space: polar = nearly-constant velocity in (theta, d), linear (theta, d) measurement, Kalman update | cartesian = NCV in (x, y), bearing-range measurement
   updater: extended         # cartesian only: extended (EKF) | unscented (UKF)
   meas_std_angle_deg: 0.5         # STUDY DECISION (tuned on seeds 100-104): detection angle std (ESPRIT on a lit target at high SNR: near the CRB; = cv.meas_std_angle_deg)

@@ -138,3 +138,49 @@ def test_prediction_before_any_observation_is_finite_and_in_range():
     pred = make_tracker("kf", P, 3, seed=0).predict()
     assert pred.angles.shape == (1, 3) and np.all(np.abs(pred.angles) < P.sector_half_width)
     assert np.all((pred.distances >= P.system.r_min_m) & (pred.distances <= P.system.r_cell_m))
+
+
+def test_the_filter_reflects_at_the_sector_edges_as_the_scene_does():
+    """``reflect_states`` (cv.reflect_at_edges, stonesoup.reflect_at_edges) maps a predicted state
+    beyond an edge of the annular sector where the scene's own reflection maps the target
+    (rfstudy.sim.scene.Scene._reflect in Cartesian coordinates), and leaves states inside alone;
+    its Jacobian is the map's, and the filter's covariance goes to J P J^T."""
+    from types import SimpleNamespace
+
+    from rfstudy.sim.scene import Scene
+    from rfstudy.trackers.kalman import reflect_states
+
+    hw, lo, hi = np.radians(60.0), 10.0, 50.0
+    x = np.array([[hw + 0.03, 0.4, 30.0, -2.0],      # beyond the upper straight edge
+                  [-hw - 0.02, -0.3, 25.0, 1.5],     # beyond the lower one
+                  [0.2, 0.1, hi + 1.5, 3.0],         # beyond the far arc
+                  [-0.4, -0.2, lo - 0.5, -4.0],      # inside r_min
+                  [0.1, 0.05, 30.0, 1.0]])           # inside the sector
+    xr, J = reflect_states(x, (-hw, hw, lo, hi))
+    th, rate, d, drate = x.T
+    e_r = np.stack([np.cos(th), np.sin(th)], 1)
+    e_t = np.stack([-np.sin(th), np.cos(th)], 1)
+    pos, vel = d[:, None] * e_r, drate[:, None] * e_r + (d * rate)[:, None] * e_t
+    p2, v2 = Scene._reflect(SimpleNamespace(r_min=lo, r_max=hi, half_width=hw), pos, vel)
+    th2, d2 = np.arctan2(p2[:, 1], p2[:, 0]), np.hypot(p2[:, 0], p2[:, 1])
+    e_r2 = np.stack([np.cos(th2), np.sin(th2)], 1)
+    e_t2 = np.stack([-np.sin(th2), np.cos(th2)], 1)
+    scene = np.stack([th2, np.einsum("qi,qi->q", v2, e_t2) / d2, d2, np.einsum("qi,qi->q", v2, e_r2)], 1)
+    assert np.allclose(xr, scene, atol=1e-12)
+    assert np.array_equal(xr[4], x[4]) and np.array_equal(J[4], np.eye(4))
+    step = 1e-7                                             # J is the map's Jacobian (central differences)
+    for k in range(4):
+        dx = np.zeros_like(x)
+        dx[:, k] = step
+        num = (reflect_states(x + dx, (-hw, hw, lo, hi))[0] - reflect_states(x - dx, (-hw, hw, lo, hi))[0]) / (2 * step)
+        assert np.allclose(J[:, :, k], num, atol=1e-6)
+    kf = ConstantVelocityKF(0.064, (np.radians(300.0), 5.0))
+    kf.initialise(x[:, [0, 2]], (0.01, 1.0), (0.5, 5.0))
+    kf.P[:, 0, 2] = kf.P[:, 2, 0] = 0.003                   # a correlation the reflection must negate
+    kf.x = x.copy()
+    plain = (kf.x @ kf.F.T, kf.F @ kf.P @ kf.F.T + kf.Qw)
+    kf.bounds = (-hw, hw, lo, hi)
+    x_pred, P_pred = kf.predicted()
+    xr2, J2 = reflect_states(plain[0], kf.bounds)
+    assert np.array_equal(x_pred, xr2)
+    assert np.allclose(P_pred, J2 @ plain[1] @ np.swapaxes(J2, 1, 2))

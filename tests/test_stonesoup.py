@@ -202,7 +202,8 @@ def test_a_dead_track_holds_its_last_prediction_then_adopts_a_new_track(ci, meth
 # -- resume and determinism -------------------------------------------------------------------------
 @pytest.mark.parametrize("method,over", [
     ("stonesoup_gnn", {}), ("stonesoup_jpda", {}),
-    ("stonesoup_gnn", {"stonesoup.coordinates": "cartesian", "stonesoup.detector": "esprit"}),
+    ("stonesoup_gnn", {"stonesoup.coordinates": "cartesian", "stonesoup.detector": "esprit",
+                       "stonesoup.reflect_at_edges": False}),
 ])
 def test_checkpoint_in_inference_resumes_bit_for_bit(method, over):
     p = load("ci", **over)
@@ -273,3 +274,40 @@ def test_kf_innovation_distance_matches_the_formula():
         v = z[q] - H @ kf.x[q]
         assert nis[q] == pytest.approx(v @ np.linalg.solve(S, v), rel=1e-12)
     assert nis[1] == 0.0
+
+
+def test_the_reflecting_transition_predicts_the_reflected_state():
+    """``stonesoup.reflect_at_edges``: Stone Soup's ExtendedKalmanPredictor on
+    :func:`rfstudy.trackers.stonesoup.reflecting_transition` predicts the mean of the linear
+    model's prediction reflected by :func:`rfstudy.trackers.kalman.reflect_states` (as the cv
+    filter does) and the covariance J F P F^T J^T + Q of its Jacobian J, beyond the sector's edge,
+    beyond the far arc and inside; the cartesian state space is refused."""
+    from datetime import timedelta
+
+    from stonesoup.models.transition.linear import CombinedLinearGaussianTransitionModel, ConstantVelocity
+    from stonesoup.predictor.kalman import ExtendedKalmanPredictor, KalmanPredictor
+    from stonesoup.types.state import GaussianState
+
+    from rfstudy.trackers.kalman import reflect_states
+    from rfstudy.trackers.stonesoup import reflecting_transition
+
+    dt, hw = 0.064, np.radians(60.0)
+    bounds = (-hw, hw, 10.0, 50.0)
+    linear = CombinedLinearGaussianTransitionModel([ConstantVelocity(np.radians(300.0) ** 2 * dt),
+                                                    ConstantVelocity(25.0 * dt)])
+    reflecting = ExtendedKalmanPredictor(reflecting_transition(linear, bounds))
+    plain = KalmanPredictor(linear)
+    rng = np.random.default_rng(1)
+    t0 = datetime(2026, 1, 1)
+    t1 = t0 + timedelta(seconds=dt)
+    for x, reflected in (([hw - 0.01, 0.5, 30.0, 2.0], True), ([0.1, 0.2, 49.9, 8.0], True), ([0.0, 0.1, 30.0, 0.0], False)):
+        A = rng.standard_normal((4, 4))
+        prior = GaussianState(np.array(x)[:, None], A @ A.T * 0.01 + np.eye(4) * 1e-3, timestamp=t0)
+        got, ref = reflecting.predict(prior, timestamp=t1), plain.predict(prior, timestamp=t1)
+        x_ref, J = reflect_states(np.asarray(ref.state_vector, float).T, bounds)
+        F, Q = linear.matrix(time_interval=t1 - t0), linear.covar(time_interval=t1 - t0)
+        assert np.allclose(np.asarray(got.state_vector, float).ravel(), x_ref[0], atol=1e-12)
+        assert np.allclose(np.asarray(got.covar, float), J[0] @ F @ prior.covar @ F.T @ J[0].T + Q, rtol=1e-9, atol=1e-14)
+        assert reflected != np.allclose(np.asarray(got.state_vector, float), np.asarray(ref.state_vector, float))
+    with pytest.raises(ParamsError, match="stonesoup.reflect_at_edges.*polar"):
+        load("ci", **{"stonesoup.reflect_at_edges": True, "stonesoup.coordinates": "cartesian"})

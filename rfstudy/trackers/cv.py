@@ -22,6 +22,11 @@ array cannot), with:
 * **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
   restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
   (its range kept where the LS distance is the only measurement, as for every other update);
+* **the sector's edges** (``cv.reflect_at_edges``): the scene reflects a target at the edges of
+  its annular sector (|theta| <= the half width, r_min <= d <= R_cell; the velocity component
+  normal to the edge flips), and a constant-velocity prediction carried through an edge is wrong
+  by twice the overshoot with the rate of the wrong sign; with the option the time update
+  reflects the prediction as the scene does (:func:`rfstudy.trackers.kalman.reflect_states`);
 * training blocks corrected with the truth (measurement std ``cv.truth_meas_std_*``), as the
   study's ``kf`` is, so the filter starts inference with each target's rates.
 
@@ -64,6 +69,9 @@ class GatedCVTracker(Tracker):
         self.detector = c.detector
         self.association = c.association
         self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(c, s)
+        if c.reflect_at_edges:                                        # cv.reflect_at_edges
+            hw = params.sector_half_width
+            self.kf.bounds = (-hw, hw, float(s.r_min_m), float(s.r_cell_m))
         self.gate_rad = float(np.radians(c.gate_deg))
         self.gate_nis = nis_gate(c.gate_prob)
         self.restart_misses = int(c.restart_misses)

@@ -52,6 +52,7 @@ class ConstantVelocityKF:
         self.Qw[:2, :2], self.Qw[2:, 2:] = qa ** 2 * G, qd ** 2 * G
         self.x: np.ndarray | None = None     # (Q, 4) state mean
         self.P: np.ndarray | None = None     # (Q, 4, 4) state covariance
+        self.bounds: tuple[float, float, float, float] | None = None   # (theta_lo, theta_hi, d_lo, d_hi): see reflect
 
     @property
     def initialised(self) -> bool:
@@ -67,8 +68,17 @@ class ConstantVelocityKF:
         self.P = np.broadcast_to(np.diag(var), (q, 4, 4)).copy()
 
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
-        """Time update without changing the filter: x_{l+1|l} = F x, P_{l+1|l} = F P F^T + Q_w."""
-        return self.x @ self.F.T, self.F @ self.P @ self.F.T + self.Qw
+        """Time update without changing the filter: x_{l+1|l} = F x, P_{l+1|l} = F P F^T + Q_w,
+        reflected at ``bounds`` when they are set (:meth:`reflect`)."""
+        x, P = self.x @ self.F.T, self.F @ self.P @ self.F.T + self.Qw
+        return (x, P) if self.bounds is None else self.reflect(x, P, self.bounds)
+
+    @staticmethod
+    def reflect(x, P, bounds) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted means ``x`` ``(Q, 4)`` and covariances ``P`` ``(Q, 4, 4)`` reflected into
+        ``bounds`` (:func:`reflect_states`); the covariance goes to J P J^T."""
+        xr, J = reflect_states(x, bounds)
+        return xr, J @ P @ np.swapaxes(J, 1, 2)
 
     def predict(self) -> None:
         """Advance the filter one block (time update in place)."""
@@ -112,6 +122,37 @@ class ConstantVelocityKF:
         """Normalised estimation error squared (x - x_true)^T P^{-1} (x - x_true) per target, (Q,)."""
         e = self.x - np.asarray(x_true, dtype=float)
         return np.einsum("qi,qi->q", e, np.linalg.solve(self.P, e[..., None])[..., 0])
+
+
+def reflect_states(x, bounds) -> tuple[np.ndarray, np.ndarray]:
+    r"""States ``x`` ``(Q, 4)`` (theta, theta_dot, d, d_dot) reflected back into ``bounds`` =
+    (theta_lo, theta_hi, d_lo, d_hi) as the scene reflects its targets
+    (:meth:`rfstudy.sim.scene.Scene._reflect`: the position mirrored in the edge, the velocity
+    component normal to it negated, the other kept). Beyond a straight edge of the sector theta goes
+    to :math:`2\theta_e - \theta` and the angular rate is negated (d unchanged: linear); beyond an
+    arc d goes to :math:`d' = 2 d_e - d`, the range rate is negated and the tangential velocity
+    :math:`d\dot\theta` is kept, so :math:`\dot\theta' = \dot\theta\, d / d'`. Returns
+    ``(x', J)``: the reflected states and the map's Jacobians ``(Q, 4, 4)`` at ``x`` (the identity
+    where nothing is reflected), with which a covariance goes to :math:`\mathbf J\mathbf P\mathbf J^T`."""
+    x = np.array(x, dtype=float)
+    J = np.broadcast_to(np.eye(4), (len(x), 4, 4)).copy()
+    th_lo, th_hi, d_lo, d_hi = (float(b) for b in bounds)
+    flip = (x[:, 0] > th_hi) | (x[:, 0] < th_lo)                         # straight edges
+    edge = np.where(x[:, 0] > th_hi, th_hi, th_lo)
+    x[flip, 0] = 2 * edge[flip] - x[flip, 0]
+    x[flip, 1] *= -1.0
+    J[flip, 0, 0] = J[flip, 1, 1] = -1.0
+    out = (x[:, 2] > d_hi) | (x[:, 2] < d_lo)                            # arcs
+    e = np.where(x[:, 2] > d_hi, d_hi, d_lo)[out]
+    d, rate = x[out, 2], x[out, 1]
+    d2 = 2 * e - d
+    Jd = np.broadcast_to(np.eye(4), (int(out.sum()), 4, 4)).copy()
+    Jd[:, 1, 1] = d / d2
+    Jd[:, 1, 2] = rate * 2 * e / d2 ** 2
+    Jd[:, 2, 2] = Jd[:, 3, 3] = -1.0
+    x[out, 1], x[out, 2], x[out, 3] = rate * d / d2, d2, -x[out, 3]
+    J[out] = Jd @ J[out]
+    return x, J
 
 
 def filter_from(section, system):

@@ -10,7 +10,10 @@ confirmed M-of-N, tracks deleted when they go unupdated. Every piece is a Stone 
   (theta, d) (``stonesoup.coordinates: polar``) or in Cartesian (x, y) with x along the array
   broadside (``cartesian``); the continuous white-acceleration spectral density is
   :math:`q = \sigma_a^2 T` so that the velocity variance gained per block is
-  :math:`\sigma_a^2 T^2`, as in the KF's piecewise-constant model;
+  :math:`\sigma_a^2 T^2`, as in the KF's piecewise-constant model; with
+  ``stonesoup.reflect_at_edges`` (polar only) the prediction is reflected at the sector's edges as
+  the scene reflects its targets (:func:`reflecting_transition`, a Stone Soup transition model
+  for its ``ExtendedKalmanPredictor``);
 * measurement: ``LinearGaussian`` on (theta, d) (``KalmanUpdater``) or ``CartesianToBearingRange``
   (``ExtendedKalmanUpdater`` / ``UnscentedKalmanUpdater``, ``stonesoup.updater``), with
   :math:`\mathbf R = \mathrm{diag}(\sigma_\theta^2, \sigma_d^2)` from
@@ -101,6 +104,42 @@ def mofn_deleter(m: int, n: int):
     return MofNDeleter(min_updates=int(m), window=int(n))
 
 
+def reflecting_transition(base, bounds):
+    """A Stone Soup transition model: ``base`` (linear, state (theta, theta_dot, d, d_dot)) followed
+    by the reflection at the sector's edges of :func:`rfstudy.trackers.kalman.reflect_states`
+    (``stonesoup.reflect_at_edges``),
+    for Stone Soup's ``ExtendedKalmanPredictor``: ``function`` reflects the predicted means (every
+    column of a ``StateVectors``), ``jacobian`` is the reflection's Jacobian times the base matrix,
+    ``covar`` the base's process noise."""
+    from stonesoup.base import Property
+    from stonesoup.models.base import TimeVariantModel
+    from stonesoup.models.transition.nonlinear import GaussianTransitionModel
+    from rfstudy.trackers.kalman import reflect_states
+
+    class ReflectingTransition(GaussianTransitionModel, TimeVariantModel):
+        base_model: Any = Property(doc="the linear transition model reflected")
+        edges: tuple = Property(doc="(theta_lo, theta_hi, d_lo, d_hi)")
+
+        @property
+        def ndim_state(self):
+            return self.base_model.ndim_state
+
+        def function(self, state, noise=False, **kwargs):
+            sv = self.base_model.function(state, noise=noise, **kwargs)
+            xr, _ = reflect_states(np.asarray(sv, dtype=float).T, self.edges)
+            return type(sv)(xr.T)
+
+        def jacobian(self, state, **kwargs):
+            F = self.base_model.matrix(**kwargs)
+            _, J = reflect_states((F @ np.asarray(state.state_vector, dtype=float)).T, self.edges)
+            return J[0] @ F
+
+        def covar(self, **kwargs):
+            return self.base_model.covar(**kwargs)
+
+    return ReflectingTransition(base_model=base, edges=tuple(float(b) for b in bounds))
+
+
 class _StoneSoupTracker(Tracker):
     keeps_identity = True
     association: ClassVar[str] = ""
@@ -154,6 +193,11 @@ class _StoneSoupTracker(Tracker):
             updater = (ExtendedKalmanUpdater if ss.updater == "extended" else UnscentedKalmanUpdater)(self.meas_model)
         self.transition = CombinedLinearGaussianTransitionModel([ConstantVelocity(qa), ConstantVelocity(qd)])
         self.predictor = KalmanPredictor(self.transition)
+        if ss.reflect_at_edges:                 # stonesoup.reflect_at_edges: as cv.reflect_at_edges
+            from stonesoup.predictor.kalman import ExtendedKalmanPredictor
+            hw = params.sector_half_width
+            self.transition = reflecting_transition(self.transition, (-hw, hw, s.r_min_m, s.r_cell_m))
+            self.predictor = ExtendedKalmanPredictor(self.transition)
         self.updater = updater
         prior = GaussianState(np.zeros((4, 1)), np.diag([0.0, rates[0] ** 2, 0.0, rates[1] ** 2]))
         self.truth_initiator = SimpleMeasurementInitiator(prior, self.truth_model)

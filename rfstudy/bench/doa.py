@@ -161,8 +161,8 @@ def main(argv=None):
     u0, w0 = np.sin(truth8[0, :1]), np.zeros(1)
     t_grid = wall_times(lambda: doa._energy(R[None], X, u0, w0, grid), 20).min()
     t_point = wall_times(lambda: relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw), 3).min()
-    gap = float(np.max(np.abs(doa._energy(R[None], X, u0, w0, grid)[0][0] - relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw)))
-                / np.max(relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw)))
+    ref = relax_energy_loop(R, X, u0 + grid.du, w0 + grid.dw)
+    gap = float(np.max(np.abs(doa._energy(R[None], X, u0, w0, grid)[0][0] - ref)) / np.max(ref))
     print(f"doa.angle_doppler (relax, M = 8 DFT beams, 6 on targets): {t_relax * 1e3:8.3f} ms/block, "
           f"ESPRIT on the same blocks {t_esp8 * 1e3:.3f} ms/block ({t_relax / t_esp8:.0f}x); "
           f"targets within 1 deg: relax {lit.mean():.1%}, ESPRIT {(np.abs(np.degrees(est_esp8 - truth8)) < 1.0).mean():.1%}")

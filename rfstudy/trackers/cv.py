@@ -45,7 +45,8 @@ import torch
 
 from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
-from rfstudy.trackers.kalman import _H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state
+from rfstudy.trackers.kalman import (_H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state,
+                                     sector_bounds)
 from rfstudy.trackers.association import assign, mahalanobis_cost, nis_gate
 
 DETECTORS = ("esprit", "music", "relax")  # cv.detector
@@ -70,8 +71,7 @@ class GatedCVTracker(Tracker):
         self.association = c.association
         self.kf, self.meas_std, self.truth_std, self.rate_std = filter_from(c, s)
         if c.reflect_at_edges:                                        # cv.reflect_at_edges
-            hw = params.sector_half_width
-            self.kf.bounds = (-hw, hw, float(s.r_min_m), float(s.r_cell_m))
+            self.kf.bounds = sector_bounds(params)
         self.gate_rad = float(np.radians(c.gate_deg))
         self.gate_nis = nis_gate(c.gate_prob)
         self.restart_misses = int(c.restart_misses)

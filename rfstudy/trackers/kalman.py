@@ -155,6 +155,12 @@ def reflect_states(x, bounds) -> tuple[np.ndarray, np.ndarray]:
     return x, J
 
 
+def sector_bounds(params) -> tuple[float, float, float, float]:
+    """The scene's annular sector as :func:`reflect_states` takes it: (theta_lo, theta_hi, d_lo, d_hi)."""
+    hw, s = float(params.sector_half_width), params.system
+    return (-hw, hw, float(s.r_min_m), float(s.r_cell_m))
+
+
 def filter_from(section, system):
     """The constant-velocity filter of a parameter section (``kf:``, ``cv:``) and its three noise
     settings in radians and metres: ``(filter, meas_std, truth_std, rate_std)``."""

@@ -195,8 +195,9 @@ class _StoneSoupTracker(Tracker):
         self.predictor = KalmanPredictor(self.transition)
         if ss.reflect_at_edges:                 # stonesoup.reflect_at_edges: as cv.reflect_at_edges
             from stonesoup.predictor.kalman import ExtendedKalmanPredictor
-            hw = params.sector_half_width
-            self.transition = reflecting_transition(self.transition, (-hw, hw, s.r_min_m, s.r_cell_m))
+
+            from rfstudy.trackers.kalman import sector_bounds
+            self.transition = reflecting_transition(self.transition, sector_bounds(params))
             self.predictor = ExtendedKalmanPredictor(self.transition)
         self.updater = updater
         prior = GaussianState(np.zeros((4, 1)), np.diag([0.0, rates[0] ** 2, 0.0, rates[1] ** 2]))

@@ -169,6 +169,8 @@ stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines ston
   confirm_m: 2              # STUDY DECISION: M of M-of-N confirmation of a tentative track
   confirm_n: 3              # STUDY DECISION: N of M-of-N (blocks since the tentative track's first detection)
   delete_misses: 3          # STUDY DECISION: a confirmed track with no detection in its last this-many blocks is deleted
+  duplicate_blocks: 8       # STUDY DECISION (tuned on seeds 100-109, docs/decisions.md): of two confirmed tracks whose positions agree (below the gate next) in each of their last this-many blocks one is deleted (JPDA's track coalescence; rfstudy.trackers.stonesoup.duplicate_tracks); 0 = no test
+  duplicate_gate_prob: 0.5  # STUDY DECISION: the duplicate test's gate, chi2_2 quantile at this probability on the squared Mahalanobis distance of the two positions under the sum of their covariances
   jpda_max_q: 0             # STUDY DECISION: above this Q stonesoup_jpda associates by GNN (diag_ss_jpda = 0); 0 = JPDA at every Q
   max_step_deg: 0.0         # STUDY DECISION: GNN (tracks and initiation): a detection farther than this in angle from a track's prediction is not a hypothesis (0 = no limit, the Mahalanobis gate only); as cv.max_step_deg
 

@@ -199,9 +199,58 @@ def test_a_dead_track_holds_its_last_prediction_then_adopts_a_new_track(ci, meth
     assert np.degrees(abs(pred.angles[0, 1] - ang[l, 1])) < 0.5
 
 
+def test_duplicate_tracks_deletes_one_of_each_agreeing_pair():
+    from rfstudy.trackers.stonesoup import duplicate_tracks
+
+    n = 3
+    base = np.array([[0.10, 30.0]] * n)
+    x = np.stack([base, base + [0.01, 0.05], base + [0.5, 0.0], base + [0.5, 0.1], base + [0.5, 0.05]])
+    P = np.broadcast_to(0.01 * np.eye(2), (5, n, 2, 2)).copy()
+    P[1] *= 2.0                                  # track 1 is the less certain of the pair (0, 1)
+    x[4, 1] += [3.0, 0.0]                        # track 4 agrees with 2 and 3 but in one block
+    gate = 1.386                                 # chi2_2 at 0.5
+    assert duplicate_tracks(x, P, np.zeros(5, bool), gate) == [1, 3]
+    # of a pair, the one no output owns goes, however certain it is
+    assert duplicate_tracks(x, P, np.array([False, True, True, False, False]), gate) == [0, 3]
+    # of two owned tracks one goes only while an unowned track is left for its output to adopt
+    assert duplicate_tracks(x, P, np.array([True, True, True, True, False]), gate) == [1]
+    assert duplicate_tracks(x, P, np.ones(5, bool), gate) == []
+    # a pair apart in one of the n blocks is kept
+    x[3, 0] += [3.0, 0.0]
+    assert duplicate_tracks(x, P, np.zeros(5, bool), gate) == [1]
+    assert duplicate_tracks(x[:1], P[:1], np.zeros(1, bool), gate) == []
+
+
+@pytest.mark.parametrize("blocks", [0, 3])
+def test_a_coalesced_jpda_track_is_deleted_and_its_output_adopts_the_target_again(blocks):
+    """JPDA's coalescence: target 0 (2 deg from target 1) goes undetected, its track is pulled onto
+    target 1's detection and, updated by it every block, is never deleted by time: output 0 stays on
+    target 1 when target 0 reappears 28 deg away. With stonesoup.duplicate_blocks both tracks stay
+    while no other track is there (two close targets keep their tracks), and once target 0's new
+    track is confirmed one duplicate goes and its output adopts the new track."""
+    p = load("ci", **{"stonesoup.duplicate_blocks": blocks})
+    dt = p.system.n_slots * p.system.slot_duration_s
+    n_train, back = 10, 30
+    ang = np.tile(np.radians([8.0, 10.0]), (40, 1))
+    dist = np.full((40, 2), 30.0)
+    tr = make_tracker("stonesoup_jpda", p, 2, seed=0)
+    _train(tr, ang, dist, n_train, p)
+    for l in range(n_train, back + 6):
+        z = np.array([[ang[l, 1], dist[l, 1]]])
+        if l >= back:
+            z = np.array([[np.radians(-20.0), 40.0], [ang[l, 1], dist[l, 1]]])
+        tr.update_with_detections(l, z)
+    pred = tr.predict()
+    assert np.degrees(abs(pred.angles[0, 1] - ang[0, 1])) < 0.1
+    if blocks:
+        assert abs(np.degrees(pred.angles[0, 0]) + 20.0) < 0.5 and tr.diagnostics()["ss_tracks"] == 2
+    else:
+        assert abs(np.degrees(pred.angles[0, 0]) - 10.0) < 0.5 and tr.diagnostics()["ss_tracks"] == 3
+
+
 # -- resume and determinism -------------------------------------------------------------------------
 @pytest.mark.parametrize("method,over", [
-    ("stonesoup_gnn", {}), ("stonesoup_jpda", {}),
+    ("stonesoup_gnn", {}), ("stonesoup_jpda", {}), ("stonesoup_jpda", {"stonesoup.duplicate_blocks": 2}),
     ("stonesoup_gnn", {"stonesoup.coordinates": "cartesian", "stonesoup.detector": "esprit",
                        "stonesoup.reflect_at_edges": False}),
 ])
@@ -244,6 +293,7 @@ def test_jpda_above_its_q_limit_associates_by_gnn_and_says_so():
 # -- parameters and the gated KF --------------------------------------------------------------------
 @pytest.mark.parametrize("key,value", [("stonesoup.detector", "capon"), ("stonesoup.gate_prob", 0.0),
                                        ("stonesoup.confirm_m", 4), ("kf.gate_prob", 1.0),
+                                       ("stonesoup.duplicate_blocks", -1), ("stonesoup.duplicate_gate_prob", 1.0),
                                        ("run.extra_methods", ["nope"])])
 def test_bad_parameters_name_the_key(key, value):
     with pytest.raises(ParamsError, match=key.replace(".", r"\.")):

@@ -197,6 +197,8 @@ def _stonesoup(_, st: dict, d: dict):
     yield "stonesoup.confirm_m", 1 <= st["confirm_m"] <= st["confirm_n"], "M must be in [1, confirm_n]"
     yield "stonesoup.delete_misses", st["delete_misses"] >= 1, "must be at least 1"
     yield "stonesoup.jpda_max_q", st["jpda_max_q"] >= 0, "must not be negative (0 = no limit)"
+    yield "stonesoup.duplicate_blocks", st["duplicate_blocks"] >= 0, "must not be negative (0 = no test)"
+    yield "stonesoup.duplicate_gate_prob", 0 < st["duplicate_gate_prob"] < 1, "must be in (0, 1)"
     yield "stonesoup.reflect_at_edges", not st["reflect_at_edges"] or st["coordinates"] == "polar", \
         "reflects in (theta, d): needs stonesoup.coordinates: polar (set it false for cartesian)"
 

@@ -33,7 +33,15 @@ confirmed M-of-N, tracks deleted when they go unupdated. Every piece is a Stone 
   gated), its tentative tracks associated by GNN and confirmed with M = ``confirm_m`` updates
   within their first N = ``confirm_n`` blocks (:class:`MofNDeleter` drops the rest);
 * deletion: ``UpdateTimeStepsDeleter``: a confirmed track with no detection in its last
-  ``delete_misses`` blocks is deleted.
+  ``delete_misses`` blocks is deleted; and, where ``stonesoup.duplicate_blocks`` = n > 0, of two
+  confirmed tracks whose positions (theta, d) agree in each of their last n blocks (the squared
+  Mahalanobis distance of the difference under the sum of the two covariances below
+  :math:`\chi^2_2` at ``stonesoup.duplicate_gate_prob``) one is deleted, the one no output owns,
+  or else the less certain where a track no output owns is there for its output to adopt
+  (:func:`duplicate_tracks`). This is the remedy for JPDA's track coalescence: two tracks that
+  share the same detections are pulled onto one target and neither goes unupdated, so the
+  time-based deleter never frees the output that lost its target, while the target's new track
+  reaches no output.
 
 Training blocks (l < L_train), as the KF: the first block starts one track per target from the
 truth (measurement std ``truth_meas_std_*``, rates with prior std ``init_rate_std_*``, or speed
@@ -140,6 +148,39 @@ def reflecting_transition(base, bounds):
     return ReflectingTransition(base_model=base, edges=tuple(float(b) for b in bounds))
 
 
+def duplicate_tracks(x, P, owned, gate: float) -> list[int]:
+    """Which tracks to delete as duplicates: ``x`` (T, n, 2) the positions of T tracks in their last n
+    blocks (the same blocks), ``P`` (T, n, 2, 2) their covariances, ``owned`` (T,) whether an output
+    owns the track. Tracks i, j are duplicates when the squared Mahalanobis distance of
+    x_i - x_j under P_i + P_j is below ``gate`` in each of the n blocks (a track-to-track test
+    without the cross-covariance). Of a pair with a track no output owns, that track is deleted;
+    of a pair of owned tracks, the one with the larger determinant of its last covariance (the
+    later one on a tie), but only while a track no output owns is left for its output to adopt:
+    two targets that are close keep both tracks. Pairs are taken in order, a deleted track is out
+    of later pairs. Returns the deleted tracks' indices."""
+    x, P, owned = np.asarray(x, dtype=float), np.asarray(P, dtype=float), np.asarray(owned, dtype=bool)
+    n_tracks = len(x)
+    if n_tracks < 2:
+        return []
+    i, j = np.triu_indices(n_tracks, 1)
+    diff = x[i] - x[j]                                          # (pairs, n, 2)
+    d2 = np.einsum("pna,pnab,pnb->pn", diff, np.linalg.inv(P[i] + P[j]), diff)
+    pairs = [(int(a), int(b)) for a, b, ok in zip(i, j, np.all(d2 < gate, axis=1)) if ok]
+    det = np.linalg.det(P[:, -1])
+    gone: set[int] = set()
+    for a, b in pairs:                          # a track no output owns goes first
+        if a not in gone and b not in gone and owned[a] != owned[b]:
+            gone.add(b if owned[a] else a)
+        elif a not in gone and b not in gone and not owned[a]:
+            gone.add(a if det[a] > det[b] else b)
+    spare = int(np.sum(~owned)) - len(gone)     # unowned tracks left for the outputs to adopt
+    for a, b in pairs:
+        if spare > 0 and a not in gone and b not in gone and owned[a] and owned[b]:
+            gone.add(a if det[a] > det[b] else b)
+            spare -= 1
+    return sorted(gone)
+
+
 class _StoneSoupTracker(Tracker):
     keeps_identity = True
     association: ClassVar[str] = ""
@@ -224,7 +265,9 @@ class _StoneSoupTracker(Tracker):
             deleter=mofn_deleter(ss.confirm_m, ss.confirm_n), data_associator=self.gnn,
             updater=updater, min_points=int(ss.confirm_m))
         self.initiator.holding_tracks = OrderedSet()
-        self.keep = max(int(ss.delete_misses), int(ss.confirm_n)) + 1   # states a track keeps
+        self.dup_blocks = int(ss.duplicate_blocks)       # stonesoup.duplicate_blocks (0: no test)
+        self.dup_gate = nis_gate(ss.duplicate_gate_prob)
+        self.keep = max(int(ss.delete_misses), int(ss.confirm_n), self.dup_blocks) + 1   # states a track keeps
         self.tracks: list = []                 # confirmed tracks, deterministic order
         self.owner: list = [None] * self.n_targets   # track of target q, or None (orphan)
         self.held = np.zeros((self.n_targets, 2))   # output (theta, d) of an orphan
@@ -324,6 +367,7 @@ class _StoneSoupTracker(Tracker):
         self.n_associated = len(used)
         # deletion of confirmed tracks; an orphaned output holds its track's last prediction
         dead = self.deleter.delete_tracks(OrderedSet(self.tracks))
+        dead |= self._duplicates([t for t in self.tracks if t not in dead])
         nxt = _stamp(block + 1, self.dt)
         for q, track in enumerate(self.owner):
             if track is not None and track in dead:
@@ -337,6 +381,23 @@ class _StoneSoupTracker(Tracker):
         for track in self.tracks:
             self._trim(track)
         self._adopt()
+
+    def _duplicates(self, tracks) -> set:
+        """The confirmed tracks to delete as duplicates (``stonesoup.duplicate_blocks``): tracks with
+        states in the same last n blocks, tested by :func:`duplicate_tracks`."""
+        n = self.dup_blocks
+        if n <= 0:
+            return set()
+        ts = [_stamp(self.block - n + 1 + k, self.dt) for k in range(n)]
+        cand = [t for t in tracks if len(t) >= n and [s.timestamp for s in t[-n:]] == ts]
+        if len(cand) < 2:
+            return set()
+        pos = (0, 2)                        # (theta, d) in polar, (x, y) in Cartesian
+        x = np.array([[np.asarray(s.state_vector, dtype=float).ravel()[list(pos)] for s in t[-n:]] for t in cand])
+        P = np.array([[np.asarray(s.covar, dtype=float)[np.ix_(pos, pos)] for s in t[-n:]] for t in cand])
+        owned = {id(t) for t in self.owner if t is not None}
+        gone = duplicate_tracks(x, P, np.array([id(t) in owned for t in cand]), self.dup_gate)
+        return {cand[k] for k in gone}
 
     def _adopt(self) -> None:
         """Orphaned outputs take over confirmed tracks nobody owns (optimal assignment)."""

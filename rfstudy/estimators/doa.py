@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg
 
-from rfstudy.sim.array import steering
+from rfstudy.sim.array import steering, steering_u
 from rfstudy.core.types import TargetState
 
 ESPRIT_METHODS = ("tls", "ls")     # doa.esprit: total or ordinary least squares
@@ -273,17 +273,11 @@ class AngleDoppler(NamedTuple):
     beta: np.ndarray          # (K,) complex amplitudes
 
 
-def _steer(u, n: int) -> np.ndarray:
-    """Steering vectors at electrical angles ``u`` (any shape), ``u.shape + (n,)``: those of
-    :func:`~rfstudy.sim.array.steering` at :math:`\theta = \arcsin u`, periodic beyond |u| = 1."""
-    return np.exp(1j * np.pi * np.asarray(u, float)[..., None] * np.arange(n)) / np.sqrt(n)
-
-
 def _columns(X, n_rx: int, u, omega) -> np.ndarray:
     """The unit-amplitude echoes a_r(u_k) c_k[n] e^{j omega_k n} of K scatterers, ``(K, N_r, N)``."""
     u, omega = np.atleast_1d(u), np.atleast_1d(omega)
-    c = (_steer(u, X.shape[0]).conj() @ X) * np.exp(1j * omega[:, None] * np.arange(X.shape[1]))
-    return _steer(u, n_rx)[:, :, None] * c[:, None, :]
+    c = (steering_u(u, X.shape[0]).conj() @ X) * np.exp(1j * omega[:, None] * np.arange(X.shape[1]))
+    return steering_u(u, n_rx)[:, :, None] * c[:, None, :]
 
 
 class _Grid(NamedTuple):
@@ -302,7 +296,7 @@ class _Grid(NamedTuple):
 def _grid(half_u: float, half_w: float, points: int, n_rx: int, n_tx: int, n_slots: int) -> _Grid:
     steps = np.linspace(-1.0, 1.0, points) if points > 1 else np.zeros(1)
     du, dw = half_u * steps, half_w * steps
-    return _Grid(du, dw, _steer(du, n_rx).conj(), _steer(du, n_tx).conj(),
+    return _Grid(du, dw, steering_u(du, n_rx).conj(), steering_u(du, n_tx).conj(),
                  np.exp(-1j * np.arange(n_slots)[:, None] * dw))
 
 
@@ -393,8 +387,8 @@ def angle_doppler(echo, transmit, n_sources: int, *, sector: float | None = None
     u_max = _u_limit(sector)
     du = 2.0 / (n_rx * oversample)
     us = np.arange(-np.floor(u_max / du), np.floor(u_max / du) + 1) * du
-    Ar = _steer(us, n_rx).conj()                                                 # (G, N_r)
-    C = _steer(us, n_tx).conj() @ X                                              # (G, N)
+    Ar = steering_u(us, n_rx).conj()                                                 # (G, N_r)
+    C = steering_u(us, n_tx).conj() @ X                                              # (G, N)
     e = np.maximum(np.sum(np.abs(C) ** 2, axis=1), 1e-300)                       # (G,)
     n_fft = n_slots * oversample
     dw = 2 * np.pi / n_fft

@@ -11,9 +11,14 @@ def steering(theta, n: int) -> np.ndarray:
 
     Returns a complex array of shape ``theta.shape + (n,)``; used for both a_t and a_r.
     """
-    theta = np.asarray(theta, dtype=float)
-    k = np.arange(n)
-    return np.exp(1j * np.pi * np.sin(theta)[..., None] * k) / np.sqrt(n)
+    return steering_u(np.sin(np.asarray(theta, dtype=float)), n)
+
+
+def steering_u(u, n: int) -> np.ndarray:
+    r"""The steering vector(s) of :func:`steering` at the electrical angle :math:`u = \sin\theta`
+    (any shape -> ``u.shape + (n,)``), periodic in u with period 2 beyond |u| = 1: what a search
+    in u (the angle-Doppler fit) steers with."""
+    return np.exp(1j * np.pi * np.asarray(u, dtype=float)[..., None] * np.arange(n)) / np.sqrt(n)
 
 
 def codebook_angles(n: int) -> np.ndarray:

@@ -168,15 +168,19 @@ def duplicate_tracks(x, P, owned, gate: float) -> list[int]:
     pairs = [(int(a), int(b)) for a, b, ok in zip(i, j, np.all(d2 < gate, axis=1)) if ok]
     det = np.linalg.det(P[:, -1])
     gone: set[int] = set()
-    for a, b in pairs:                          # a track no output owns goes first
-        if a not in gone and b not in gone and owned[a] != owned[b]:
-            gone.add(b if owned[a] else a)
-        elif a not in gone and b not in gone and not owned[a]:
-            gone.add(a if det[a] > det[b] else b)
+
+    def less_certain(a: int, b: int) -> int:
+        if owned[a] != owned[b]:                # the one no output owns
+            return b if owned[a] else a
+        return a if det[a] > det[b] else b
+
+    for a, b in pairs:                          # pairs with a track no output owns first
+        if a not in gone and b not in gone and not (owned[a] and owned[b]):
+            gone.add(less_certain(a, b))
     spare = int(np.sum(~owned)) - len(gone)     # unowned tracks left for the outputs to adopt
     for a, b in pairs:
-        if spare > 0 and a not in gone and b not in gone and owned[a] and owned[b]:
-            gone.add(a if det[a] > det[b] else b)
+        if spare > 0 and a not in gone and b not in gone:
+            gone.add(less_certain(a, b))
             spare -= 1
     return sorted(gone)
 
@@ -392,8 +396,8 @@ class _StoneSoupTracker(Tracker):
         cand = [t for t in tracks if len(t) >= n and [s.timestamp for s in t[-n:]] == ts]
         if len(cand) < 2:
             return set()
-        pos = (0, 2)                        # (theta, d) in polar, (x, y) in Cartesian
-        x = np.array([[np.asarray(s.state_vector, dtype=float).ravel()[list(pos)] for s in t[-n:]] for t in cand])
+        pos = [0, 2]                        # (theta, d) in polar, (x, y) in Cartesian
+        x = np.array([[np.asarray(s.state_vector, dtype=float).ravel()[pos] for s in t[-n:]] for t in cand])
         P = np.array([[np.asarray(s.covar, dtype=float)[np.ix_(pos, pos)] for s in t[-n:]] for t in cand])
         owned = {id(t) for t in self.owner if t is not None}
         gone = duplicate_tracks(x, P, np.array([id(t) in owned for t in cand]), self.dup_gate)

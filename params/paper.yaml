@@ -148,6 +148,8 @@ cv:                         # BEYOND THE PAPER: method cv, a gated constant-velo
   truth_meas_std_distance_m: 0.1
   init_rate_std_angle_deg_s: 60.0   # STUDY DECISION: prior std of the angular rate when a track (re)starts
   init_rate_std_distance_mps: 15.0  # STUDY DECISION: prior std of the range rate when a track (re)starts
+  calibration_blocks: 32          # STUDY DECISION (beyond the paper, tuned on seeds 100-104; rfstudy.trackers.cv, docs/decisions.md, "Distances from amplitudes need each target's level"): the last this-many training blocks measure each track's reflectivity level (median of 40 log10(d_true / d_detection)), which scales its detections' amplitude distances in inference; 0 = none (unit reflectivity, decision 7)
+  calibrated_std_distance_m: 1.0  # STUDY DECISION (tuned on seeds 100-104): measurement noise of a calibrated distance (replaces meas_std_distance_m where calibration_blocks > 0)
 
 stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines stonesoup_gnn / stonesoup_jpda on Stone Soup (rfstudy.trackers.stonesoup)
   detector: esprit          # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md): detections per block = this estimator's Q angles with LS distances (music | esprit), the field's detect-then-track on a subspace estimator; relax = cv's angle-Doppler detections (notebook 07 runs the GNN on them too: stonesoup_gnn_relax)
@@ -158,6 +160,8 @@ stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines ston
   meas_std_distance_m: 10.0       # STUDY DECISION: detection distance std of the LS amplitude inversion (= kf.meas_std_distance_m)
   truth_meas_std_angle_deg: 0.1   # STUDY DECISION: training corrections with the truth, as the KF (kf.truth_meas_std_*)
   truth_meas_std_distance_m: 0.1
+  calibration_blocks: 0           # STUDY DECISION (as cv.calibration_blocks; rfstudy.trackers.stonesoup): the last this-many training blocks measure each output's reflectivity level; in inference a detection near an output's track has its amplitude distance scaled by that level; 0 = none
+  calibrated_std_distance_m: 3.0  # STUDY DECISION: detection distance std of a calibrated detection (as cv.calibrated_std_distance_m)
   accel_std_angle_deg_s2: 300.0   # STUDY DECISION (tuned on seeds 100-104): polar NCV acceleration std (= cv.accel_std_angle_deg_s2: the targets turn); spectral density q = std^2 T
   accel_std_distance_mps2: 5.0    # STUDY DECISION: polar NCV radial acceleration std (= kf.accel_std_distance_mps2)
   accel_std_xy_mps2: 5.0          # STUDY DECISION: cartesian NCV acceleration std per axis

@@ -12,6 +12,7 @@ from rfstudy.estimators import metrics
 from rfstudy.study import diagnostics, runner
 from rfstudy.study.closed_loop import ClosedLoop
 from rfstudy.trackers import make_tracker
+from rfstudy.trackers.stonesoup import _stamp
 
 LOUD = {"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0}
 
@@ -179,5 +180,103 @@ def test_the_angle_doppler_detector_feeds_the_trackers(loud, method):
         blk = BlockWalk(P, 3, seed=0).simulate()
         z = make_tracker("cv", P, 3, seed=0).estimates(blk.observation(False))
         ref = doa.estimate_targets(blk.echo, blk.transmit, 3, P, method="relax")
+        raw = doa.estimate_targets(blk.echo, blk.transmit, 3, P, method="relax", clip=False)
         np.testing.assert_array_equal(z[:, 0], ref.angles)
-        np.testing.assert_array_equal(z[:, 1], ref.distances)
+        assert P.cv.calibration_blocks > 0           # calibrated: the distances before the clip to the cell
+        np.testing.assert_array_equal(z[:, 1], raw.distances)
+        np.testing.assert_array_equal(np.clip(z[:, 1], P.system.r_min_m, P.system.r_cell_m), ref.distances)
+
+
+# -- range calibration (cv.calibration_blocks) -------------------------------------------------------
+def test_a_level_undoes_the_unit_reflectivity():
+    """An amplitude distance of a target at level a is d 10^(-a/40) (distance_from_amplitude with
+    |beta~| = 10^(a/20)); the level measured against the truth gives a back, the calibrated
+    distance gives d back, and the level of several blocks is their median (0 dB with none)."""
+    from rfstudy.estimators import doa
+    from rfstudy.sim.scene import two_way_attenuation
+
+    p = load("ci", **LOUD)
+    d = np.array([12.0, 30.0, 47.0])
+    a = np.array([-6.0, 0.0, 4.5])                                   # nominal levels [dB]
+    mag = two_way_attenuation(d, p.wavelength) * 10 ** (a / 20) * 10 ** (p.system.reflectivity_offset_db / 20)
+    dh = doa.distance_from_amplitude(mag, wavelength=p.wavelength, r_min=1.0, r_max=1e3,
+                                     offset_db=p.system.reflectivity_offset_db)
+    np.testing.assert_allclose(dh, d * 10 ** (-a / 40), rtol=1e-9)
+    np.testing.assert_allclose(doa.reflectivity_level_db(d, dh), a, atol=1e-9)
+    np.testing.assert_allclose(doa.calibrated_distance(dh, a, r_min=1.0, r_max=1e3), d, rtol=1e-9)
+    assert doa.calibrated_distance(40.0, 6.0, r_min=10.0, r_max=50.0) == 50.0   # clipped to the cell
+    levels = np.array([[1.0, np.nan, 2.0], [3.0, np.nan, 9.0], [2.0, np.nan, np.nan]])
+    np.testing.assert_allclose(doa.level_of_blocks(levels), [2.0, 0.0, 5.5])
+
+
+@pytest.mark.parametrize("method", ["genie_cv", "stonesoup_gnn"])
+def test_calibrated_levels_are_the_targets_own_and_undo_their_bias(method):
+    """With the training blocks calibrating, each track (output) holds its target's nominal
+    reflectivity level (the scene's 20 log10 |beta~_q,1|, within the small AR(1) fluctuation and
+    the detector's error), and the distances it is given in inference are the amplitude distances
+    without that level's bias: cv's (through genie_cv, whose track q is target q) several times
+    closer to the truth than the unit reflectivity's; Stone Soup's detection at a track's predicted
+    angle scaled by that output's level."""
+    key = "stonesoup" if method.startswith("stonesoup") else "cv"
+    base = load("ci", **LOUD)
+    runs = {}
+    for n in (0, base.system.n_train_blocks):
+        loop = ClosedLoop(base.with_overrides(**{f"{key}.calibration_blocks": n}), method, 3, 1)
+        got = []
+        if key == "cv":
+            orig = loop.tracker.observe
+
+            def observe(obs, tr=loop.tracker, orig=orig, got=got):
+                orig(obs)
+                if not obs.training:
+                    ok = tr.associated
+                    got.append(np.abs(tr.measured[ok, 1] - np.asarray(obs.truth.distances)[ok]))
+            loop.tracker.observe = observe
+        loop.run()
+        runs[n] = loop, got
+    loop = runs[base.system.n_train_blocks][0]
+    np.testing.assert_allclose(loop.tracker.level_db, loop.scene._amp_nominal_db, atol=1.5)
+    assert np.all(runs[0][0].tracker.level_db == 0.0)
+    if key == "cv":
+        err = {n: float(np.sqrt(np.mean(np.concatenate(g) ** 2))) for n, (_, g) in runs.items()}
+        assert err[base.system.n_train_blocks] < err[0] / 3
+        return
+    tr, s = loop.tracker, base.system
+    ts = _stamp(tr.block + 1, tr.dt)
+    pred = np.array([tr._predicted(t, ts) for t in tr.owner])              # (Q, 2) (theta, d)
+    amp = pred[:, 1] * 10 ** (-tr.level_db / 40)                           # their amplitude distances
+    dets = [tr._detection((th, min(a, s.r_cell_m)), ts, tr.meas_model, amplitude_distance=a) for th, a in zip(pred[:, 0], amp)]
+    for q, track in enumerate(tr.owner):
+        own = list(tr._own_detections(track, dets))
+        np.testing.assert_allclose([float(d.state_vector[1]) for d in own],
+                                   np.clip(amp * 10 ** (tr.level_db[q] / 40), s.r_min_m, s.r_cell_m), rtol=1e-9)
+        assert float(own[q].state_vector[1]) == pytest.approx(float(np.clip(pred[q, 1], s.r_min_m, s.r_cell_m)))
+        assert all(c.measurement_model is tr.cal_model for c in own)
+        assert own == dets and {hash(c) for c in own} == {hash(d) for d in dets}   # copies count as originals
+        assert len(set(dets) - set(own)) == 0
+    assert tr._own_detections(object(), dets) is None                       # a track no output owns
+
+
+def test_calibration_off_is_the_unit_reflectivity_and_resumes(loud):
+    """calibration_blocks 0 gives every track 0 dB; a run stopped inside the calibration blocks
+    resumes to the same numbers."""
+    off = ClosedLoop(loud.with_overrides(**{"cv.calibration_blocks": 0}), "cv", 3, 0)
+    off.run()
+    assert np.all(off.tracker.level_db == 0.0)
+    p = loud.with_overrides(**{"cv.calibration_blocks": 6})
+    full = ClosedLoop(p, "cv", 3, 0).run()
+    a = ClosedLoop(p, "cv", 3, 0)
+    a.run(p.system.n_train_blocks - 3)
+    b = ClosedLoop(p, "cv", 3, 0)
+    b.load_state_dict(a.state_dict())
+    tb = b.run()
+    cols = [c for c in full.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(full[cols], tb[cols])
+
+
+@pytest.mark.parametrize("key", ["cv.calibrated_std_distance_m", "stonesoup.calibrated_std_distance_m"])
+def test_a_calibrated_std_must_be_positive(key):
+    from rfstudy.core.params import ParamsError
+
+    with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
+        load("ci", **{key: 0.0})

@@ -251,6 +251,7 @@ def test_a_coalesced_jpda_track_is_deleted_and_its_output_adopts_the_target_agai
 # -- resume and determinism -------------------------------------------------------------------------
 @pytest.mark.parametrize("method,over", [
     ("stonesoup_gnn", {}), ("stonesoup_jpda", {}), ("stonesoup_jpda", {"stonesoup.duplicate_blocks": 2}),
+    ("stonesoup_gnn", {"stonesoup.calibration_blocks": 4}), ("stonesoup_jpda", {"stonesoup.calibration_blocks": 4}),
     ("stonesoup_gnn", {"stonesoup.coordinates": "cartesian", "stonesoup.detector": "esprit",
                        "stonesoup.reflect_at_edges": False}),
 ])

@@ -182,13 +182,14 @@ def _kf(_, k: dict, d: dict):
 @_section("cv")
 def _cv(_, c: dict, d: dict):
     yield "cv.gate_prob", 0 < c["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
+    yield "cv.calibrated_std_distance_m", c["calibrated_std_distance_m"] > 0, "must be positive"
 
 
 @_section("stonesoup")
 def _stonesoup(_, st: dict, d: dict):
     for key in ("meas_std_angle_deg", "meas_std_distance_m", "truth_meas_std_angle_deg",
                 "truth_meas_std_distance_m", "init_rate_std_angle_deg_s", "init_rate_std_distance_mps",
-                "init_speed_std_mps"):
+                "init_speed_std_mps", "calibrated_std_distance_m"):
         yield f"stonesoup.{key}", st[key] > 0, "must be positive"
     for key in ("accel_std_angle_deg_s2", "accel_std_distance_mps2", "accel_std_xy_mps2"):
         yield f"stonesoup.{key}", st[key] >= 0, "must not be negative"

@@ -482,6 +482,33 @@ def distance_from_amplitude(magnitude, *, wavelength: float, r_min: float, r_max
     return np.clip(np.where(np.isnan(d), r_max, d), r_min, r_max)
 
 
+def reflectivity_level_db(true_distance, amplitude_distance) -> np.ndarray:
+    r"""A target's reflectivity level [dB] as a block with known truth measures it:
+    :math:`40\log_{10}(d/\hat d)`, since :func:`distance_from_amplitude` with
+    :math:`|\tilde\beta| = 10^{a/20}` returns :math:`\hat d = d\,10^{-a/40}` (NaN where either is
+    not positive)."""
+    d, dh = np.asarray(true_distance, dtype=float), np.asarray(amplitude_distance, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        level = 40.0 * np.log10(d / dh)
+    return np.where(np.isfinite(level), level, np.nan)
+
+
+def level_of_blocks(levels) -> np.ndarray:
+    """Each target's level [dB] from the levels of several blocks ``(n, Q)`` (NaN where a block
+    measured none): their median, robust to glints and to a neighbour's detection; 0 dB (the unit
+    reflectivity of decision 7) for a target with none."""
+    levels = np.asarray(levels, dtype=float)
+    has = ~np.isnan(levels).all(axis=0)
+    return np.where(has, np.nanmedian(np.where(has[None], levels, 0.0), axis=0), 0.0)
+
+
+def calibrated_distance(amplitude_distance, level_db, *, r_min: float, r_max: float) -> np.ndarray:
+    r""":func:`distance_from_amplitude`'s distance with the target's level ``level_db`` instead of
+    the unit reflectivity: :math:`\hat d\,10^{a/40}`, clipped to [r_min, r_max]."""
+    return np.clip(np.asarray(amplitude_distance, dtype=float) * 10.0 ** (np.asarray(level_db, dtype=float) / 40.0),
+                   r_min, r_max)
+
+
 # What the trackers call -------------------------------------------------------------------------
 CLUTTER_SUPPRESSIONS = ("none", "cancel", "monostatic", "whiten")   # doa.clutter_suppression
 
@@ -652,7 +679,7 @@ def separate_clutter(echo, transmit, estimate, params):
     return angles, y
 
 
-def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music"):
+def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music", clip: bool = True):
     """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings, or
     (``method="relax"``) the angles and amplitude distances of :func:`angle_doppler` (on the echo
     without its clutter fit under ``doa.clutter_suppression`` cancel or monostatic).
@@ -661,9 +688,12 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
     |theta| <= system.sector_half_width_deg where targets live), ``doa.clutter_suppression``
     (the angles from :func:`separate_clutter`; the LS distances from the echo itself, or from the
     echo without its clutter fit for ``monostatic``) and the link budget of ``params``.
-    Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle.
+    Returns a :class:`~rfstudy.core.types.TargetState` sorted by angle; its distances clipped to
+    [r_min, R_cell], or (``clip=False``, for a calibration that rescales them,
+    :func:`calibrated_distance`) not clipped (a zero amplitude: infinity).
     """
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
+    r_lo, r_hi = (params.system.r_min_m, params.system.r_cell_m) if clip else (0.0, np.inf)
     if method == "relax":      # angles and amplitudes of the last fit, on the echo without its clutter fit
         if params.doa.clutter_suppression == "whiten":
             raise ValueError("doa.clutter_suppression 'whiten' works with MUSIC only, not 'relax': "
@@ -674,8 +704,8 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
             fit["ad"] = angle_doppler(y, transmit, n_sources, sector=sector)
             return fit["ad"].angles
         angles, _ = separate_clutter(echo, transmit, relax, params)
-        d = distance_from_amplitude(np.abs(fit["ad"].beta), wavelength=params.wavelength, r_min=params.system.r_min_m,
-                                    r_max=params.system.r_cell_m, offset_db=params.system.reflectivity_offset_db)
+        d = distance_from_amplitude(np.abs(fit["ad"].beta), wavelength=params.wavelength, r_min=r_lo, r_max=r_hi,
+                                    offset_db=params.system.reflectivity_offset_db)
         return TargetState(angles, d)
     if method == "music":
         def estimate(y):
@@ -699,7 +729,6 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
     # (monostatic: 85-95 % of their power), from the echo itself where it takes most (cancel)
     amp = ls_amplitudes(y if params.doa.clutter_suppression == "monostatic" else echo, transmit, angles,
                         noise_power=params.noise_power_w)
-    d = distance_from_amplitude(amp.magnitude, wavelength=params.wavelength,
-                                r_min=params.system.r_min_m, r_max=params.system.r_cell_m,
+    d = distance_from_amplitude(amp.magnitude, wavelength=params.wavelength, r_min=r_lo, r_max=r_hi,
                                 offset_db=params.system.reflectivity_offset_db)
     return TargetState(angles, d)

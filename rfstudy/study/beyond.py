@@ -27,9 +27,17 @@ FINAL_STEP = "+ rows on the cv tracks with their history (ddpm_plus)"
 #: scored on the point estimate only), and with one sample (K = 1, no spread at all)
 SPREAD_STEPS = (("beams on the point estimate, not the K samples", "ddpm_plus", {"beams.score_over": "point"}),
                 ("one sample per target (K = 1)", "ddpm_plus", {"ddpm_plus.n_samples": 1}))
-#: regime (a): Stone Soup's GNN on the detector of the cv tracks (the default GNN keeps the
-#: field's ESPRIT detections), so the trackers are also compared on the same detections
-DETECTOR_REFERENCES = (("stonesoup_gnn_relax", "stonesoup_gnn", {"stonesoup.detector": "relax"}),)
+#: regime (a), the trackers' other configurations a comparison needs: Stone Soup's GNN on the
+#: detector of the cv tracks (the default GNN keeps the field's ESPRIT detections), so the trackers
+#: are also compared on the same detections; the same GNN with the range calibration of the cv
+#: tracks (``stonesoup.calibration_blocks``, off by default: it costs the Stone Soup trackers their
+#: angles, docs/decisions.md), the Stone Soup tracker with the best GOSPA; and ``cv`` with the unit
+#: reflectivity (``cv.calibration_blocks: 0``), the cv filter with the best angles
+REFERENCE_RUNS = (("stonesoup_gnn_relax", "stonesoup_gnn", {"stonesoup.detector": "relax"}),
+                  ("stonesoup_gnn_relax_calibrated", "stonesoup_gnn",
+                   {"stonesoup.detector": "relax", "stonesoup.calibration_blocks": 32,
+                    "stonesoup.calibrated_std_distance_m": 1.0}),
+                  ("cv_unit_reflectivity", "cv", {"cv.calibration_blocks": 0}))
 DECISION_COLUMNS = ["diag_echo_used", "diag_fallback_scene", "diag_validation_rsse_subspace_deg",
                     "diag_validation_rsse_fallback_deg"]
 
@@ -104,7 +112,8 @@ def show(s: pd.DataFrame, metrics=METRICS) -> pd.DataFrame:
 
 
 #: what ddpm_plus is compared with (those of them in the table)
-BASELINES = ("esprit", "music", "kf", "cv", "stonesoup_gnn", "stonesoup_jpda", "stonesoup_gnn_relax", "cnn_plus")
+BASELINES = ("esprit", "music", "kf", "cv", "cv_unit_reflectivity", "stonesoup_gnn", "stonesoup_jpda",
+             "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "cnn_plus")
 
 
 def claim(s: pd.DataFrame, method="ddpm_plus", against=BASELINES,
@@ -155,8 +164,8 @@ def summary_values(bands_by_regime: dict[str, pd.DataFrame], verdict: dict, deci
     claim of (a) held, the fraction of runs per regime that used the echo, and (``paired``, of
     :func:`paired`) ddpm_plus minus each baseline in (a): ``a_paired_<baseline>_<metric>_<mean|lo|hi>``
     and the seeds on which ddpm_plus is lower (``..._better``)."""
-    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "stonesoup_gnn", "stonesoup_jpda",
-               "stonesoup_gnn_relax", "genie_cv",
+    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "cv_unit_reflectivity", "stonesoup_gnn",
+               "stonesoup_jpda", "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "genie_cv",
                "persistence", "truth_cv", "train-mean", "grid")
     out = {f"{r}_{m}_{k}": float(s.loc[m, k]) for r, s in bands_by_regime.items() for m in methods if m in s.index
            for k in ("rsse_angle_deg_assign", "gospa")}

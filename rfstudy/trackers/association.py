@@ -53,7 +53,9 @@ def associate(track_angles, meas_angles, gate_rad: float = np.inf) -> tuple[np.n
 def mahalanobis_cost(z_pred, S, z) -> np.ndarray:
     r"""Squared Mahalanobis distances :math:`(\mathbf z_j - \hat{\mathbf z}_q)^T \mathbf S_q^{-1}
     (\mathbf z_j - \hat{\mathbf z}_q)` of every measurement ``z`` (M, 2) to every predicted
-    track ``z_pred`` (Q, 2) with innovation covariance ``S`` (Q, 2, 2): the cost matrix (Q, M)."""
-    nu = np.asarray(z, dtype=float)[None, :, :] - np.asarray(z_pred, dtype=float)[:, None, :]   # (Q, M, 2)
+    track ``z_pred`` (Q, 2) with innovation covariance ``S`` (Q, 2, 2): the cost matrix (Q, M).
+    ``z`` may be ``(Q, M, 2)``, measurement j as track q sees it (``cv``'s calibrated distances)."""
+    z = np.asarray(z, dtype=float)
+    nu = (z if z.ndim == 3 else z[None, :, :]) - np.asarray(z_pred, dtype=float)[:, None, :]   # (Q, M, 2)
     Sinv = np.linalg.inv(np.asarray(S, dtype=float))                                            # (Q, 2, 2)
     return np.einsum("qmi,qij,qmj->qm", nu, Sinv, nu)

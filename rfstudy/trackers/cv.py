@@ -28,7 +28,18 @@ array cannot), with:
   by twice the overshoot with the rate of the wrong sign; with the option the time update
   reflects the prediction as the scene does (:func:`rfstudy.trackers.kalman.reflect_states`);
 * training blocks corrected with the truth (measurement std ``cv.truth_meas_std_*``), as the
-  study's ``kf`` is, so the filter starts inference with each target's rates.
+  study's ``kf`` is, so the filter starts inference with each target's rates;
+* **range calibration** (``cv.calibration_blocks`` = n > 0): a distance from an amplitude assumes
+  the target's reflectivity (decision 7: :math:`|\tilde\beta| = 1`), but each target has its own
+  nominal level :math:`\bar a_q` (the scene's log-amplitude AR(1) around
+  :math:`20\log_{10}|\tilde\beta_{q,1}|`, about 5.6 dB std over targets, :math:`\rho_A` = 0.995), so
+  its amplitude distance is off by the factor :math:`10^{-\bar a_q/40}` in every block. In the
+  last n training blocks, where the truth is known, track q measures its level as the median of
+  :math:`40\log_{10}(d_q / \hat d_j)` over the blocks' detection j nearest target q in angle
+  (within twice ``cv.meas_std_angle_deg``); in inference detection j's distance, given to track q,
+  is :math:`\hat d_j\,10^{\bar a_q/40}` clipped to [r_min, R_cell] (in the association's cost
+  too, pair by pair), with std ``cv.calibrated_std_distance_m`` (:func:`rfstudy.estimators.doa.reflectivity_level_db`,
+  :func:`~rfstudy.estimators.doa.level_of_blocks`, :func:`~rfstudy.estimators.doa.calibrated_distance`).
 
 Track q starts as target q (the training blocks), but restarts and crossings swap identities, so
 ``cv`` is scored by assignment (``keeps_identity = False``); the by-index RSSE is in the table too
@@ -47,7 +58,7 @@ from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 from rfstudy.trackers.kalman import (_H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state,
                                      sector_bounds)
-from rfstudy.trackers.association import assign, mahalanobis_cost, nis_gate
+from rfstudy.trackers.association import assign, associate, mahalanobis_cost, nis_gate
 
 DETECTORS = ("esprit", "music", "relax")  # cv.detector
 ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
@@ -79,22 +90,59 @@ class GatedCVTracker(Tracker):
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
         self.n_restarts = 0
         self._associated = float("nan")
+        self.calibration_blocks = int(c.calibration_blocks)               # cv.calibration_blocks
+        self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
+        self._levels: list[np.ndarray] = []                            # (Q,) per calibration block [dB]
+        self.level_db = np.zeros(self.n_targets)                       # each track's reflectivity level
+        self._range = (float(s.r_min_m), float(s.r_cell_m))
+        if self.calibration_blocks > 0:
+            self.meas_std = (self.meas_std[0], float(c.calibrated_std_distance_m))
 
     def estimates(self, obs: Observation) -> np.ndarray:
-        """The block's detections ``(Q, 2)``: (angle [rad], LS distance [m]) of ``cv.detector``."""
-        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector)
+        """The block's detections ``(Q, 2)``: (angle [rad], LS distance [m]) of ``cv.detector``, the
+        distances not clipped to the cell where they are calibrated (:meth:`calibrated` clips)."""
+        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
+                                   clip=self.calibration_blocks <= 0)
         return np.stack([est.angles, est.distances], axis=1)           # (Q, 2)
 
     def observe(self, obs: Observation) -> None:
         if obs.truth is not None and (obs.training or not self.kf.initialised):   # training blocks
-            z = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
-            if not self.kf.initialised:
-                self.kf.initialise(z, self.truth_std, self.rate_std)
-            else:
-                self.kf.predict()
-                self.kf.update(z, self.truth_std)
+            self.train(obs, self.estimates(obs) if self.calibrates(obs) else None)
             return
         self.track(self.estimates(obs), obs)
+
+    def calibrates(self, obs: Observation) -> bool:
+        """Whether block ``obs`` is one of the training blocks that measure the tracks' levels."""
+        return self.calibration_blocks > 0 and obs.training and obs.block >= self._calibration_start
+
+    def train(self, obs: Observation, z: np.ndarray | None = None) -> None:
+        """A training block: the filter corrected with the truth; with the block's detections
+        ``z`` ``(Q, 2)``, each track's level measured on them (module docstring)."""
+        truth = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
+        if z is not None and self.calibrates(obs):
+            self._levels.append(self.block_levels(z, truth))
+            self.level_db = doa.level_of_blocks(np.stack(self._levels))
+        if not self.kf.initialised:
+            self.kf.initialise(truth, self.truth_std, self.rate_std)
+        else:
+            self.kf.predict()
+            self.kf.update(truth, self.truth_std)
+
+    def block_levels(self, z: np.ndarray, truth: np.ndarray) -> np.ndarray:
+        """The levels [dB] one block measures ``(Q,)``: of each target (``truth`` ``(Q, 2)``) on the
+        detection (``z``, distances not clipped) nearest it in angle within twice
+        ``cv.meas_std_angle_deg``, NaN where there is none."""
+        idx, ok = associate(truth[:, 0], z[:, 0], 2 * self.meas_std[0])
+        return np.where(ok, doa.reflectivity_level_db(truth[:, 1], z[idx, 1]), np.nan)
+
+    def calibrated(self, z: np.ndarray) -> np.ndarray:
+        r"""Detections ``z`` ``(M, 2)`` as each track measures them, ``(Q, M, 2)``: the distance
+        scaled by the track's level, :math:`\hat d\,10^{\bar a_q/40}` (the identity at 0 dB)."""
+        zc = np.broadcast_to(np.asarray(z, dtype=float), (self.n_targets, *np.shape(z))).copy()
+        if self.calibration_blocks > 0:
+            zc[..., 1] = doa.calibrated_distance(zc[..., 1], self.level_db[:, None], r_min=self._range[0],
+                                                 r_max=self._range[1])
+        return zc
 
     def track(self, z: np.ndarray, obs: Observation) -> None:
         """One block on detections ``z`` ``(Q, 2)``: time update, gated association, update, restarts
@@ -107,12 +155,14 @@ class GatedCVTracker(Tracker):
         self._new_step()
         self.kf.predict()                                             # x_{l|l-1}
         self.prior = self.kf.x.copy()
-        cost, gate, misses = self._association_cost(z, obs)
+        zc = self.calibrated(z)                                       # (Q, M, 2): as track q measures z
+        cost, gate, misses = self._association_cost(zc, obs)
         idx, ok = assign(cost, gate, misses=misses)
         if self.max_step_rad > 0:                                     # cv.max_step_deg
             ok &= np.abs(z[idx, 0] - self.kf.x[:, 0]) < self.max_step_rad
         self.assigned, self.associated = idx, ok
-        self.kf.update(z[idx], self.meas_std, mask=ok)                # gated x_{l|l}
+        self.measured = zc[np.arange(self.n_targets), idx]            # (Q, 2): each track's detection
+        self.kf.update(self.measured, self.meas_std, mask=ok)         # gated x_{l|l}
         self.missed = np.where(ok, 0, self.missed + 1)
         self._associated = float(ok.mean())
         free = np.ones(len(z), bool)
@@ -122,13 +172,14 @@ class GatedCVTracker(Tracker):
                 break
             cand = np.flatnonzero(free)
             j = cand[np.argmin(np.abs(z[cand, 0] - self.kf.x[q, 0]))]
-            self._restart(q, z[j])
+            self._restart(q, zc[q, j])
             self.restarted[q] = True
             free[j] = False
 
     def _new_step(self) -> None:
         self.prior = None
         self.assigned = np.zeros(self.n_targets, dtype=int)
+        self.measured = np.full((self.n_targets, 2), np.nan)
         self.associated = np.zeros(self.n_targets, dtype=bool)
         self.restarted = np.zeros(self.n_targets, dtype=bool)
 
@@ -140,12 +191,13 @@ class GatedCVTracker(Tracker):
 
     def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float, bool]:
         """What :func:`~rfstudy.trackers.association.assign` solves (``cv.association``; the filter
-        holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q, the
+        holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q (``z``
+        ``(Q_tracks, Q, 2)``: the detections as each track measures them, :meth:`calibrated`), the
         gate, and whether a track may be missed instead."""
         if self.association == "mahalanobis":
             S = self.kf.innovation_covariance(self.meas_std)
             return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis, True
-        return np.abs(self.kf.x[:, None, 0] - z[None, :, 0]), self.gate_rad, False
+        return np.abs(self.kf.x[:, None, 0] - z[..., 0]), self.gate_rad, False
 
     def _restart(self, q: int, z) -> None:
         var = np.array([self.meas_std[0] ** 2, self.rate_std[0] ** 2, self.meas_std[1] ** 2, self.rate_std[1] ** 2])
@@ -163,10 +215,15 @@ class GatedCVTracker(Tracker):
         return {"associated": self._associated, "restarts": float(self.n_restarts)}
 
     def state_dict(self) -> dict[str, Any]:
+        levels = np.stack(self._levels) if self._levels else np.zeros((0, self.n_targets))
         return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
-                "n_restarts": self.n_restarts, "associated": self._associated}
+                "n_restarts": self.n_restarts, "associated": self._associated,
+                "levels": torch.from_numpy(levels)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        levels = state["levels"].numpy().astype(float) if "levels" in state else np.zeros((0, self.n_targets))
+        self._levels = list(levels.copy())
+        self.level_db = doa.level_of_blocks(levels) if len(levels) else np.zeros(self.n_targets)
         self.missed = state["missed"].numpy().astype(np.int64).copy()
         self.n_restarts = int(state["n_restarts"])
         self._associated = float(state["associated"])
@@ -183,4 +240,4 @@ class GenieCVTracker(GatedCVTracker):
     uses_truth = True
 
     def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float, bool]:
-        return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[None, :, 0]), self.gate_rad, False
+        return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[..., 0]), self.gate_rad, False

@@ -48,6 +48,16 @@ truth (measurement std ``truth_meas_std_*``, rates with prior std ``init_rate_st
 ``init_speed_std_mps`` in Cartesian), and every training block corrects track q with target q's
 true state; no association. Inference blocks: detections only.
 
+**Range calibration** (``stonesoup.calibration_blocks`` = n > 0, as ``cv.calibration_blocks``):
+in the last n training blocks output q measures target q's reflectivity level on the detection
+nearest it in angle (within twice ``meas_std_angle_deg``;
+:func:`rfstudy.estimators.doa.reflectivity_level_db`, median over the blocks); in inference the
+track an output owns sees every detection with its amplitude distance scaled by that output's
+level (:func:`~rfstudy.estimators.doa.calibrated_distance`) and measurement std
+``calibrated_std_distance_m``, pair by pair as ``cv``'s tracks do (:func:`calibrating_hypothesiser`
+around the gated hypothesiser, so in the association's costs too); tracks no output owns, and the
+initiator, see the plain amplitude distances.
+
 **Identity** (``keeps_identity``, scored by index): output q is the track target q had at the end
 of training, while that track lives. **When it dies** (deleted), output q holds that track's last
 prediction (its predicted state for the block after its deletion), until a confirmed track that
@@ -75,7 +85,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from rfstudy.estimators import doa
-from rfstudy.trackers.association import nis_gate
+from rfstudy.trackers.association import associate, nis_gate
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 COORDINATES = ("polar", "cartesian")
@@ -110,6 +120,51 @@ def mofn_deleter(m: int, n: int):
             return len(track) >= self.window and updates < self.min_updates
 
     return MofNDeleter(min_updates=int(m), window=int(n))
+
+
+def calibrating_hypothesiser(inner, calibrate):
+    """A Stone Soup ``Hypothesiser`` that gives ``inner`` each track's own view of the detections
+    (``stonesoup.calibration_blocks``): ``calibrate(track, detections)`` returns them as that track
+    measures them (its level applied to their amplitude distances), or None to leave them as they
+    are. A calibrated copy equals (and hashes as) its original, so the associators' one detection
+    per track and the initiator's unused detections count originals, whichever copy a track used."""
+    from stonesoup.base import Property
+    from stonesoup.hypothesiser.base import Hypothesiser
+
+    class CalibratingHypothesiser(Hypothesiser):
+        hypothesiser: Hypothesiser = Property(doc="the hypothesiser on the calibrated detections")
+        calibrate: object = Property(doc="(track, detections) -> the track's detections, or None")
+
+        def hypothesise(self, track, detections, timestamp, **kwargs):
+            own = self.calibrate(track, detections)
+            return self.hypothesiser.hypothesise(track, detections if own is None else own, timestamp, **kwargs)
+
+    return CalibratingHypothesiser(hypothesiser=inner, calibrate=calibrate)
+
+
+def calibrated_detection(original, value, model):
+    """A copy of Stone Soup detection ``original`` with state ``value`` (2, 1) and measurement
+    model ``model`` that compares and hashes as the original (:func:`calibrating_hypothesiser`)."""
+    from stonesoup.base import Property
+    from stonesoup.types.detection import Detection
+
+    global _CalibratedDetection
+    if _CalibratedDetection is None:
+        class CalibratedDetection(Detection):
+            original: Detection = Property(default=None, doc="the detection this is a view of")
+
+            def __eq__(self, other):
+                return self.original is getattr(other, "original", other)
+
+            def __hash__(self):
+                return hash(self.original)
+
+        _CalibratedDetection = CalibratedDetection
+    return _CalibratedDetection(value, timestamp=original.timestamp, measurement_model=model,
+                                metadata=original.metadata, original=original)
+
+
+_CalibratedDetection = None
 
 
 def reflecting_transition(base, bounds):
@@ -254,13 +309,15 @@ class _StoneSoupTracker(Tracker):
         gated = DistanceGater(dist, measure=Mahalanobis(), gate_threshold=gate)
         if ss.max_step_deg > 0:                 # stonesoup.max_step_deg: and within this angle of the prediction
             gated = DistanceGater(gated, measure=Euclidean(mapping=(0,)), gate_threshold=float(np.radians(ss.max_step_deg)))
-        self.gnn = GNNWith2DAssignment(gated)
+        self.calibration_blocks = int(ss.calibration_blocks)       # stonesoup.calibration_blocks
+        own = self._own_detections
+        self.gnn = GNNWith2DAssignment(calibrating_hypothesiser(gated, own) if self.calibration_blocks > 0 else gated)
         if self.jpda:
             volume = 2.0 * params.sector_half_width * (s.r_cell_m - s.r_min_m)
             density = self.n_targets * (1.0 - ss.prob_detect) / volume
-            self.associator = JPDAwithEHM(PDAHypothesiser(
-                self.predictor, updater, clutter_spatial_density=density, prob_detect=ss.prob_detect,
-                prob_gate=min(ss.gate_prob, 1.0 - 1e-12)))
+            pda = PDAHypothesiser(self.predictor, updater, clutter_spatial_density=density, prob_detect=ss.prob_detect,
+                                  prob_gate=min(ss.gate_prob, 1.0 - 1e-12))
+            self.associator = JPDAwithEHM(calibrating_hypothesiser(pda, own) if self.calibration_blocks > 0 else pda)
         else:
             self.associator = self.gnn
         self.deleter = UpdateTimeStepsDeleter(time_steps_since_update=int(ss.delete_misses))
@@ -277,15 +334,23 @@ class _StoneSoupTracker(Tracker):
         self.held = np.zeros((self.n_targets, 2))   # output (theta, d) of an orphan
         self.block = -1                        # last observed block
         self.n_associated = 0                  # diagnostics: detections used by tracks this block
+        self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
+        self._levels: list[np.ndarray] = []    # (Q,) per calibration block [dB]
+        self.level_db = np.zeros(self.n_targets)   # output q's reflectivity level
+        self._cal_gate = 2.0 * float(std[0])
+        cstd = np.array([std[0], ss.calibrated_std_distance_m])
+        self.cal_model = (LinearGaussian(ndim_state=4, mapping=(0, 2), noise_covar=np.diag(cstd ** 2))
+                          if self.coordinates == "polar" else
+                          CartesianToBearingRange(ndim_state=4, mapping=(0, 2), noise_covar=np.diag(cstd ** 2)))
 
     # -- conversions ---------------------------------------------------------------------------
-    def _detection(self, z, ts, model):
+    def _detection(self, z, ts, model, **metadata):
         from stonesoup.types.angle import Bearing
         from stonesoup.types.detection import Detection
 
         th = Bearing(float(z[0])) if self.coordinates == "cartesian" else float(z[0])
         return Detection(np.array([[th], [float(z[1])]], dtype=object if self.coordinates == "cartesian"
-                                  else float), timestamp=ts, measurement_model=model)
+                                  else float), timestamp=ts, measurement_model=model, metadata=metadata)
 
     def _polar(self, sv) -> tuple[float, float]:
         """(theta, d) of a state vector."""
@@ -315,6 +380,12 @@ class _StoneSoupTracker(Tracker):
         self.block = int(obs.block)
         if obs.truth is not None:                       # training: truth, no association
             z = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
+            if self.calibration_blocks > 0 and obs.training and obs.block >= self._calibration_start:
+                est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
+                                           clip=False)
+                idx, ok = associate(z[:, 0], est.angles, self._cal_gate)
+                self._levels.append(np.where(ok, doa.reflectivity_level_db(z[:, 1], est.distances[idx]), np.nan))
+                self.level_db = doa.level_of_blocks(np.stack(self._levels))
             if not self.tracks:
                 self.tracks = [next(iter(self.truth_initiator.initiate(
                     {self._detection(zq, ts, self.truth_model)}, ts))) for zq in z]
@@ -327,7 +398,8 @@ class _StoneSoupTracker(Tracker):
                     self._trim(track)
             self.n_associated = 0
             return
-        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector)
+        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
+                                   clip=self.calibration_blocks <= 0)
         self.update_with_detections(obs.block, np.stack([est.angles, est.distances], axis=1))
 
     def update_with_detections(self, block: int, z) -> None:
@@ -340,7 +412,13 @@ class _StoneSoupTracker(Tracker):
         OrderedSet = self._OrderedSet
         ts = _stamp(block, self.dt)
         self.block = int(block)
-        dets = OrderedSet(self._detection(zk, ts, self.meas_model) for zk in np.asarray(z, dtype=float))
+        z = np.asarray(z, dtype=float)
+        if self.calibration_blocks > 0:      # the plain distances clipped; each owned track sees its own
+            s = self.params.system
+            dets = OrderedSet(self._detection((zk[0], np.clip(zk[1], s.r_min_m, s.r_cell_m)), ts, self.meas_model,
+                                              amplitude_distance=float(zk[1])) for zk in z)
+        else:
+            dets = OrderedSet(self._detection(zk, ts, self.meas_model) for zk in z)
         used = OrderedSet()
         if self.tracks:
             assoc = self.associator.associate(OrderedSet(self.tracks), dets, ts)
@@ -385,6 +463,20 @@ class _StoneSoupTracker(Tracker):
         for track in self.tracks:
             self._trim(track)
         self._adopt()
+
+    def _own_detections(self, track, detections):
+        """The detections as ``track`` measures them (:func:`calibrating_hypothesiser`): with the
+        level of the output that owns it, or None (no output owns it: the plain detections)."""
+        q = next((k for k, t in enumerate(self.owner) if t is track), None)
+        if q is None or not detections:
+            return None
+        s, out = self.params.system, []
+        for det in detections:
+            d = doa.calibrated_distance(det.metadata["amplitude_distance"], self.level_db[q], r_min=s.r_min_m,
+                                        r_max=s.r_cell_m)
+            value = self._detection((float(det.state_vector[0]), float(d)), det.timestamp, self.cal_model).state_vector
+            out.append(calibrated_detection(det, value, self.cal_model))
+        return self._OrderedSet(out)
 
     def _duplicates(self, tracks) -> set:
         """The confirmed tracks to delete as duplicates (``stonesoup.duplicate_blocks``): tracks with
@@ -474,7 +566,8 @@ class _StoneSoupTracker(Tracker):
                 "tracks": [self._pack(t) for t in self.tracks],
                 "holding": [self._pack(t) for t in self.initiator.holding_tracks],
                 "owner": [index[id(t)] if t is not None else -1 for t in self.owner],
-                "held": torch.from_numpy(self.held.copy())}
+                "held": torch.from_numpy(self.held.copy()),
+                "levels": torch.from_numpy(np.stack(self._levels) if self._levels else np.zeros((0, self.n_targets)))}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.block = int(state["block"])
@@ -483,6 +576,9 @@ class _StoneSoupTracker(Tracker):
         self.initiator.holding_tracks = self._OrderedSet(self._unpack(t) for t in state["holding"])
         self.owner = [self.tracks[i] if i >= 0 else None for i in state["owner"]]
         self.held = state["held"].numpy().astype(float).copy()
+        levels = state["levels"].numpy().astype(float) if "levels" in state else np.zeros((0, self.n_targets))
+        self._levels = list(levels.copy())
+        self.level_db = doa.level_of_blocks(levels) if len(levels) else np.zeros(self.n_targets)
 
 
 class StoneSoupGNNTracker(_StoneSoupTracker):

@@ -7,8 +7,10 @@ A :class:`CVHistory` runs the ``cv`` filter (:class:`rfstudy.trackers.cv.GatedCV
 truth of block 0: the one that goes on into inference is corrected with the truth (as ``cv``'s
 training blocks are, so the tracks enter inference as ``cv``'s do), and a *shadow* runs on the
 detections only and gives the rows, so the rows the model learns from look like those of
-inference (lost tracks, swaps and the LS distances' drift included). Row q of block l is the
-filter's track q:
+inference (lost tracks, swaps and the LS distances' drift included). With
+``cv.calibration_blocks`` the shadow's distances are calibrated in every training block with the
+levels of the last that-many training blocks so far (those of block 0 on its first), so its rows
+carry the calibrated distances the inference rows carry. Row q of block l is the filter's track q:
 
 * its prediction of block l+1 (:math:`\sin\hat\theta_{l+1|l}`, :math:`\rho(\hat d_{l+1|l})`) and
   its rates (prediction minus the filtered state of block l, in the same units);
@@ -32,6 +34,7 @@ import numpy as np
 import torch
 
 from rfstudy.core.types import Observation, Prediction
+from rfstudy.estimators import doa
 from rfstudy.estimators.features import distance_to_rho
 from rfstudy.sim.array import illumination
 from rfstudy.trackers.cv import GatedCVTracker
@@ -64,6 +67,7 @@ class CVHistory:
         self.shadow = GatedCVTracker(self.params, self.n_targets, seed=self.seed)   # training blocks' rows
         self.past = np.zeros((self.n_targets, self.window, 2))       # (du_innovation, associated), newest first
         self.detections: np.ndarray | None = None                     # (Q, 2) of the last block
+        self.levels: list[np.ndarray] = []                            # the shadow's (cv.calibration_blocks)
         self.last_prediction: Prediction | None = None
 
     def observe(self, obs: Observation, V) -> tuple[np.ndarray, np.ndarray]:
@@ -72,8 +76,11 @@ class CVHistory:
         z = self.detections = self.cv.estimates(obs)
         truth = None if obs.truth is None else np.stack([obs.truth.angles, obs.truth.distances], axis=1)
         if obs.training and truth is not None:
-            self.cv.observe(obs)                     # corrected with the truth, as cv's training blocks
+            self.cv.train(obs, z)                    # corrected with the truth, as cv's training blocks
             f = self.shadow
+            if f.calibration_blocks > 0:             # the levels of the last calibration_blocks blocks so far
+                self.levels = (self.levels + [f.block_levels(z, truth)])[-f.calibration_blocks:]
+                f.level_db = doa.level_of_blocks(np.stack(self.levels))
             if f.kf.initialised:
                 f.track(z, obs)
             else:
@@ -103,7 +110,7 @@ class CVHistory:
         if cv.prior is None:
             du_i = drho_i = np.zeros(self.n_targets)
         else:
-            zi = z[cv.assigned]
+            zi = cv.measured                          # each track's detection, its distance calibrated
             rho_prior = distance_to_rho(np.clip(cv.prior[:, 2], self.bounds["d_min"], self.bounds["d_max"]), **self.bounds)
             du_i = np.where(ok, np.sin(zi[:, 0]) - np.sin(cv.prior[:, 0]), 0.0)
             drho_i = np.where(ok, distance_to_rho(zi[:, 1], **self.bounds) - rho_prior, 0.0)
@@ -125,10 +132,12 @@ class CVHistory:
         return c, base
 
     def state_dict(self) -> dict[str, Any]:
+        levels = np.stack(self.levels) if self.levels else np.zeros((0, self.n_targets))
         return {"cv": self.cv.state_dict(), "shadow": self.shadow.state_dict(),
-                "past": torch.from_numpy(self.past.copy())}
+                "past": torch.from_numpy(self.past.copy()), "levels": torch.from_numpy(levels)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.cv.load_state_dict(state["cv"])
         self.shadow.load_state_dict(state["shadow"])
         self.past = state["past"].numpy().copy()
+        self.levels = list(state["levels"].numpy().astype(float).copy()) if "levels" in state else []

@@ -203,7 +203,8 @@ class PlusTracker(Tracker):
             if self.plus.residual:
                 x = x + self._base[None]
         angles, rho = unpack_rows(x)
-        distances = np.clip(rho_to_distance(rho, **self.bounds), self.bounds["d_min"], self.bounds["d_max"])
+        # rho in [0, 1] is [d_min, d_max]: clipped first, so a wild draw (an echo without targets) is not exp's overflow
+        distances = np.clip(rho_to_distance(np.clip(rho, 0.0, 1.0), **self.bounds), self.bounds["d_min"], self.bounds["d_max"])
         pred = Prediction(angles, distances)
         if self.plus.recurrent:                 # the tracks move on to the prediction of block l+1
             point = pred.point()

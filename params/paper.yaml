@@ -160,8 +160,8 @@ stonesoup:                  # BEYOND THE PAPER: detect-then-track baselines ston
   meas_std_distance_m: 10.0       # STUDY DECISION: detection distance std of the LS amplitude inversion (= kf.meas_std_distance_m)
   truth_meas_std_angle_deg: 0.1   # STUDY DECISION: training corrections with the truth, as the KF (kf.truth_meas_std_*)
   truth_meas_std_distance_m: 0.1
-  calibration_blocks: 0           # STUDY DECISION (as cv.calibration_blocks; rfstudy.trackers.stonesoup): the last this-many training blocks measure each output's reflectivity level; in inference a detection near an output's track has its amplitude distance scaled by that level; 0 = none
-  calibrated_std_distance_m: 3.0  # STUDY DECISION: detection distance std of a calibrated detection (as cv.calibrated_std_distance_m)
+  calibration_blocks: 0           # STUDY DECISION (tuned on seeds 100-104, docs/decisions.md, "Distances from amplitudes need each target's level"): as cv.calibration_blocks, the last this-many training blocks measure each output's reflectivity level and the track it owns sees every detection's amplitude distance scaled by it (rfstudy.trackers.stonesoup.calibrating_hypothesiser); 0 = none (the default: it costs the Stone Soup trackers their angles; notebook 07 runs the calibrated GNN as a reference)
+  calibrated_std_distance_m: 1.0  # STUDY DECISION: distance std of a calibrated detection (as cv.calibrated_std_distance_m)
   accel_std_angle_deg_s2: 300.0   # STUDY DECISION (tuned on seeds 100-104): polar NCV acceleration std (= cv.accel_std_angle_deg_s2: the targets turn); spectral density q = std^2 T
   accel_std_distance_mps2: 5.0    # STUDY DECISION: polar NCV radial acceleration std (= kf.accel_std_distance_mps2)
   accel_std_xy_mps2: 5.0          # STUDY DECISION: cartesian NCV acceleration std per axis

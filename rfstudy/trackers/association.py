@@ -50,6 +50,19 @@ def associate(track_angles, meas_angles, gate_rad: float = np.inf) -> tuple[np.n
     return assign(np.abs(np.asarray(track_angles)[:, None] - np.asarray(meas_angles)[None, :]), gate_rad)
 
 
+def measured_levels(truth, z, gate_rad: float) -> np.ndarray:
+    """The reflectivity levels [dB] one training block measures ``(Q,)``: of each target
+    (``truth`` ``(Q, 2)``, angle and distance) on the detection (``z`` ``(M, 2)``, distances not
+    clipped) :func:`associate` gives it within ``gate_rad``
+    (:func:`rfstudy.estimators.doa.reflectivity_level_db`), NaN where there is none (the range
+    calibration of ``cv`` and the Stone Soup trackers)."""
+    from rfstudy.estimators.doa import reflectivity_level_db
+
+    truth, z = np.asarray(truth, dtype=float), np.asarray(z, dtype=float)
+    idx, ok = associate(truth[:, 0], z[:, 0], gate_rad)
+    return np.where(ok, reflectivity_level_db(truth[:, 1], z[idx, 1]), np.nan)
+
+
 def mahalanobis_cost(z_pred, S, z) -> np.ndarray:
     r"""Squared Mahalanobis distances :math:`(\mathbf z_j - \hat{\mathbf z}_q)^T \mathbf S_q^{-1}
     (\mathbf z_j - \hat{\mathbf z}_q)` of every measurement ``z`` (M, 2) to every predicted

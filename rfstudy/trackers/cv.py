@@ -58,7 +58,7 @@ from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 from rfstudy.trackers.kalman import (_H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state,
                                      sector_bounds)
-from rfstudy.trackers.association import assign, associate, mahalanobis_cost, nis_gate
+from rfstudy.trackers.association import assign, mahalanobis_cost, measured_levels, nis_gate
 
 DETECTORS = ("esprit", "music", "relax")  # cv.detector
 ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
@@ -132,8 +132,7 @@ class GatedCVTracker(Tracker):
         """The levels [dB] one block measures ``(Q,)``: of each target (``truth`` ``(Q, 2)``) on the
         detection (``z``, distances not clipped) nearest it in angle within twice
         ``cv.meas_std_angle_deg``, NaN where there is none."""
-        idx, ok = associate(truth[:, 0], z[:, 0], 2 * self.meas_std[0])
-        return np.where(ok, doa.reflectivity_level_db(truth[:, 1], z[idx, 1]), np.nan)
+        return measured_levels(truth, z, 2 * self.meas_std[0])
 
     def calibrated(self, z: np.ndarray) -> np.ndarray:
         r"""Detections ``z`` ``(M, 2)`` as each track measures them, ``(Q, M, 2)``: the distance

@@ -85,7 +85,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from rfstudy.estimators import doa
-from rfstudy.trackers.association import associate, nis_gate
+from rfstudy.trackers.association import measured_levels, nis_gate
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 COORDINATES = ("polar", "cartesian")
@@ -383,8 +383,7 @@ class _StoneSoupTracker(Tracker):
             if self.calibration_blocks > 0 and obs.training and obs.block >= self._calibration_start:
                 est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
                                            clip=False)
-                idx, ok = associate(z[:, 0], est.angles, self._cal_gate)
-                self._levels.append(np.where(ok, doa.reflectivity_level_db(z[:, 1], est.distances[idx]), np.nan))
+                self._levels.append(measured_levels(z, np.stack([est.angles, est.distances], axis=1), self._cal_gate))
                 self.level_db = doa.level_of_blocks(np.stack(self._levels))
             if not self.tracks:
                 self.tracks = [next(iter(self.truth_initiator.initiate(

@@ -232,6 +232,7 @@ ddpm_plus:                  # the per-target conditional DDPM on the rows of plu
   tau_end: 0.2              # far above the paper's 1e-2 so that alpha_bar_T = 0.007 at T_d = 50 and sampling can start from N(0, I) (tuned on seed 100: 6.9 vs 9.6 deg with 0.05)
   sigma: beta               # reverse-step variance: beta | posterior
   n_samples: 32             # K draws per target
+  point: median             # BEYOND THE PAPER (tuned on seeds 100-104, docs/decisions.md, "The point of the K samples"): the point the metrics score, per target: median = the K samples' median angle and median distance | mean = their mean (Prediction.point(), the paper's ddpm); the beams use the samples either way (beams.score_over)
   guidance_weight: 0.0      # w of eq:ddpm_score (swept in notebook 07)
   p_drop: 0.1               # conditioner-drop probability in training (classifier-free guidance)
   lr: 1.0e-3

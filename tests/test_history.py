@@ -113,3 +113,40 @@ def test_cv_rows_refuse_recurrent_tracks():
         load("ci", **{"plus.base_tracker": "cv", "plus.recurrent": True})
     with pytest.raises(ParamsError, match=r"plus\.base_tracker"):
         load("ci", **{"plus.base_tracker": "kalman"})
+
+
+def test_the_point_of_the_samples_is_their_median_per_target():
+    """Prediction.rule: median = per target the median angle and distance of the K samples (one
+    wild draw moves the mean, not the median); mean = the paper's point; K = 1 is the sample."""
+    from rfstudy.core.types import Prediction
+    a = np.array([[0.10, -0.5], [0.11, -0.52], [0.12, -0.51], [0.90, -0.50]])      # (K = 4, Q = 2)
+    d = np.array([[20.0, 40.0], [21.0, 41.0], [22.0, 39.0], [90.0, 40.5]])
+    med = Prediction(a, d, rule="median").point()
+    np.testing.assert_allclose(med.angles, [0.115, -0.505])
+    np.testing.assert_allclose(med.distances, [21.5, 40.25])
+    mean = Prediction(a, d).point()
+    np.testing.assert_allclose(mean.distances, d.mean(0))
+    assert abs(mean.angles[0] - 0.115) > 0.1                    # the wild draw pulls the mean
+    one = Prediction(a[:1], d[:1], rule="median").point()
+    np.testing.assert_array_equal(one.angles, a[0])
+    with pytest.raises(ValueError, match="point rule"):
+        Prediction(a, d, rule="mode")
+    with pytest.raises(ParamsError, match="ddpm_plus.point"):
+        load("ci", **{"ddpm_plus.point": "mode"})
+
+
+def test_the_median_point_changes_the_score_only_and_records_the_means(params):
+    """With the rows on the cv tracks and the beams on the samples nothing feeds the point back: a
+    run with ddpm_plus.point: median probes the same beams as with mean, and its *_sample_mean
+    columns are the mean run's own scores, block by block."""
+    from rfstudy.study.closed_loop import SAMPLE_MEAN_SCORES
+    med = ClosedLoop(params, "ddpm_plus", 3, 0).run()
+    mean = ClosedLoop(params.with_overrides(**{"ddpm_plus.point": "mean"}), "ddpm_plus", 3, 0).run()
+    assert params.ddpm_plus.point == "median"
+    assert not any(c.endswith("_sample_mean") for c in mean.columns)
+    for c in ("beams", "next_beams", "true_angles_deg"):
+        assert med[c].equals(mean[c])
+    for k in SAMPLE_MEAN_SCORES:
+        np.testing.assert_array_equal(med[f"{k}_sample_mean"].to_numpy(), mean[k].to_numpy())
+    inf = med["phase"] == "inference"
+    assert (med.loc[inf, "rsse_angle_deg_assign"] != med.loc[inf, "rsse_angle_deg_assign_sample_mean"]).any()

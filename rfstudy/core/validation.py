@@ -45,6 +45,7 @@ CHOICES: dict[str, str] = {
     "plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
     "plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
+    "ddpm_plus.point": "rfstudy.core.types:POINT_RULES",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
     "cnn_plus.device": "rfstudy.models:DEVICES",
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",

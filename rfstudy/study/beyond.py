@@ -16,6 +16,7 @@ import pandas as pd
 from rfstudy.core.params import parse_overrides
 from rfstudy.estimators.metrics import band95
 from rfstudy.study import diagnostics, runner
+from rfstudy.study.closed_loop import SAMPLE_MEAN_SCORES
 
 #: the scores of notebook 07
 METRICS = ("rsse_angle_deg_assign", "rsse_angle_deg_index", "rsse_distance_m_assign", "gospa")
@@ -137,6 +138,34 @@ def paired(table: pd.DataFrame, method="ddpm_plus", against=BASELINES + ("persis
     return pd.concat(out, names=["against", "metric"])
 
 
+#: ddpm_plus's runs scored on their K samples' mean (``<score>_sample_mean`` of the result rows)
+SAMPLE_MEAN = "ddpm_plus, K-sample mean"
+
+
+def with_sample_mean(table: pd.DataFrame, method="ddpm_plus", label=SAMPLE_MEAN) -> pd.DataFrame:
+    """``table`` and a copy of ``method``'s rows as method ``label`` whose scores are the same
+    blocks' scores of the K samples' mean (:data:`rfstudy.study.closed_loop.SAMPLE_MEAN_SCORES`):
+    the same runs, so the two are paired block by block (the point does not feed back)."""
+    rows = table[table["method"] == method]
+    cols = [f"{k}_sample_mean" for k in SAMPLE_MEAN_SCORES]
+    if rows.empty or not set(cols) <= set(rows.columns) or rows[cols].isna().all().all():
+        raise ValueError(f"{method}'s rows have no {cols[0]}: its point is the sample mean already")
+    return pd.concat([table, rows.assign(method=label, **{k: rows[f"{k}_sample_mean"] for k in SAMPLE_MEAN_SCORES})],
+                     ignore_index=True)
+
+
+def point_paired(table: pd.DataFrame, method="ddpm_plus", regressor="cnn_plus",
+                 metrics=("rsse_angle_deg_assign", "gospa")) -> pd.DataFrame:
+    """What the point of the K samples gives (:func:`paired`, by seed): ``method`` (its point,
+    ``ddpm_plus.point``) minus the same runs' K-sample mean, and both minus ``regressor`` (one
+    point from the same rows): index (comparison, metric)."""
+    both = with_sample_mean(table, method)
+    parts = {"point_vs_sample_mean": paired(both, method=method, against=(SAMPLE_MEAN,), metrics=metrics),
+             f"point_vs_{regressor}": paired(both, method=method, against=(regressor,), metrics=metrics),
+             f"sample_mean_vs_{regressor}": paired(both, method=SAMPLE_MEAN, against=(regressor,), metrics=metrics)}
+    return pd.concat({k: v.droplevel("against") for k, v in parts.items()}, names=["comparison", "metric"])
+
+
 def resolved(paired_table: pd.DataFrame) -> dict[str, dict[str, list[str]]]:
     """What the seeds resolve in a :func:`paired` table, per metric: the baselines the method is
     ``below`` (the whole 95 % t interval of the difference under zero), ``above`` (over zero) and
@@ -158,12 +187,14 @@ def echo_decisions(tables: dict[str, pd.DataFrame], method="ddpm_plus") -> pd.Da
 
 
 def summary_values(bands_by_regime: dict[str, pd.DataFrame], verdict: dict, decisions: pd.DataFrame,
-                   n_seeds: int, paired: pd.DataFrame | None = None) -> dict[str, float]:
+                   n_seeds: int, paired: pd.DataFrame | None = None,
+                   point: pd.DataFrame | None = None) -> dict[str, float]:
     """The numbers notebook 07 records (``07_beyond_the_paper.summary.json``): per regime and
     method the angle RSSE by assignment and GOSPA, the number of seeds of (a), whether every
     claim of (a) held, the fraction of runs per regime that used the echo, and (``paired``, of
     :func:`paired`) ddpm_plus minus each baseline in (a): ``a_paired_<baseline>_<metric>_<mean|lo|hi>``
-    and the seeds on which ddpm_plus is lower (``..._better``)."""
+    and the seeds on which ddpm_plus is lower (``..._better``); (``point``, of :func:`point_paired`)
+    ``a_point_<comparison>_<metric>_<mean|lo|hi|better>``."""
     methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "cv_unit_reflectivity", "stonesoup_gnn",
                "stonesoup_jpda", "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "genie_cv",
                "persistence", "truth_cv", "train-mean", "grid")
@@ -176,6 +207,10 @@ def summary_values(bands_by_regime: dict[str, pd.DataFrame], verdict: dict, deci
         for (o, m), row in paired.iterrows():
             out.update({f"a_paired_{o}_{m}_{k}": float(row[k]) for k in ("mean", "lo", "hi")})
             out[f"a_paired_{o}_{m}_better"] = float(row["seeds_better"])
+    if point is not None:
+        for (o, m), row in point.iterrows():
+            out.update({f"a_point_{o}_{m}_{k}": float(row[k]) for k in ("mean", "lo", "hi")})
+            out[f"a_point_{o}_{m}_better"] = float(row["seeds_better"])
     return out
 
 

@@ -96,6 +96,12 @@ COLUMNS: dict[str, str] = {
     "time_s": "wall time the method spent in this block (observe + predict + learn) [s]",
 }
 
+#: scores a method whose point is not the sample mean (``ddpm_plus.point: median``) adds, as
+#: ``<score>_sample_mean``: the same block's score of its K samples' mean. Where the point does not
+#: feed back (the beams read the samples, ``beams.score_over: samples``; the rows of
+#: ``plus.base_tracker: cv`` never hold a prediction) it is the closed-loop score of ``point: mean``.
+SAMPLE_MEAN_SCORES = ("rsse_angle_deg_assign", "rsse_distance_m_assign", "rsse_angle_deg_index", "gospa")
+
 TABLE_NAME = "closed_loop"
 
 
@@ -192,6 +198,9 @@ class ClosedLoop:
                "block": l, "phase": "training" if training else "inference"}
         point = pred.point()
         row.update(self._score(nxt, point))
+        if pred.rule != "mean":              # what the K samples' mean would have scored (same samples)
+            sc = self._score(nxt, pred.sample_mean())
+            row.update({f"{k}_sample_mean": sc[k] for k in SAMPLE_MEAN_SCORES})
         row.update({
             "beams": ",".join(str(int(b)) for b in blk.beams),
             "next_beams": ",".join(str(int(b)) for b in next_beams),

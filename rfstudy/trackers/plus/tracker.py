@@ -205,7 +205,7 @@ class PlusTracker(Tracker):
         angles, rho = unpack_rows(x)
         # rho in [0, 1] is [d_min, d_max]: clipped first, so a wild draw (an echo without targets) is not exp's overflow
         distances = np.clip(rho_to_distance(np.clip(rho, 0.0, 1.0), **self.bounds), self.bounds["d_min"], self.bounds["d_max"])
-        pred = Prediction(angles, distances)
+        pred = Prediction(angles, distances, rule=getattr(self.m, "point", "mean"))   # ddpm_plus.point
         if self.plus.recurrent:                 # the tracks move on to the prediction of block l+1
             point = pred.point()
             self.tracks.advance(point.angles, distance_to_rho(point.distances, **self.bounds))

@@ -1,7 +1,9 @@
 """Association of measurements to tracks, shared by the trackers: the optimal assignment with or
 without missed-detection hypotheses (``cv``, ``ddpm_plus``/``cnn_plus``), its two costs (angle,
 Mahalanobis) and the chi-square gate on the squared innovation distance (``kf``, ``cv``, the Stone
-Soup trackers)."""
+Soup trackers); and the reflectivity levels the training blocks measure on the associated
+detections (:func:`measured_levels`, :class:`LevelLog`: the range calibration of ``cv`` and the
+Stone Soup trackers)."""
 from __future__ import annotations
 
 import numpy as np
@@ -72,3 +74,41 @@ def mahalanobis_cost(z_pred, S, z) -> np.ndarray:
     nu = (z if z.ndim == 3 else z[None, :, :]) - np.asarray(z_pred, dtype=float)[:, None, :]   # (Q, M, 2)
     Sinv = np.linalg.inv(np.asarray(S, dtype=float))                                            # (Q, 2, 2)
     return np.einsum("qmi,qij,qmj->qm", nu, Sinv, nu)
+
+
+class LevelLog:
+    """The reflectivity levels [dB] the calibration blocks measured (one ``(Q,)`` row per block, of
+    :func:`measured_levels`), the last ``keep`` of them (``None``: all), and each target's level of
+    them, :attr:`level_db` (:func:`rfstudy.estimators.doa.level_of_blocks`: their median; 0 dB, the
+    unit reflectivity, before any). :meth:`state` / :meth:`load` are its checkpoint, one ``(n, Q)``
+    tensor."""
+
+    def __init__(self, n_targets: int, keep: int | None = None):
+        self.n_targets, self.keep = int(n_targets), keep
+        self.load(None)
+
+    def __len__(self) -> int:
+        return len(self.blocks)
+
+    def add(self, levels) -> None:
+        """One more block's levels ``(Q,)`` (NaN where it measured none)."""
+        self.blocks.append(np.asarray(levels, dtype=float))
+        if self.keep is not None:
+            self.blocks = self.blocks[-int(self.keep):]
+        self._update()
+
+    def _update(self) -> None:
+        from rfstudy.estimators.doa import level_of_blocks
+
+        self.level_db = level_of_blocks(np.stack(self.blocks)) if self.blocks else np.zeros(self.n_targets)
+
+    def state(self):
+        import torch
+
+        return torch.from_numpy(np.stack(self.blocks) if self.blocks else np.zeros((0, self.n_targets)))
+
+    def load(self, state) -> None:
+        """Restore :meth:`state` (``None``: empty)."""
+        levels = np.zeros((0, self.n_targets)) if state is None else state.numpy().astype(float)
+        self.blocks = list(levels.copy())
+        self._update()

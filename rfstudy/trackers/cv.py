@@ -58,7 +58,7 @@ from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 from rfstudy.trackers.kalman import (_H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state,
                                      sector_bounds)
-from rfstudy.trackers.association import assign, mahalanobis_cost, measured_levels, nis_gate
+from rfstudy.trackers.association import LevelLog, assign, mahalanobis_cost, measured_levels, nis_gate
 
 DETECTORS = ("esprit", "music", "relax")  # cv.detector
 ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
@@ -92,11 +92,15 @@ class GatedCVTracker(Tracker):
         self._associated = float("nan")
         self.calibration_blocks = int(c.calibration_blocks)               # cv.calibration_blocks
         self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
-        self._levels: list[np.ndarray] = []                            # (Q,) per calibration block [dB]
-        self.level_db = np.zeros(self.n_targets)                       # each track's reflectivity level
+        self.levels = LevelLog(self.n_targets)                         # the calibration blocks' levels [dB]
         self._range = (float(s.r_min_m), float(s.r_cell_m))
         if self.calibration_blocks > 0:
             self.meas_std = (self.meas_std[0], float(c.calibrated_std_distance_m))
+
+    @property
+    def level_db(self) -> np.ndarray:
+        """Each track's reflectivity level [dB] (:class:`LevelLog`; 0 dB before any calibration block)."""
+        return self.levels.level_db
 
     def estimates(self, obs: Observation) -> np.ndarray:
         """The block's detections ``(Q, 2)``: (angle [rad], LS distance [m]) of ``cv.detector``, the
@@ -120,8 +124,7 @@ class GatedCVTracker(Tracker):
         ``z`` ``(Q, 2)``, each track's level measured on them (module docstring)."""
         truth = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
         if z is not None and self.calibrates(obs):
-            self._levels.append(self.block_levels(z, truth))
-            self.level_db = doa.level_of_blocks(np.stack(self._levels))
+            self.levels.add(self.block_levels(z, truth))
         if not self.kf.initialised:
             self.kf.initialise(truth, self.truth_std, self.rate_std)
         else:
@@ -214,15 +217,11 @@ class GatedCVTracker(Tracker):
         return {"associated": self._associated, "restarts": float(self.n_restarts)}
 
     def state_dict(self) -> dict[str, Any]:
-        levels = np.stack(self._levels) if self._levels else np.zeros((0, self.n_targets))
         return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
-                "n_restarts": self.n_restarts, "associated": self._associated,
-                "levels": torch.from_numpy(levels)}
+                "n_restarts": self.n_restarts, "associated": self._associated, "levels": self.levels.state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        levels = state["levels"].numpy().astype(float) if "levels" in state else np.zeros((0, self.n_targets))
-        self._levels = list(levels.copy())
-        self.level_db = doa.level_of_blocks(levels) if len(levels) else np.zeros(self.n_targets)
+        self.levels.load(state.get("levels"))
         self.missed = state["missed"].numpy().astype(np.int64).copy()
         self.n_restarts = int(state["n_restarts"])
         self._associated = float(state["associated"])

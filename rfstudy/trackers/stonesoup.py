@@ -85,7 +85,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from rfstudy.estimators import doa
-from rfstudy.trackers.association import measured_levels, nis_gate
+from rfstudy.trackers.association import LevelLog, measured_levels, nis_gate
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 COORDINATES = ("polar", "cartesian")
@@ -335,8 +335,7 @@ class _StoneSoupTracker(Tracker):
         self.block = -1                        # last observed block
         self.n_associated = 0                  # diagnostics: detections used by tracks this block
         self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
-        self._levels: list[np.ndarray] = []    # (Q,) per calibration block [dB]
-        self.level_db = np.zeros(self.n_targets)   # output q's reflectivity level
+        self.levels = LevelLog(self.n_targets)   # the calibration blocks' levels [dB]; output q's: level_db
         self._cal_gate = 2.0 * float(std[0])
         cstd = np.array([std[0], ss.calibrated_std_distance_m])
         self.cal_model = (LinearGaussian(ndim_state=4, mapping=(0, 2), noise_covar=np.diag(cstd ** 2))
@@ -383,8 +382,7 @@ class _StoneSoupTracker(Tracker):
             if self.calibration_blocks > 0 and obs.training and obs.block >= self._calibration_start:
                 est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
                                            clip=False)
-                self._levels.append(measured_levels(z, np.stack([est.angles, est.distances], axis=1), self._cal_gate))
-                self.level_db = doa.level_of_blocks(np.stack(self._levels))
+                self.levels.add(measured_levels(z, np.stack([est.angles, est.distances], axis=1), self._cal_gate))
             if not self.tracks:
                 self.tracks = [next(iter(self.truth_initiator.initiate(
                     {self._detection(zq, ts, self.truth_model)}, ts))) for zq in z]
@@ -520,6 +518,11 @@ class _StoneSoupTracker(Tracker):
         hw, s = self.params.sector_half_width, self.params.system
         return Prediction(np.clip(out[:, 0], -hw, hw)[None], np.clip(out[:, 1], s.r_min_m, s.r_cell_m)[None])
 
+    @property
+    def level_db(self) -> np.ndarray:
+        """Each output's reflectivity level [dB] (:class:`~rfstudy.trackers.association.LevelLog`)."""
+        return self.levels.level_db
+
     def diagnostics(self) -> dict[str, float]:
         return {"ss_tracks": float(len(self.tracks)),
                 "ss_tentative": float(len(self.initiator.holding_tracks)),
@@ -566,7 +569,7 @@ class _StoneSoupTracker(Tracker):
                 "holding": [self._pack(t) for t in self.initiator.holding_tracks],
                 "owner": [index[id(t)] if t is not None else -1 for t in self.owner],
                 "held": torch.from_numpy(self.held.copy()),
-                "levels": torch.from_numpy(np.stack(self._levels) if self._levels else np.zeros((0, self.n_targets)))}
+                "levels": self.levels.state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.block = int(state["block"])
@@ -575,9 +578,7 @@ class _StoneSoupTracker(Tracker):
         self.initiator.holding_tracks = self._OrderedSet(self._unpack(t) for t in state["holding"])
         self.owner = [self.tracks[i] if i >= 0 else None for i in state["owner"]]
         self.held = state["held"].numpy().astype(float).copy()
-        levels = state["levels"].numpy().astype(float) if "levels" in state else np.zeros((0, self.n_targets))
-        self._levels = list(levels.copy())
-        self.level_db = doa.level_of_blocks(levels) if len(levels) else np.zeros(self.n_targets)
+        self.levels.load(state.get("levels"))
 
 
 class StoneSoupGNNTracker(_StoneSoupTracker):

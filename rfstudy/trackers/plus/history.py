@@ -34,7 +34,6 @@ import numpy as np
 import torch
 
 from rfstudy.core.types import Observation, Prediction
-from rfstudy.estimators import doa
 from rfstudy.estimators.features import distance_to_rho
 from rfstudy.sim.array import illumination
 from rfstudy.trackers.cv import GatedCVTracker
@@ -65,9 +64,9 @@ class CVHistory:
         """Forget every track (a new scene)."""
         self.cv = GatedCVTracker(self.params, self.n_targets, seed=self.seed)       # the tracks that go on
         self.shadow = GatedCVTracker(self.params, self.n_targets, seed=self.seed)   # training blocks' rows
+        self.shadow.levels.keep = self.shadow.calibration_blocks     # the levels so far, as the rows of inference see
         self.past = np.zeros((self.n_targets, self.window, 2))       # (du_innovation, associated), newest first
         self.detections: np.ndarray | None = None                     # (Q, 2) of the last block
-        self.levels: list[np.ndarray] = []                            # the shadow's (cv.calibration_blocks)
         self.last_prediction: Prediction | None = None
 
     def observe(self, obs: Observation, V) -> tuple[np.ndarray, np.ndarray]:
@@ -79,8 +78,7 @@ class CVHistory:
             self.cv.train(obs, z)                    # corrected with the truth, as cv's training blocks
             f = self.shadow
             if f.calibration_blocks > 0:             # the levels of the last calibration_blocks blocks so far
-                self.levels = (self.levels + [f.block_levels(z, truth)])[-f.calibration_blocks:]
-                f.level_db = doa.level_of_blocks(np.stack(self.levels))
+                f.levels.add(f.block_levels(z, truth))
             if f.kf.initialised:
                 f.track(z, obs)
             else:
@@ -132,12 +130,10 @@ class CVHistory:
         return c, base
 
     def state_dict(self) -> dict[str, Any]:
-        levels = np.stack(self.levels) if self.levels else np.zeros((0, self.n_targets))
-        return {"cv": self.cv.state_dict(), "shadow": self.shadow.state_dict(),
-                "past": torch.from_numpy(self.past.copy()), "levels": torch.from_numpy(levels)}
+        return {"cv": self.cv.state_dict(), "shadow": self.shadow.state_dict(),   # the shadow's levels in its own
+                "past": torch.from_numpy(self.past.copy())}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.cv.load_state_dict(state["cv"])
         self.shadow.load_state_dict(state["shadow"])
         self.past = state["past"].numpy().copy()
-        self.levels = list(state["levels"].numpy().astype(float).copy()) if "levels" in state else []

@@ -243,6 +243,7 @@ ddpm_plus:                  # the per-target conditional DDPM on the rows of plu
 
 cnn_plus:                   # the CNN regressor (rfstudy.models.cnn) on the same per-target rows as ddpm_plus (section plus)
   kernel_size: 3
+  loss: mse                 # STUDY DECISION (docs/decisions.md, "The point of the K samples"): mse = the paper's CNN loss, a regression for the conditional mean | l1 = for the conditional median per coordinate (the counterpart of ddpm_plus.point: median)
   lr: 1.0e-3
   epochs_per_block: 1
   buffer_size: 4096

@@ -150,3 +150,30 @@ def test_the_median_point_changes_the_score_only_and_records_the_means(params):
         np.testing.assert_array_equal(med[f"{k}_sample_mean"].to_numpy(), mean[k].to_numpy())
     inf = med["phase"] == "inference"
     assert (med.loc[inf, "rsse_angle_deg_assign"] != med.loc[inf, "rsse_angle_deg_assign_sample_mean"]).any()
+
+
+def test_cnn_plus_on_the_l1_loss_regresses_the_median():
+    """cnn_plus.loss: l1 trains the regressor for the conditional median, mse (the paper's) for the
+    mean: on x = c + a skewed noise (mostly 0, sometimes +4) the two land on either side."""
+    import torch
+    from rfstudy.models import generator, init_parameters_, train_epochs
+    from rfstudy.models.cnn import CNNRegressor, cnn_loss
+
+    g = generator(0)
+    c = torch.rand(1024, 4, generator=g) * 2 - 1
+    tail = (torch.rand(1024, 1, generator=g) < 0.2).float() * 4.0          # median 0, mean +0.8
+    x = c[:, :3] + tail
+    out = {}
+    for kind in ("mse", "l1"):
+        torch.manual_seed(0)
+        m = init_parameters_(CNNRegressor(3), generator(1))
+        opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+        train_epochs(lambda xb, cb: cnn_loss(m, xb, cb, kind), opt, [x, c], epochs=25, batch_size=256,
+                     generator=generator(2))
+        with torch.no_grad():
+            out[kind] = float((m(c) - c[:, :3]).mean())
+    assert abs(out["l1"]) < 0.25 and abs(out["mse"] - 0.8) < 0.25, out
+    with pytest.raises(ValueError, match="unknown loss"):
+        cnn_loss(m, x, c, "huber")
+    with pytest.raises(ParamsError, match="cnn_plus.loss"):
+        load("ci", **{"cnn_plus.loss": "huber"})

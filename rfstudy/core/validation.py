@@ -48,6 +48,7 @@ CHOICES: dict[str, str] = {
     "ddpm_plus.point": "rfstudy.core.types:POINT_RULES",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
     "cnn_plus.device": "rfstudy.models:DEVICES",
+    "cnn_plus.loss": "rfstudy.models.cnn:LOSSES",
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
     "cv.detector": "rfstudy.trackers.cv:DETECTORS",
     "cv.association": "rfstudy.trackers.cv:ASSOCIATIONS",

@@ -36,6 +36,14 @@ def build_cnn(params, n_targets: int) -> CNNRegressor:
     return CNNRegressor(3 * n_targets, kernel_size=params.cnn.kernel_size)
 
 
-def cnn_loss(model: CNNRegressor, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-    """Mean squared error between the prediction f(c) and the normalised next state x."""
-    return F.mse_loss(model(c), x)
+#: training losses of the regressor: mse (the paper's; a regression for the conditional mean) | l1
+#: (for the conditional median per coordinate: ``cnn_plus.loss``)
+LOSSES = ("mse", "l1")
+
+
+def cnn_loss(model: CNNRegressor, x: torch.Tensor, c: torch.Tensor, kind: str = "mse") -> torch.Tensor:
+    """Mean squared error (``kind`` mse) or mean absolute error (l1) between the prediction f(c)
+    and the normalised next state x."""
+    if kind not in LOSSES:
+        raise ValueError(f"unknown loss {kind!r}; known: {LOSSES}")
+    return F.mse_loss(model(c), x) if kind == "mse" else F.l1_loss(model(c), x)

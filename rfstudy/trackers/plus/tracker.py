@@ -324,7 +324,7 @@ class CNNPlusTracker(PlusTracker):
         return CNNRegressor(3, kernel_size=self.m.kernel_size)
 
     def loss(self, model, x, c, gen):
-        return cnn_loss(model, x, c)
+        return cnn_loss(model, x, c, self.m.loss)
 
     def _draw(self, c, gen, **_):
         return self.model(c)[None]

@@ -41,3 +41,27 @@ def test_paired_is_the_student_t_interval_of_the_per_seed_differences_and_resolv
 def test_one_seed_resolves_nothing():
     p = beyond.paired(_table({"ddpm_plus": [1.0], "esprit": [5.0]}), against=("esprit",))
     assert beyond.resolved(p)["gospa"] == {"below": [], "unresolved": ["esprit"], "above": []}
+
+
+def test_point_paired_pairs_the_median_with_the_same_runs_mean_and_each_with_the_regressor():
+    """beyond.point_paired: ddpm_plus's rows carry the same blocks' scores of the K-sample mean
+    (``*_sample_mean``); the table pairs the point with them and each with cnn_plus, by seed."""
+    from rfstudy.study.closed_loop import SAMPLE_MEAN_SCORES
+
+    med, mean, cnn = [1.0, 2.0, 1.5, 1.2, 0.9], [1.3, 2.2, 1.9, 1.3, 1.2], [1.4, 2.5, 1.8, 1.6, 1.3]
+    t = _table({"ddpm_plus": med, "cnn_plus": cnn})
+    shift = dict(zip(range(5), np.subtract(mean, med)))
+    for k in SAMPLE_MEAN_SCORES:
+        t[f"{k}_sample_mean"] = np.nan
+    on = t["method"] == "ddpm_plus"
+    for k in ("rsse_angle_deg_assign", "gospa"):
+        t.loc[on, f"{k}_sample_mean"] = t.loc[on, k] + t.loc[on, "seed"].map(shift)
+    p = beyond.point_paired(t)
+    assert list(p.index.get_level_values("comparison").unique()) == ["point_vs_sample_mean", "point_vs_cnn_plus",
+                                                                     "sample_mean_vs_cnn_plus"]
+    for comparison, d in (("point_vs_sample_mean", np.subtract(med, mean)), ("point_vs_cnn_plus", np.subtract(med, cnn)),
+                          ("sample_mean_vs_cnn_plus", np.subtract(mean, cnn))):
+        row = p.loc[(comparison, "gospa")]
+        assert row["mean"] == pytest.approx(d.mean()) and row["seeds_better"] == (d < 0).sum()
+    with pytest.raises(ValueError, match="sample_mean"):
+        beyond.point_paired(_table({"ddpm_plus": med, "cnn_plus": cnn}))    # a run whose point is the mean

@@ -87,9 +87,6 @@ class LevelLog:
         self.n_targets, self.keep = int(n_targets), keep
         self.load(None)
 
-    def __len__(self) -> int:
-        return len(self.blocks)
-
     def add(self, levels) -> None:
         """One more block's levels ``(Q,)`` (NaN where it measured none)."""
         self.blocks.append(np.asarray(levels, dtype=float))

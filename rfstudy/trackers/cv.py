@@ -92,7 +92,9 @@ class GatedCVTracker(Tracker):
         self._associated = float("nan")
         self.calibration_blocks = int(c.calibration_blocks)               # cv.calibration_blocks
         self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
-        self.levels = LevelLog(self.n_targets)                         # the calibration blocks' levels [dB]
+        # the calibration blocks' levels [dB], the last calibration_blocks of them (the shadow of
+        # rfstudy.trackers.plus.history adds one in every training block)
+        self.levels = LevelLog(self.n_targets, keep=self.calibration_blocks or None)
         self._range = (float(s.r_min_m), float(s.r_cell_m))
         if self.calibration_blocks > 0:
             self.meas_std = (self.meas_std[0], float(c.calibrated_std_distance_m))

@@ -64,7 +64,6 @@ class CVHistory:
         """Forget every track (a new scene)."""
         self.cv = GatedCVTracker(self.params, self.n_targets, seed=self.seed)       # the tracks that go on
         self.shadow = GatedCVTracker(self.params, self.n_targets, seed=self.seed)   # training blocks' rows
-        self.shadow.levels.keep = self.shadow.calibration_blocks     # the levels so far, as the rows of inference see
         self.past = np.zeros((self.n_targets, self.window, 2))       # (du_innovation, associated), newest first
         self.detections: np.ndarray | None = None                     # (Q, 2) of the last block
         self.last_prediction: Prediction | None = None

@@ -476,7 +476,7 @@ def _remove_interrupted_writes(out: Path) -> None:
     targets stay as they were. A live writer's temp file (another regenerate on the same folder)
     is kept (:func:`rfstudy.core.safeio.remove_stale_temps`)."""
     runs = sorted(p for p in (out / "runs").glob("*") if p.is_dir()) if (out / "runs").is_dir() else []
-    for folder in [out / "notebooks", out / "tables", out / "figures", *runs]:
+    for folder in [out / "notebooks", out / "tables", out / "figures", out / "pretrained", *runs]:
         if folder.is_dir():
             safeio.remove_stale_temps(folder)
 

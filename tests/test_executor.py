@@ -83,6 +83,31 @@ def test_submitted_studies_are_collected_by_the_later_study(ci_params, two_worke
         assert (run / "run.log").read_text().count("computed") == 1
 
 
+def test_two_workers_share_one_pretrained_model_per_study(ci_params, two_workers, tmp_path):
+    """ddpm_plus on two seeds and cnn_plus on one, on two workers: the pre-trained models are shared
+    through one file per section in the results folder (the first worker to need one trains it, the
+    other waits for its lock and loads it; tests/test_plus.py checks the loading) and the tables
+    are the sequential path's, bit for bit."""
+    p = ci_params.with_overrides(**{"system.n_blocks": 6, "system.n_train_blocks": 3})
+    studies = [dict(params=p, methods=["ddpm_plus"], q_values=[3], seeds=[0, 1]),
+               dict(params=p, methods=["cnn_plus"], q_values=[3], seeds=[0], table_name="cnn")]
+    out = runner.run_studies(studies, out=tmp_path / "dask", executor="dask", scheduler=two_workers, progress=False)
+    seq = runner.run_studies(studies, out=tmp_path / "seq", executor="sequential", progress=False)
+    for a, b in zip(out, seq):
+        pd.testing.assert_frame_equal(_numbers(a), _numbers(b), check_exact=True)
+    shared = sorted(f.name.split("-")[0] for f in (tmp_path / "dask" / "pretrained").glob("*.pt"))
+    assert shared == ["cnn_plus", "ddpm_plus"]
+
+
+def test_launch_order_is_longest_first_and_spreads_the_seeds_of_a_study(ci_params):
+    p, other = ci_params, ci_params.with_overrides(**{"plus.history_blocks": 2})
+    runs = {f"{m}-{s}-{i}": ex.RunSpec(pp, m, 3, s) for i, (pp, m, s) in enumerate(
+        [(p, "kf", 0), (p, "ddpm_plus", 0), (p, "ddpm_plus", 1), (other, "ddpm_plus", 0), (other, "ddpm_plus", 1),
+         (p, "cnn_plus", 0), (p, "cnn_plus", 1)])}
+    assert ex.launch_order(runs) == ["ddpm_plus-0-1", "ddpm_plus-0-3", "ddpm_plus-1-2", "ddpm_plus-1-4",
+                                     "cnn_plus-0-5", "cnn_plus-1-6", "kf-0-0"]
+
+
 def test_executor_settings(ci_params, monkeypatch):
     monkeypatch.delenv(ex.SCHEDULER_ENV, raising=False)
     monkeypatch.delenv(ex.EXECUTOR_ENV, raising=False)

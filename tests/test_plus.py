@@ -243,3 +243,71 @@ def test_the_echo_is_used_only_where_it_beats_the_rank_prior_on_the_training_blo
     off = ClosedLoop(quiet_p.with_overrides(**{"plus.validate_echo": False}), method, 3, 0)
     off.run(n_train + 1)
     assert off.tracker.gate.use_echo is True                            # validation off: always the model
+
+
+def _weights(entry) -> dict:
+    return {k: v.clone() for k, v in entry["model"].items()}
+
+
+def test_a_shared_pretrained_model_is_trained_once_and_loaded_bit_for_bit(params, tmp_path, capsys):
+    """pretraining.shared_in: the first process that needs a model trains it and writes it under
+    the results folder; later ones (another worker, a later notebook, a resumed run) load it with
+    the weights bit for bit those of training it here; a damaged file is set aside and trained again."""
+    tracker = DDPMPlusTracker(params, 3, seed=0)
+    key = pretraining.section_key(params, tracker.section, 3)
+    pretraining._MODEL_CACHE.pop(key, None)
+    local = pretraining.pretrained(tracker)                      # this process only: no file
+    assert not (tmp_path / pretraining.SHARED_DIR).exists()
+    pretraining._MODEL_CACHE.pop(key, None)
+    with pretraining.shared_in(tmp_path):
+        first = pretraining.pretrained(tracker)
+    files = sorted((tmp_path / pretraining.SHARED_DIR).glob("*.pt"))
+    assert [f.name.split("-")[:2] for f in files] == [["ddpm_plus", "Q3"]]
+    for k, v in _weights(local).items():
+        assert torch.equal(first["model"][k], v)                 # the same training, bit for bit
+    stamp = files[0].stat().st_mtime_ns
+    pretraining._MODEL_CACHE.pop(key, None)
+    with pretraining.shared_in(tmp_path):
+        again = pretraining.pretrained(tracker)
+    assert files[0].stat().st_mtime_ns == stamp                  # read, not written again
+    assert again["train_s"] == first["train_s"]                  # loaded: a new training has its own time
+    for k, v in first["model"].items():
+        assert torch.equal(again["model"][k], v)
+    for norm in ("norm_c", "norm_x"):
+        assert all(torch.equal(again[norm][k], first[norm][k]) for k in ("mean", "std"))
+    files[0].write_bytes(b"not a checkpoint")                    # a damaged file
+    pretraining._MODEL_CACHE.pop(key, None)
+    with pretraining.shared_in(tmp_path):
+        mended = pretraining.pretrained(tracker)
+    err = capsys.readouterr().err
+    assert "unusable" in err and files[0].name in err and "set aside" in err
+    assert len(list((tmp_path / pretraining.SHARED_DIR).glob("*.pt.bad-*"))) == 1
+    for k, v in first["model"].items():
+        assert torch.equal(mended["model"][k], v)
+    loaded = DDPMPlusTracker(params, 3, seed=1)                  # another seed loads the same model
+    pretraining._MODEL_CACHE.pop(key, None)
+    with pretraining.shared_in(tmp_path):
+        pretraining.prepare(loaded)
+    assert all(torch.equal(a, first["model"][k]) for k, a in loaded.model.state_dict().items())
+    assert loaded.pretrain_info["train_s"] == mended["train_s"]
+
+
+def test_the_shared_model_names_what_its_weights_depend_on(params, tmp_path, monkeypatch):
+    """Another torch thread count or force token is another file; RFSTUDY_FORCE=1 shares nothing."""
+    tracker = CNNPlusTracker(params, 3, seed=0)
+    key = pretraining.section_key(params, tracker.section, 3)
+    one = pretraining.shared_identity(tracker, key)
+    monkeypatch.setenv("RFSTUDY_FORCE", "token-1")
+    assert pretraining.shared_identity(tracker, key) != one
+    monkeypatch.setenv("RFSTUDY_FORCE", "1")
+    pretraining._MODEL_CACHE.pop(key, None)
+    with pretraining.shared_in(tmp_path):
+        pretraining.pretrained(tracker)
+    assert not (tmp_path / pretraining.SHARED_DIR).exists()
+    monkeypatch.delenv("RFSTUDY_FORCE")
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2 if threads == 1 else 1)
+        assert pretraining.shared_identity(tracker, key) != one
+    finally:
+        torch.set_num_threads(threads)

@@ -83,6 +83,22 @@ class RunSpec:
         return _COST_RANK.get(self.method, 1.0) * int(self.n_targets)
 
 
+def launch_order(runs: dict[str, RunSpec]) -> list[str]:
+    """The run names of ``runs`` in the order they go to the workers: longest first
+    (:meth:`RunSpec.rank`); among runs of equal rank, the first seed of every study before the
+    second of any (then the order given). Runs of one study that differ only in the seed share a
+    pre-trained model (:func:`rfstudy.study.pretraining.pretrained`), so side by side two workers
+    would train the same one (one waits for the other's file); spread out, each trains another."""
+    seen: dict[tuple, int] = {}
+    nth = {}
+    for n, s in runs.items():
+        group = (s.method, int(s.n_targets), s.params.digest())
+        nth[n] = seen.get(group, 0)
+        seen[group] = nth[n] + 1
+    index = {n: i for i, n in enumerate(runs)}
+    return sorted(runs, key=lambda n: (-runs[n].rank(), nth[n], index[n]))
+
+
 def cores() -> int:
     """CPU cores this process may use."""
     try:
@@ -196,7 +212,7 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
     """Run ``spec`` through the store (in a worker: ``threads`` > 0 torch threads, BLAS one;
     in this process: ``threads`` = 0); returns the table and its store attributes (status,
     run_dir, key, resumed_from)."""
-    from rfstudy.study import store
+    from rfstudy.study import pretraining, store
     from rfstudy.study.closed_loop import COLUMNS, ClosedLoop
 
     limit = threads > 0
@@ -209,16 +225,18 @@ def _execute_one(spec: RunSpec, root: str, force: bool, force_token: str | None,
         def make_loop():
             return ClosedLoop(spec.params, spec.method, spec.n_targets, spec.seed)
 
-        # a finished result is reused only with every documented column (rfstudy.study.store.result_problem)
-        if limit:   # a worker: the run's per-block progress goes to its run.log only
-            with open(os.devnull, "w") as sink:
+        # a finished result is reused only with every documented column (rfstudy.study.store.result_problem);
+        # the pre-trained models of ddpm_plus / cnn_plus are shared through the results folder
+        with pretraining.shared_in(root):
+            if limit:   # a worker: the run's per-block progress goes to its run.log only
+                with open(os.devnull, "w") as sink:
+                    table = store.execute(make_loop, params=spec.params, method=spec.method,
+                                          n_targets=spec.n_targets, seed=spec.seed, root=root, force=force,
+                                          progress=False, stream=sink, required_columns=tuple(COLUMNS))
+            else:
                 table = store.execute(make_loop, params=spec.params, method=spec.method,
                                       n_targets=spec.n_targets, seed=spec.seed, root=root, force=force,
-                                      progress=False, stream=sink, required_columns=tuple(COLUMNS))
-        else:
-            table = store.execute(make_loop, params=spec.params, method=spec.method,
-                                  n_targets=spec.n_targets, seed=spec.seed, root=root, force=force,
-                                  progress=progress, required_columns=tuple(COLUMNS))
+                                      progress=progress, required_columns=tuple(COLUMNS))
     finally:
         if force_token:
             if saved is None:
@@ -281,7 +299,7 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
 
     c = client(int(p0.run.workers if workers is None else workers), address)
     n_workers = len(c.scheduler_info().get("workers", {})) or "?"
-    order = sorted(unique, key=lambda n: -unique[n].rank())     # longest runs first
+    order = launch_order(unique)
     threads = study_threads(p0)
     force_tag = token or (f"force-{time.time_ns()}" if force else "")
     futures = {}

@@ -7,7 +7,9 @@ these trackers need from simulated scenes, with the per-process caches, in the s
 * :func:`simulate_rows`: per-target training rows of scenes of seeds ``pretrain_seed + i``
   (disjoint from every evaluation seed: the profile validation says so);
 * :func:`rollout_rows`: rows of the tracker's own closed loop (DAgger-style, ``pretrain_rollouts``);
-* :func:`pretrained`: the pre-trained model of a section and Q, trained once per process;
+* :func:`pretrained`: the pre-trained model of a section and Q, trained once per process, and
+  once per results folder inside :func:`shared_in` (the store's runs: every Dask worker and
+  notebook of one ``regenerate`` loads the first one's file instead of training it again);
 * :func:`rank_prior`: the mean q-th target in angle order over ``prior_scenes`` trajectories;
 * :func:`pretraining_costs`: what the pre-training cost in this process (notebook 07).
 
@@ -16,14 +18,20 @@ every seed starts from the same model.
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import sys
 import time
-from typing import Any
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
 
 import numpy as np
 import pandas as pd
 import torch
 
+from rfstudy.core import runtime, safeio
 from rfstudy.core.types import Observation, Prediction
 from rfstudy.estimators.beams import BeamSelector
 from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_bounds
@@ -40,6 +48,10 @@ _FEATURE_KEYS = ("subspace", "recurrent", "base_tracker", "history_blocks", "res
 _PRIOR_CACHE: dict[str, np.ndarray] = {}
 _ROWS_CACHE: dict[str, tuple] = {}
 _MODEL_CACHE: dict[str, dict] = {}
+#: the folders of :func:`shared_in` (innermost last)
+_SHARED: list[Path] = []
+SHARED_DIR = "pretrained"      # <results root>/pretrained/<section>-Q<q>-<hash>.pt
+_FORMAT = 1                    # the shared file's layout; bump when it changes
 
 
 def prepare(tracker: PlusTracker) -> None:
@@ -221,44 +233,124 @@ def rollout_rows(tracker: PlusTracker, seeds) -> tuple[np.ndarray, np.ndarray, n
 def pretrained(tracker: PlusTracker) -> dict[str, Any]:
     """The pre-trained weights and normalisers of ``tracker``'s section and Q (trained on the
     first call in this process, then cached): ``pretrain_epochs`` epochs over the rows of
-    :func:`pretrain_rows`, then ``pretrain_rollouts`` rounds of :func:`rollout_rows` on new scenes."""
-    params, m, p, n_targets = tracker.params, tracker.m, tracker.plus, tracker.n_targets
-    key = section_key(params, tracker.section, n_targets)
+    :func:`pretrain_rows`, then ``pretrain_rollouts`` rounds of :func:`rollout_rows` on new scenes.
+
+    Inside :func:`shared_in` the model is also shared through a file of the results folder: the
+    first process to need it trains it under the file's lock and writes it atomically; every other
+    process (another Dask worker, a later notebook, a resumed run) waits for that lock and loads
+    the file. The file is named by everything the weights depend on (:func:`shared_identity`), so
+    it is loaded only where training would give the same bits."""
+    key = section_key(tracker.params, tracker.section, tracker.n_targets)
     if key not in _MODEL_CACHE:
-        t0 = time.perf_counter()
-        (c, x, _), sim_s = pretrain_rows(params, n_targets)
-        s_model, s_gen = (int(s) for s in np.random.SeedSequence([int(p.pretrain_seed), 16]).generate_state(2))
-        model = tracker.fresh_model(s_model)
-        eps = params.features.ema_eps
-        norm_c, norm_x = FrozenNorm(tracker.cond_dim, eps), FrozenNorm(3, eps)
-        norm_c.fit(c)
-        norm_x.fit(x)
-        opt = adam(model.parameters(), lr=m.lr, kind=params.optim.adam)
-        gen = generator(s_gen, tracker.device)
-        tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=tracker.device)  # noqa: E731
-        loss = lambda xb, cb: tracker.loss(model, xb, cb, gen)  # noqa: E731
+        folder = _SHARED[-1] if _SHARED else None
+        _MODEL_CACHE[key] = _pretrain(tracker) if folder is None else _shared(folder, key, tracker)
+    return _MODEL_CACHE[key]
+
+
+@contextmanager
+def shared_in(root) -> Iterator[None]:
+    """Share the models that :func:`pretrained` trains inside this block through
+    ``root/pretrained/`` (:func:`rfstudy.study.executor` runs every run of the store inside it).
+    Under ``RFSTUDY_FORCE=1`` (recompute on every call) nothing is shared."""
+    from rfstudy.study.store import FORCE_ENV
+
+    share = os.environ.get(FORCE_ENV, "").strip() != "1"
+    if share:
+        _SHARED.append(Path(root) / SHARED_DIR)
+    try:
+        yield
+    finally:
+        if share:
+            _SHARED.pop()
+
+
+def shared_identity(tracker: PlusTracker, key: str) -> str:
+    """What a shared pre-trained model depends on, as JSON: :func:`section_key`, the code of the
+    method's run (:func:`rfstudy.study.keys.run_code_version`), the pinned arithmetic, torch's
+    threads and the device (both change the training's float rounding) and the token of
+    ``regenerate --force`` (a forced regenerate trains each model once, afresh)."""
+    from rfstudy.study import keys
+    from rfstudy.study.store import FORCE_ENV
+
+    return json.dumps({"section_key": key, "code": keys.run_code_version(tracker.section),
+                       "arithmetic": runtime.arithmetic(), "torch_threads": torch.get_num_threads(),
+                       "device": str(tracker.device), "force": os.environ.get(FORCE_ENV, "").strip()},
+                      sort_keys=True, default=str)
+
+
+def _shared(folder: Path, key: str, tracker: PlusTracker) -> dict[str, Any]:
+    """The model of ``key`` from ``folder``, trained and written there first if missing."""
+    ident = shared_identity(tracker, key)
+    name = f"{tracker.section}-Q{int(tracker.n_targets)}-{hashlib.sha256(ident.encode()).hexdigest()[:16]}"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}.pt"
+    with safeio.lock(folder / f"{name}.lock"):
+        entry = _read_shared(path, ident)
+        if entry is None:
+            entry = _pretrain(tracker)
+            payload = {"format": _FORMAT, "identity": ident, **entry}
+            safeio.atomic_write(path, lambda f: torch.save(payload, f))
+    return entry
+
+
+def _read_shared(path: Path, ident: str) -> dict[str, Any] | None:
+    """The entry of a shared file, or None when there is none; a file that cannot be read or
+    names another identity (or anything but a file there) is set aside as the store sets aside
+    its bad files (``<name>.bad-<UTC time>``), reported in one line on stderr and trained again."""
+    from rfstudy.study.store import set_aside
+
+    if not os.path.lexists(path):
+        return None
+    try:
+        if not path.is_file() or path.is_symlink():
+            raise ValueError("not a file")
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(blob, dict) or blob.get("format") != _FORMAT or blob.get("identity") != ident:
+            raise ValueError("it holds another model (format or identity differ)")
+    except Exception as exc:      # a truncated, corrupt or foreign file: train again
+        aside = set_aside(path)
+        print(f"warning: pre-trained model {path}: unusable ({type(exc).__name__}: {exc}); set aside as "
+              f"{aside.name}, training it again", file=sys.stderr, flush=True)
+        return None
+    return {k: v for k, v in blob.items() if k not in ("format", "identity")}
+
+
+def _pretrain(tracker: PlusTracker) -> dict[str, Any]:
+    """Train the pre-trained model of ``tracker``'s section and Q (:func:`pretrained`)."""
+    params, m, p, n_targets = tracker.params, tracker.m, tracker.plus, tracker.n_targets
+    t0 = time.perf_counter()
+    (c, x, _), sim_s = pretrain_rows(params, n_targets)
+    s_model, s_gen = (int(s) for s in np.random.SeedSequence([int(p.pretrain_seed), 16]).generate_state(2))
+    model = tracker.fresh_model(s_model)
+    eps = params.features.ema_eps
+    norm_c, norm_x = FrozenNorm(tracker.cond_dim, eps), FrozenNorm(3, eps)
+    norm_c.fit(c)
+    norm_x.fit(x)
+    opt = adam(model.parameters(), lr=m.lr, kind=params.optim.adam)
+    gen = generator(s_gen, tracker.device)
+    tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=tracker.device)  # noqa: E731
+    loss = lambda xb, cb: tracker.loss(model, xb, cb, gen)  # noqa: E731
+    model.train()
+    losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(p.pretrain_epochs),
+                          batch_size=int(m.batch_size), generator=gen)
+    rollout_s = 0.0
+    for r in range(int(p.pretrain_rollouts)):   # DAgger-style rounds on the model's own priors
+        t_r = time.perf_counter()
+        seeds = [int(p.pretrain_seed) + (r + 1) * int(p.pretrain_scenes) + i
+                 for i in range(int(p.pretrain_scenes))]          # new scenes each round
+        roller = type(tracker)(params, n_targets, seed=seeds[0], bare=True)
+        roller.model, roller.norm_c, roller.norm_x = model, norm_c, norm_x
+        c_r, x_r, _ = rollout_rows(roller, seeds)
+        c, x = np.concatenate([c, c_r]), np.concatenate([x, x_r])
         model.train()
         losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(p.pretrain_epochs),
                               batch_size=int(m.batch_size), generator=gen)
-        rollout_s = 0.0
-        for r in range(int(p.pretrain_rollouts)):   # DAgger-style rounds on the model's own priors
-            t_r = time.perf_counter()
-            seeds = [int(p.pretrain_seed) + (r + 1) * int(p.pretrain_scenes) + i
-                     for i in range(int(p.pretrain_scenes))]          # new scenes each round
-            roller = type(tracker)(params, n_targets, seed=seeds[0], bare=True)
-            roller.model, roller.norm_c, roller.norm_x = model, norm_c, norm_x
-            c_r, x_r, _ = rollout_rows(roller, seeds)
-            c, x = np.concatenate([c, c_r]), np.concatenate([x, x_r])
-            model.train()
-            losses = train_epochs(loss, opt, [tensor(norm_x(x)), tensor(norm_c(c))], epochs=int(p.pretrain_epochs),
-                                  batch_size=int(m.batch_size), generator=gen)
-            rollout_s += time.perf_counter() - t_r
-        _MODEL_CACHE[key] = {"model": {k: v.detach().clone() for k, v in model.state_dict().items()},
-                             "norm_c": norm_c.state_dict(), "norm_x": norm_x.state_dict(),
-                             "simulate_s": sim_s, "train_s": time.perf_counter() - t0 - rollout_s,
-                             "rollout_s": rollout_s, "rows": int(len(c)),
-                             "loss": float(losses[-1]) if losses else float("nan")}
-    return _MODEL_CACHE[key]
+        rollout_s += time.perf_counter() - t_r
+    return {"model": {k: v.detach().clone() for k, v in model.state_dict().items()},
+            "norm_c": norm_c.state_dict(), "norm_x": norm_x.state_dict(),
+            "simulate_s": sim_s, "train_s": time.perf_counter() - t0 - rollout_s,
+            "rollout_s": rollout_s, "rows": int(len(c)),
+            "loss": float(losses[-1]) if losses else float("nan")}
 
 
 def pretraining_costs() -> pd.DataFrame:

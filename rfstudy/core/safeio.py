@@ -19,10 +19,26 @@ import fcntl
 import hashlib
 import os
 import secrets
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 TEMP_PREFIX = ".tmp-"
+BAD_SUFFIX = ".bad-"    # a set-aside file: <name>.bad-<UTC time>
+
+
+def set_aside(path: str | os.PathLike) -> Path:
+    """Rename ``path`` (a file, a folder, a link) to ``<name>.bad-<UTC time>`` next to it and return
+    the new path: kept for inspection, never deleted, and no longer under a name the study reads."""
+    path = Path(path)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    aside = path.with_name(f"{path.name}{BAD_SUFFIX}{stamp}")
+    n = 0
+    while aside.exists() or aside.is_symlink():
+        n += 1
+        aside = path.with_name(f"{path.name}{BAD_SUFFIX}{stamp}-{n}")
+    os.rename(path, aside)
+    return aside
 
 
 def temp_path(path: str | os.PathLike) -> Path:

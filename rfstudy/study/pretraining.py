@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from rfstudy.core import runtime, safeio
+from rfstudy.core import envvars, runtime, safeio
 from rfstudy.core.types import Observation, Prediction
 from rfstudy.estimators.beams import BeamSelector
 from rfstudy.estimators.features import distance_to_rho, rho_to_distance, state_bounds
@@ -252,9 +252,7 @@ def shared_in(root) -> Iterator[None]:
     """Share the models that :func:`pretrained` trains inside this block through
     ``root/pretrained/`` (:func:`rfstudy.study.executor` runs every run of the store inside it).
     Under ``RFSTUDY_FORCE=1`` (recompute on every call) nothing is shared."""
-    from rfstudy.study.store import FORCE_ENV
-
-    share = os.environ.get(FORCE_ENV, "").strip() != "1"
+    share = envvars.force() not in envvars.FORCE_ALWAYS
     if share:
         _SHARED.append(Path(root) / SHARED_DIR)
     try:
@@ -270,11 +268,10 @@ def shared_identity(tracker: PlusTracker, key: str) -> str:
     threads and the device (both change the training's float rounding) and the token of
     ``regenerate --force`` (a forced regenerate trains each model once, afresh)."""
     from rfstudy.study import keys
-    from rfstudy.study.store import FORCE_ENV
 
     return json.dumps({"section_key": key, "code": keys.run_code_version(tracker.section),
                        "arithmetic": runtime.arithmetic(), "torch_threads": torch.get_num_threads(),
-                       "device": str(tracker.device), "force": os.environ.get(FORCE_ENV, "").strip()},
+                       "device": str(tracker.device), "force": envvars.force()},
                       sort_keys=True, default=str)
 
 
@@ -297,8 +294,6 @@ def _read_shared(path: Path, ident: str) -> dict[str, Any] | None:
     """The entry of a shared file, or None when there is none; a file that cannot be read or
     names another identity (or anything but a file there) is set aside as the store sets aside
     its bad files (``<name>.bad-<UTC time>``), reported in one line on stderr and trained again."""
-    from rfstudy.study.store import set_aside
-
     if not os.path.lexists(path):
         return None
     try:
@@ -308,7 +303,7 @@ def _read_shared(path: Path, ident: str) -> dict[str, Any] | None:
         if not isinstance(blob, dict) or blob.get("format") != _FORMAT or blob.get("identity") != ident:
             raise ValueError("it holds another model (format or identity differ)")
     except Exception as exc:      # a truncated, corrupt or foreign file: train again
-        aside = set_aside(path)
+        aside = safeio.set_aside(path)
         print(f"warning: pre-trained model {path}: unusable ({type(exc).__name__}: {exc}); set aside as "
               f"{aside.name}, training it again", file=sys.stderr, flush=True)
         return None

@@ -82,6 +82,7 @@ import torch
 
 import rfstudy
 from rfstudy.core import runtime, safeio
+from rfstudy.core.safeio import BAD_SUFFIX, set_aside  # noqa: F401  (the store's set-asides; re-exported)
 from rfstudy.core.progress import RunProgress
 from rfstudy.study.keys import code_version, key_parameters, run_dir, run_key
 
@@ -100,21 +101,6 @@ class StoreError(RuntimeError):
     """A run folder the store refuses to use (a symbolic link: it would write outside the store)."""
 
 
-BAD_SUFFIX = ".bad-"    # a set-aside file: <name>.bad-<UTC time>
-
-
-def set_aside(path: Path) -> Path:
-    """Rename ``path`` (a file, a folder, a link) to ``<name>.bad-<UTC time>`` next to it and return
-    the new path: kept for inspection, never deleted, and no longer under a name the store reads."""
-    path = Path(path)
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
-    aside = path.with_name(f"{path.name}{BAD_SUFFIX}{stamp}")
-    n = 0
-    while aside.exists() or aside.is_symlink():
-        n += 1
-        aside = path.with_name(f"{path.name}{BAD_SUFFIX}{stamp}-{n}")
-    os.rename(path, aside)
-    return aside
 
 
 def _not_a_file(path: Path) -> str | None:

@@ -4,6 +4,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 PROFILE ?= quick
+# Notebooks executed at once by `make figures`, all on one Dask cluster of two single-threaded
+# workers (docs/performance.md: the workers never wait for a notebook's own cells then).
+NOTEBOOK_JOBS ?= 2
 # NumPy's OpenBLAS threads only slow the study's small per-block matrices down (see rfstudy/core/runtime.py).
 export OPENBLAS_NUM_THREADS ?= 1
 
@@ -21,7 +24,7 @@ $(STAMP): environment.lock pyproject.toml setup.py
 env: $(STAMP)
 
 figures: $(STAMP)
-	$(PY) -m rfstudy regenerate --profile $(PROFILE)
+	$(PY) -m rfstudy regenerate --profile $(PROFILE) --notebook-jobs $(NOTEBOOK_JOBS)
 
 test: $(STAMP)
 	$(PY) -m pytest -q

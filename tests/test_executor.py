@@ -106,6 +106,9 @@ def test_launch_order_is_longest_first_and_spreads_the_seeds_of_a_study(ci_param
          (p, "cnn_plus", 0), (p, "cnn_plus", 1)])}
     assert ex.launch_order(runs) == ["ddpm_plus-0-1", "ddpm_plus-0-3", "ddpm_plus-1-2", "ddpm_plus-1-4",
                                      "cnn_plus-0-5", "cnn_plus-1-6", "kf-0-0"]
+    # a run finished in the store goes first (it is only read) and does not hold a place in the spread
+    assert ex.launch_order(runs, done={"ddpm_plus-0-1"}) == ["ddpm_plus-0-1", "ddpm_plus-1-2", "ddpm_plus-0-3",
+                                                             "ddpm_plus-1-4", "cnn_plus-0-5", "cnn_plus-1-6", "kf-0-0"]
 
 
 def test_executor_settings(ci_params, monkeypatch):

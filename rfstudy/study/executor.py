@@ -83,20 +83,23 @@ class RunSpec:
         return _COST_RANK.get(self.method, 1.0) * int(self.n_targets)
 
 
-def launch_order(runs: dict[str, RunSpec]) -> list[str]:
-    """The run names of ``runs`` in the order they go to the workers: longest first
-    (:meth:`RunSpec.rank`); among runs of equal rank, the first seed of every study before the
-    second of any (then the order given). Runs of one study that differ only in the seed share a
-    pre-trained model (:func:`rfstudy.study.pretraining.pretrained`), so side by side two workers
-    would train the same one (one waits for the other's file); spread out, each trains another."""
+def launch_order(runs: dict[str, RunSpec], done=frozenset()) -> list[str]:
+    """The run names of ``runs`` in the order they go to the workers: those of ``done`` (finished
+    in the store: reused at once) first, then longest first (:meth:`RunSpec.rank`); among runs of
+    equal rank, the first seed of every study before the second of any (then the order given).
+    Runs of one study that differ only in the seed share a pre-trained model
+    (:func:`rfstudy.study.pretraining.pretrained`), so side by side two workers would train the
+    same one (one waits for the other's file); spread out, each trains another."""
     seen: dict[tuple, int] = {}
     nth = {}
     for n, s in runs.items():
+        if n in done:
+            continue
         group = (s.method, int(s.n_targets), s.params.digest())
         nth[n] = seen.get(group, 0)
         seen[group] = nth[n] + 1
     index = {n: i for i, n in enumerate(runs)}
-    return sorted(runs, key=lambda n: (-runs[n].rank(), nth[n], index[n]))
+    return sorted(runs, key=lambda n: (n not in done, -runs[n].rank(), nth.get(n, 0), index[n]))
 
 
 def cores() -> int:
@@ -299,7 +302,9 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
 
     c = client(int(p0.run.workers if workers is None else workers), address)
     n_workers = len(c.scheduler_info().get("workers", {})) or "?"
-    order = launch_order(unique)
+    from rfstudy.study.store import RESULT_NAME
+
+    order = launch_order(unique, done={n for n in unique if (Path(root) / "runs" / n / RESULT_NAME).is_file()})
     threads = study_threads(p0)
     force_tag = token or (f"force-{time.time_ns()}" if force else "")
     futures = {}

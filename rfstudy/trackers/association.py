@@ -77,15 +77,24 @@ def mahalanobis_cost(z_pred, S, z) -> np.ndarray:
 
 
 class LevelLog:
-    """The reflectivity levels [dB] the calibration blocks measured (one ``(Q,)`` row per block, of
-    :func:`measured_levels`), the last ``keep`` of them (``None``: all), and each target's level of
-    them, :attr:`level_db` (:func:`rfstudy.estimators.doa.level_of_blocks`: their median; 0 dB, the
-    unit reflectivity, before any). :meth:`state` / :meth:`load` are its checkpoint, one ``(n, Q)``
-    tensor."""
+    """The range calibration's reflectivity levels [dB] (``cv.calibration_blocks`` /
+    ``stonesoup.calibration_blocks`` = ``blocks``; 0: no calibration): which blocks measure them
+    (:meth:`measures`: the last ``blocks`` training blocks of ``n_train``), the levels added (one
+    ``(Q,)`` row per block, of :func:`measured_levels`; the last ``blocks`` of them kept) and each
+    target's level of them, :attr:`level_db` (:func:`rfstudy.estimators.doa.level_of_blocks`: their
+    median; 0 dB, the unit reflectivity, before any). :meth:`state` / :meth:`load` are its
+    checkpoint, one ``(n, Q)`` tensor."""
 
-    def __init__(self, n_targets: int, keep: int | None = None):
-        self.n_targets, self.keep = int(n_targets), keep
+    def __init__(self, n_targets: int, blocks: int, n_train: int):
+        self.n_targets, self.window = int(n_targets), int(blocks)
+        self.keep = self.window or None
+        self.start = int(n_train) - self.window           # the first calibration block
         self.load(None)
+
+    def measures(self, obs) -> bool:
+        """Whether block ``obs`` (an :class:`~rfstudy.core.types.Observation`) is a calibration
+        block: a training block among the last ``blocks`` of them."""
+        return self.window > 0 and bool(obs.training) and int(obs.block) >= self.start
 
     def add(self, levels) -> None:
         """One more block's levels ``(Q,)`` (NaN where it measured none)."""

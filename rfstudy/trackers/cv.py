@@ -91,10 +91,9 @@ class GatedCVTracker(Tracker):
         self.n_restarts = 0
         self._associated = float("nan")
         self.calibration_blocks = int(c.calibration_blocks)               # cv.calibration_blocks
-        self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
         # the calibration blocks' levels [dB], the last calibration_blocks of them (the shadow of
         # rfstudy.trackers.plus.history adds one in every training block)
-        self.levels = LevelLog(self.n_targets, keep=self.calibration_blocks or None)
+        self.levels = LevelLog(self.n_targets, self.calibration_blocks, int(s.n_train_blocks))
         self._range = (float(s.r_min_m), float(s.r_cell_m))
         if self.calibration_blocks > 0:
             self.meas_std = (self.meas_std[0], float(c.calibrated_std_distance_m))
@@ -119,7 +118,7 @@ class GatedCVTracker(Tracker):
 
     def calibrates(self, obs: Observation) -> bool:
         """Whether block ``obs`` is one of the training blocks that measure the tracks' levels."""
-        return self.calibration_blocks > 0 and obs.training and obs.block >= self._calibration_start
+        return self.levels.measures(obs)
 
     def train(self, obs: Observation, z: np.ndarray | None = None) -> None:
         """A training block: the filter corrected with the truth; with the block's detections

@@ -334,8 +334,7 @@ class _StoneSoupTracker(Tracker):
         self.held = np.zeros((self.n_targets, 2))   # output (theta, d) of an orphan
         self.block = -1                        # last observed block
         self.n_associated = 0                  # diagnostics: detections used by tracks this block
-        self._calibration_start = int(s.n_train_blocks) - self.calibration_blocks
-        self.levels = LevelLog(self.n_targets)   # the calibration blocks' levels [dB]; output q's: level_db
+        self.levels = LevelLog(self.n_targets, self.calibration_blocks, int(s.n_train_blocks))   # the levels [dB]; output q's: level_db
         self._cal_gate = 2.0 * float(std[0])
         cstd = np.array([std[0], ss.calibrated_std_distance_m])
         self.cal_model = (LinearGaussian(ndim_state=4, mapping=(0, 2), noise_covar=np.diag(cstd ** 2))
@@ -379,7 +378,7 @@ class _StoneSoupTracker(Tracker):
         self.block = int(obs.block)
         if obs.truth is not None:                       # training: truth, no association
             z = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
-            if self.calibration_blocks > 0 and obs.training and obs.block >= self._calibration_start:
+            if self.levels.measures(obs):
                 est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
                                            clip=False)
                 self.levels.add(measured_levels(z, np.stack([est.angles, est.distances], axis=1), self._cal_gate))

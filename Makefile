@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 PROFILE ?= quick
 # Notebooks executed at once by `make figures`, all on one Dask cluster of two single-threaded
 # workers (docs/performance.md: the workers never wait for a notebook's own cells then).
-NOTEBOOK_JOBS ?= 3
+NOTEBOOK_JOBS ?= 2
 # NumPy's OpenBLAS threads only slow the study's small per-block matrices down (see rfstudy/core/runtime.py).
 export OPENBLAS_NUM_THREADS ?= 1
 

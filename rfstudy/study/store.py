@@ -101,8 +101,6 @@ class StoreError(RuntimeError):
     """A run folder the store refuses to use (a symbolic link: it would write outside the store)."""
 
 
-
-
 def _not_a_file(path: Path) -> str | None:
     """What ``path`` is when it exists and is not a regular file (a folder, a link ...), else None."""
     if path.is_symlink():

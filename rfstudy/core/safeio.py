@@ -11,6 +11,9 @@ new file, never a mixture. A kill during a write leaves only a temp file, which
 :func:`lock` serialises the writers of one closed-loop run (``fcntl.flock`` on a lock file in the
 run folder): a second process waits for the first and then reuses its finished result. The kernel
 releases the lock when its holder dies, so a killed run never leaves a stale lock.
+
+:func:`set_aside` renames a file the study cannot use (a damaged checkpoint, result or shared
+pre-trained model) to ``<name>.bad-<UTC time>``: kept for inspection, never deleted.
 """
 from __future__ import annotations
 

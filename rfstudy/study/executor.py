@@ -302,9 +302,7 @@ def execute_runs(specs: Sequence[RunSpec], *, root, executor: str | None = None,
 
     c = client(int(p0.run.workers if workers is None else workers), address)
     n_workers = len(c.scheduler_info().get("workers", {})) or "?"
-    from rfstudy.study.store import RESULT_NAME
-
-    order = launch_order(unique, done={n for n in unique if (Path(root) / "runs" / n / RESULT_NAME).is_file()})
+    order = launch_order(unique, done={n for n in unique if (Path(root) / "runs" / n / store.RESULT_NAME).is_file()})
     threads = study_threads(p0)
     force_tag = token or (f"force-{time.time_ns()}" if force else "")
     futures = {}

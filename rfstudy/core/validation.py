@@ -44,6 +44,7 @@ CHOICES: dict[str, str] = {
     "plus.subspace": "rfstudy.trackers.plus.components:SUBSPACES",
     "plus.pretrain_beams": "rfstudy.trackers.plus:PRETRAIN_BEAMS",
     "plus.base_tracker": "rfstudy.trackers.plus.history:BASE_TRACKERS",
+    "plus.distance_from": "rfstudy.trackers.plus.history:DISTANCES_FROM",
     "ddpm_plus.sigma": "rfstudy.models.ddpm:SIGMAS",
     "ddpm_plus.point": "rfstudy.core.types:POINT_RULES",
     "ddpm_plus.device": "rfstudy.models:DEVICES",
@@ -52,6 +53,7 @@ CHOICES: dict[str, str] = {
     "stonesoup.detector": "rfstudy.trackers.stonesoup:DETECTORS",
     "cv.detector": "rfstudy.trackers.cv:DETECTORS",
     "cv.association": "rfstudy.trackers.cv:ASSOCIATIONS",
+    "cv.range_rate": "rfstudy.trackers.cv:RANGE_RATES",
     "stonesoup.coordinates": "rfstudy.trackers.stonesoup:COORDINATES",
     "stonesoup.updater": "rfstudy.trackers.stonesoup:UPDATERS",
 }
@@ -185,6 +187,9 @@ def _kf(_, k: dict, d: dict):
 def _cv(_, c: dict, d: dict):
     yield "cv.gate_prob", 0 < c["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
     yield "cv.calibrated_std_distance_m", c["calibrated_std_distance_m"] > 0, "must be positive"
+    yield "cv.doppler_std_mps", c["doppler_std_mps"] > 0, "must be positive"
+    yield "cv.doppler_unwrap_sigmas", c["doppler_unwrap_sigmas"] > 0, "must be positive"
+    yield "cv.doppler_distance_std_m", c["doppler_distance_std_m"] > 0, "must be positive"
 
 
 @_section("stonesoup")

@@ -20,6 +20,9 @@ estimators work in :math:`u` and map back with :math:`\theta = \arcsin u`.
   separated by their Doppler (``method="relax"`` of :func:`estimate_targets`).
 * :func:`ls_amplitudes` and :func:`distance_from_amplitude`: distance from the least-squares
   amplitude (docs/decisions.md, distance of the set estimators).
+* :func:`aliased_range_rate` and :func:`unwrap_range_rate` (beyond the paper): the range rate a
+  scatterer's Doppler says, known modulo :math:`\lambda/(2T_s)`, and made whole about a prediction
+  (:func:`relax_targets` returns it with the angle-Doppler detections).
 """
 from __future__ import annotations
 
@@ -509,6 +512,21 @@ def calibrated_distance(amplitude_distance, level_db, *, r_min: float, r_max: fl
                    r_min, r_max)
 
 
+def aliased_range_rate(omega, *, wavelength: float, slot_duration_s: float) -> np.ndarray:
+    r"""The range rate [m/s] a Doppler phase per slot :math:`\omega = 2\pi f' T_s` (rad, in
+    :math:`[-\pi, \pi)`) says, with the scene's :math:`f' = 2\dot d/\lambda`:
+    :math:`\dot d = \omega\lambda/(4\pi T_s)`. Aliased: it is known only modulo
+    :math:`\lambda/(2T_s)` (5.35 m/s at 28 GHz and 1 ms slots; :func:`unwrap_range_rate`)."""
+    return np.asarray(omega, dtype=float) * wavelength / (4 * np.pi * slot_duration_s)
+
+
+def unwrap_range_rate(aliased, reference, span: float) -> np.ndarray:
+    """The range rate ``aliased + k span`` (k integer) nearest ``reference``: an aliased Doppler
+    measurement made whole by a prediction that is within ``span``/2 of the truth."""
+    aliased, reference = np.asarray(aliased, dtype=float), np.asarray(reference, dtype=float)
+    return aliased + span * np.round((reference - aliased) / span)
+
+
 # What the trackers call -------------------------------------------------------------------------
 CLUTTER_SUPPRESSIONS = ("none", "cancel", "monostatic", "whiten")   # doa.clutter_suppression
 
@@ -679,6 +697,29 @@ def separate_clutter(echo, transmit, estimate, params):
     return angles, y
 
 
+def relax_targets(echo, transmit, n_sources: int, params, *, clip: bool = True) -> tuple[TargetState, np.ndarray]:
+    """The angles and amplitude distances of :func:`angle_doppler` on one block (on the echo
+    without its clutter fit under ``doa.clutter_suppression`` cancel or monostatic; distances as
+    :func:`estimate_targets` gives them) and each scatterer's aliased range rate [m/s]
+    (:func:`aliased_range_rate` of its Doppler), both sorted by angle."""
+    if params.doa.clutter_suppression == "whiten":
+        raise ValueError("doa.clutter_suppression 'whiten' works with MUSIC only, not 'relax': "
+                         "whitening breaks the echo's model that the angle-Doppler fit uses")
+    sector = params.sector_half_width if params.doa.restrict_to_sector else None
+    r_lo, r_hi = (params.system.r_min_m, params.system.r_cell_m) if clip else (0.0, np.inf)
+    fit: dict = {}
+
+    def relax(y):
+        fit["ad"] = angle_doppler(y, transmit, n_sources, sector=sector)
+        return fit["ad"].angles
+    angles, _ = separate_clutter(echo, transmit, relax, params)
+    d = distance_from_amplitude(np.abs(fit["ad"].beta), wavelength=params.wavelength, r_min=r_lo, r_max=r_hi,
+                                offset_db=params.system.reflectivity_offset_db)
+    rate = aliased_range_rate(fit["ad"].omega, wavelength=params.wavelength,
+                              slot_duration_s=params.system.slot_duration_s)
+    return TargetState(angles, d), rate
+
+
 def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "music", clip: bool = True):
     """Angles (MUSIC or ESPRIT) and LS distances of one block with the study's settings, or
     (``method="relax"``) the angles and amplitude distances of :func:`angle_doppler` (on the echo
@@ -695,18 +736,7 @@ def estimate_targets(echo, transmit, n_sources: int, params, *, method: str = "m
     sector = params.sector_half_width if params.doa.restrict_to_sector else None
     r_lo, r_hi = (params.system.r_min_m, params.system.r_cell_m) if clip else (0.0, np.inf)
     if method == "relax":      # angles and amplitudes of the last fit, on the echo without its clutter fit
-        if params.doa.clutter_suppression == "whiten":
-            raise ValueError("doa.clutter_suppression 'whiten' works with MUSIC only, not 'relax': "
-                             "whitening breaks the echo's model that the angle-Doppler fit uses")
-        fit: dict = {}
-
-        def relax(y):
-            fit["ad"] = angle_doppler(y, transmit, n_sources, sector=sector)
-            return fit["ad"].angles
-        angles, _ = separate_clutter(echo, transmit, relax, params)
-        d = distance_from_amplitude(np.abs(fit["ad"].beta), wavelength=params.wavelength, r_min=r_lo, r_max=r_hi,
-                                    offset_db=params.system.reflectivity_offset_db)
-        return TargetState(angles, d)
+        return relax_targets(echo, transmit, n_sources, params, clip=clip)[0]
     if method == "music":
         def estimate(y):
             return music(y, n_sources, grid=params.doa.music_grid, sector=sector)

@@ -32,13 +32,16 @@ SPREAD_STEPS = (("beams on the point estimate, not the K samples", "ddpm_plus", 
 #: detector of the cv tracks (the default GNN keeps the field's ESPRIT detections), so the trackers
 #: are also compared on the same detections; the same GNN with the range calibration of the cv
 #: tracks (``stonesoup.calibration_blocks``, off by default: it costs the Stone Soup trackers their
-#: angles, docs/decisions.md), the Stone Soup tracker with the best GOSPA; and ``cv`` with the unit
-#: reflectivity (``cv.calibration_blocks: 0``), the cv filter with the best angles
+#: angles, docs/decisions.md), the Stone Soup tracker with the best GOSPA; ``cv`` with the unit
+#: reflectivity (``cv.calibration_blocks: 0``), the cv filter with the best angles before the
+#: Doppler; and ``cv`` without the range rate of the Doppler (``cv.range_rate: none``), its distances
+#: from the calibrated amplitudes alone
 REFERENCE_RUNS = (("stonesoup_gnn_relax", "stonesoup_gnn", {"stonesoup.detector": "relax"}),
                   ("stonesoup_gnn_relax_calibrated", "stonesoup_gnn",
                    {"stonesoup.detector": "relax", "stonesoup.calibration_blocks": 32,
                     "stonesoup.calibrated_std_distance_m": 1.0}),
-                  ("cv_unit_reflectivity", "cv", {"cv.calibration_blocks": 0}))
+                  ("cv_unit_reflectivity", "cv", {"cv.calibration_blocks": 0}),
+                  ("cv_without_doppler", "cv", {"cv.range_rate": "none"}))
 DECISION_COLUMNS = ["diag_echo_used", "diag_fallback_scene", "diag_validation_rsse_subspace_deg",
                     "diag_validation_rsse_fallback_deg"]
 
@@ -113,8 +116,8 @@ def show(s: pd.DataFrame, metrics=METRICS) -> pd.DataFrame:
 
 
 #: what ddpm_plus is compared with (those of them in the table)
-BASELINES = ("esprit", "music", "kf", "cv", "cv_unit_reflectivity", "stonesoup_gnn", "stonesoup_jpda",
-             "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "cnn_plus")
+BASELINES = ("esprit", "music", "kf", "cv", "cv_unit_reflectivity", "cv_without_doppler", "stonesoup_gnn",
+             "stonesoup_jpda", "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "cnn_plus")
 
 
 def claim(s: pd.DataFrame, method="ddpm_plus", against=BASELINES,
@@ -195,8 +198,8 @@ def summary_values(bands_by_regime: dict[str, pd.DataFrame], verdict: dict, deci
     :func:`paired`) ddpm_plus minus each baseline in (a): ``a_paired_<baseline>_<metric>_<mean|lo|hi>``
     and the seeds on which ddpm_plus is lower (``..._better``); (``point``, of :func:`point_paired`)
     ``a_point_<comparison>_<metric>_<mean|lo|hi|better>``."""
-    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "cv_unit_reflectivity", "stonesoup_gnn",
-               "stonesoup_jpda", "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "genie_cv",
+    methods = ("ddpm_plus", "cnn_plus", "esprit", "music", "kf", "cv", "cv_unit_reflectivity", "cv_without_doppler",
+               "stonesoup_gnn", "stonesoup_jpda", "stonesoup_gnn_relax", "stonesoup_gnn_relax_calibrated", "genie_cv",
                "persistence", "truth_cv", "train-mean", "grid")
     out = {f"{r}_{m}_{k}": float(s.loc[m, k]) for r, s in bands_by_regime.items() for m in methods if m in s.index
            for k in ("rsse_angle_deg_assign", "gospa")}

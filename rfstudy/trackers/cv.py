@@ -41,6 +41,21 @@ array cannot), with:
   too, pair by pair), with std ``cv.calibrated_std_distance_m`` (:func:`rfstudy.estimators.doa.reflectivity_level_db`,
   :func:`~rfstudy.estimators.doa.level_of_blocks`, :func:`~rfstudy.estimators.doa.calibrated_distance`).
 
+* **range rate from the Doppler** (``cv.range_rate: doppler``, beyond the paper; with
+  ``cv.detector: relax``): each detection carries its scatterer's Doppler, :math:`f' = 2\dot
+  d/\lambda`, measured to millimetres a second at +100 dB but aliased modulo
+  :math:`\lambda/(2T_s)` = 5.35 m/s (:func:`rfstudy.estimators.doa.aliased_range_rate`). A track
+  whose range rate is known to well within half that span (:meth:`GatedCVTracker.locked`)
+  unwraps it about its predicted rate plus the centripetal term :math:`d\dot\theta^2 T` and
+  updates the filter with it (:meth:`~rfstudy.trackers.kalman.ConstantVelocityKF.update_rate`),
+  so the distance integrates the measured rate instead of following the amplitude distances,
+  whose error is the level's bias; such a track weighs its amplitude distances with
+  ``cv.doppler_distance_std_m``. In the training blocks the rate is unwrapped about the rate of
+  the true distances (:meth:`~GatedCVTracker.truth_doppler_update`); a lock a whole span off
+  (a turn faster than the prediction, an edge) shows as distance innovations that run off, and
+  the lock's check (``cv.doppler_check_blocks``, :meth:`~GatedCVTracker.check_drift`) makes
+  that track learn its rate again.
+
 Track q starts as target q (the training blocks), but restarts and crossings swap identities, so
 ``cv`` is scored by assignment (``keeps_identity = False``); the by-index RSSE is in the table too
 and says how much identity survives.
@@ -58,10 +73,11 @@ from rfstudy.estimators import doa
 from rfstudy.trackers.base import Observation, Prediction, Tracker
 from rfstudy.trackers.kalman import (_H, _fallback, clipped_prediction, filter_from, filter_state, load_filter_state,
                                      sector_bounds)
-from rfstudy.trackers.association import LevelLog, assign, mahalanobis_cost, measured_levels, nis_gate
+from rfstudy.trackers.association import LevelLog, assign, associate, mahalanobis_cost, measured_levels, nis_gate
 
 DETECTORS = ("esprit", "music", "relax")  # cv.detector
 ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
+RANGE_RATES = ("none", "doppler")         # cv.range_rate
 
 
 class GatedCVTracker(Tracker):
@@ -95,6 +111,19 @@ class GatedCVTracker(Tracker):
         # rfstudy.trackers.plus.history adds one in every training block)
         self.levels = LevelLog(self.n_targets, self.calibration_blocks, int(s.n_train_blocks))
         self._range = (float(s.r_min_m), float(s.r_cell_m))
+        if c.range_rate not in RANGE_RATES:
+            raise ValueError(f"unknown cv.range_rate {c.range_rate!r}; known: {RANGE_RATES}")
+        self.range_rate = c.range_rate                                    # cv.range_rate
+        self.doppler_std = float(c.doppler_std_mps)
+        self.unwrap_sigmas = float(c.doppler_unwrap_sigmas)
+        self.doppler_distance_std = float(c.doppler_distance_std_m)
+        self.check_blocks = int(c.doppler_check_blocks)
+        # per track: the distance innovations of the last check_blocks Doppler blocks, newest first (NaN: none)
+        self.drift = np.full((self.n_targets, max(self.check_blocks, 1)), np.nan)
+        self.n_unlocks = 0
+        self.truth_before = np.full((2, self.n_targets), np.nan)        # true distances of blocks l-1, l-2
+        self.rate_span = float(params.wavelength / (2 * s.slot_duration_s))   # the Doppler's ambiguity [m/s]
+        self._doppler = float("nan")
         if self.calibration_blocks > 0:
             self.meas_std = (self.meas_std[0], float(c.calibrated_std_distance_m))
 
@@ -104,11 +133,18 @@ class GatedCVTracker(Tracker):
         return self.levels.level_db
 
     def estimates(self, obs: Observation) -> np.ndarray:
-        """The block's detections ``(Q, 2)``: (angle [rad], LS distance [m]) of ``cv.detector``, the
-        distances not clipped to the cell where they are calibrated (:meth:`calibrated` clips)."""
-        est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
-                                   clip=self.calibration_blocks <= 0)
-        return np.stack([est.angles, est.distances], axis=1)           # (Q, 2)
+        """The block's detections ``(Q, 3)``: (angle [rad], LS distance [m], aliased range rate
+        [m/s]) of ``cv.detector``, the distances not clipped to the cell where they are calibrated
+        (:meth:`calibrated` clips); the range rate is that of the scatterer's Doppler
+        (:func:`rfstudy.estimators.doa.relax_targets`), NaN for the detectors that measure none."""
+        clip = self.calibration_blocks <= 0
+        if self.detector == "relax":
+            est, rate = doa.relax_targets(obs.echo, obs.transmit, self.n_targets, self.params, clip=clip)
+        else:
+            est = doa.estimate_targets(obs.echo, obs.transmit, self.n_targets, self.params, method=self.detector,
+                                       clip=clip)
+            rate = np.full(len(est.angles), np.nan)
+        return np.stack([est.angles, est.distances, rate], axis=1)     # (Q, 3)
 
     def observe(self, obs: Observation) -> None:
         if obs.truth is not None and (obs.training or not self.kf.initialised):   # training blocks
@@ -131,6 +167,14 @@ class GatedCVTracker(Tracker):
         else:
             self.kf.predict()
             self.kf.update(truth, self.truth_std)
+            if z is not None and self.range_rate == "doppler":    # each target's nearest detection's Doppler
+                self.truth_doppler_update(z, truth)
+        self.remember_truth(truth)
+
+    def remember_truth(self, truth: np.ndarray) -> None:
+        """Keep the true distances of a training block (``truth`` ``(Q, 2)``) for the rate of
+        :meth:`truth_doppler_update`."""
+        self.truth_before = np.stack([np.asarray(truth, dtype=float)[:, 1], self.truth_before[0]])
 
     def block_levels(self, z: np.ndarray, truth: np.ndarray) -> np.ndarray:
         """The levels [dB] one block measures ``(Q,)``: of each target (``truth`` ``(Q, 2)``) on the
@@ -148,24 +192,32 @@ class GatedCVTracker(Tracker):
         return zc
 
     def track(self, z: np.ndarray, obs: Observation) -> None:
-        """One block on detections ``z`` ``(Q, 2)``: time update, gated association, update, restarts
-        (the first block starts the filter on them). What happened stays readable until the next
+        """One block on detections ``z`` ``(Q, 3)`` (:meth:`estimates`; ``(Q, 2)``: no range rates):
+        time update, gated association, update, restarts (the first block starts the filter on them). What happened stays readable until the next
         block: ``prior`` (x_{l|l-1}, ``(Q, 4)``; None on a start), ``assigned`` (the detection each
         track was given) and ``associated`` (inside the gate), ``restarted`` (Q,) flags."""
         if not self.kf.initialised:                                   # no training block: start on the estimates
             self.start(z, self.meas_std)
             return
+        z = np.asarray(z, dtype=float)
+        if z.shape[1] == 2:                                           # detections without a range rate
+            z = np.column_stack([z, np.full(len(z), np.nan)])
         self._new_step()
         self.kf.predict()                                             # x_{l|l-1}
         self.prior = self.kf.x.copy()
-        zc = self.calibrated(z)                                       # (Q, M, 2): as track q measures z
-        cost, gate, misses = self._association_cost(zc, obs)
+        prior_P = self.kf.P.copy()
+        std = self.measurement_std(prior_P)
+        zc = self.calibrated(z)                                       # (Q, M, 3): as track q measures z
+        cost, gate, misses = self._association_cost(zc[..., :2], obs, std)
         idx, ok = assign(cost, gate, misses=misses)
         if self.max_step_rad > 0:                                     # cv.max_step_deg
             ok &= np.abs(z[idx, 0] - self.kf.x[:, 0]) < self.max_step_rad
         self.assigned, self.associated = idx, ok
-        self.measured = zc[np.arange(self.n_targets), idx]            # (Q, 2): each track's detection
-        self.kf.update(self.measured, self.meas_std, mask=ok)         # gated x_{l|l}
+        self.measured = zc[np.arange(self.n_targets), idx]            # (Q, 3): each track's detection
+        self.kf.update(self.measured[:, :2], std, mask=ok)            # gated x_{l|l}
+        if self.range_rate == "doppler":                              # cv.range_rate
+            used = self.doppler_update(self.measured[:, 2], ok, self.prior, prior_P)
+            self.check_drift(self.measured[:, 1] - self.prior[:, 2], used)
         self.missed = np.where(ok, 0, self.missed + 1)
         self._associated = float(ok.mean())
         free = np.ones(len(z), bool)
@@ -179,10 +231,75 @@ class GatedCVTracker(Tracker):
             self.restarted[q] = True
             free[j] = False
 
+    def doppler_update(self, aliased, mask, prior_x: np.ndarray, prior_P: np.ndarray) -> None:
+        r"""The range-rate update of ``cv.range_rate: doppler`` on each track's detection's aliased
+        range rate ``aliased`` (Q,), for the tracks in ``mask``, the filter holding x_{l|l} and
+        (``prior_x``, ``prior_P``) x_{l|l-1}, P_{l|l-1}. The rate is unwrapped
+        (:func:`~rfstudy.estimators.doa.unwrap_range_rate`) about the predicted one plus the
+        centripetal term of straight motion, :math:`\dot d + d\dot	heta^2 T`, and used only where
+        that reference is sure to lie within half the ambiguity span: ``cv.doppler_unwrap_sigmas``
+        times :math:`\sqrt{P_{\dot d\dot d} + \sigma_v^2}` below ``span``/2 (a track that has just
+        started learns its rate from the distances first). No gate on the rate's innovation: a turn
+        changes the range rate by up to about 2 m/s a block, more than the filter's process noise
+        says, and the nearest unwrapping follows it while it stays under span/2 a block (a gate
+        would leave the reference behind until it is a whole span off)."""
+        ref = prior_x[:, 3] + prior_x[:, 2] * prior_x[:, 1] ** 2 * self.kf.dt
+        rate = doa.unwrap_range_rate(aliased, ref, self.rate_span)
+        use = np.asarray(mask, bool) & np.isfinite(rate) & self.locked(prior_P)
+        self.kf.update_rate(rate, self.doppler_std, mask=use)
+        self._doppler = float(use.mean())
+        return use
+
+    def truth_doppler_update(self, z: np.ndarray, truth: np.ndarray, tracks=None) -> None:
+        r"""A training block's range-rate update: the Doppler of the detection nearest each target in
+        angle (within twice ``cv.meas_std_angle_deg``) unwrapped about the rate of the true
+        distances, :math:`(3d_l - 4d_{l-1} + d_{l-2})/2T` (second order; :math:`(d_l - d_{l-1})/T`
+        after one block), and kept within a quarter span of it (another scatterer's Doppler is not
+        taken). An absolute reference: the filter's own rate lags where a target accelerates
+        faster than its process noise says (a close target passing at speed), and a lock on a
+        lagging rate would be a whole span off. Track q is target q here; ``tracks`` (Q,) bool
+        limits the update to some."""
+        idx, ok = associate(truth[:, 0], z[:, 0], 2 * self.meas_std[0])
+        d0, (d1, d2) = truth[:, 1], self.truth_before
+        T = self.kf.dt
+        ref = np.where(np.isfinite(d2), (3 * d0 - 4 * d1 + d2) / (2 * T), (d0 - d1) / T)
+        rate = doa.unwrap_range_rate(z[idx, 2], ref, self.rate_span)
+        with np.errstate(invalid="ignore"):
+            use = ok & np.isfinite(rate) & (np.abs(rate - ref) < self.rate_span / 4)
+        if tracks is not None:
+            use &= np.asarray(tracks, dtype=bool)
+        self.kf.update_rate(rate, self.doppler_std, mask=use)
+        self._doppler = float(use.mean())
+
+    def check_drift(self, innovation, used) -> None:
+        r"""The lock's check (``cv.doppler_check_blocks`` = W > 0): a range rate unwrapped a whole
+        span off (a turn or a crossing took the reference more than span/2 away) is held there by
+        every later Doppler, and the track's distance runs off at span T a block (0.34 m) while its
+        amplitude distances do not. So the distance innovations ``innovation`` (Q,) of the last W
+        blocks with a Doppler (``used``) are kept, and where their Theil-Sen slope exceeds
+        span T / 2 a block the track forgets its rate (its variance back to
+        ``cv.init_rate_std_distance_mps``, its distance's up by the measurement's): it learns the
+        rate again from its distances and locks again (:meth:`locked`)."""
+        if self.check_blocks <= 0:
+            return
+        self.drift = np.concatenate([np.where(used, innovation, np.nan)[:, None], self.drift[:, :-1]], axis=1)
+        full = np.isfinite(self.drift).all(axis=1)
+        if not full.any():
+            return
+        i, j = np.triu_indices(self.check_blocks, 1)
+        d = self.drift[full]
+        slope = np.median((d[:, i] - d[:, j]) / (j - i), axis=1)         # newest first: the drift per block
+        off = np.flatnonzero(full)[np.abs(slope) > self.rate_span * self.kf.dt / 2]
+        for q in off:
+            self.kf.P[q, 3, 3] = self.rate_std[1] ** 2
+            self.kf.P[q, 2, 2] += self.meas_std[1] ** 2
+            self.drift[q] = np.nan
+            self.n_unlocks += 1
+
     def _new_step(self) -> None:
         self.prior = None
         self.assigned = np.zeros(self.n_targets, dtype=int)
-        self.measured = np.full((self.n_targets, 2), np.nan)
+        self.measured = np.full((self.n_targets, 3), np.nan)
         self.associated = np.zeros(self.n_targets, dtype=bool)
         self.restarted = np.zeros(self.n_targets, dtype=bool)
 
@@ -192,13 +309,31 @@ class GatedCVTracker(Tracker):
         self._new_step()
         self.kf.initialise(z, meas_std, self.rate_std)
 
-    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float, bool]:
+    def locked(self, P: np.ndarray) -> np.ndarray:
+        """Which tracks (covariances ``P`` ``(Q, 4, 4)``) know their range rate well enough to unwrap
+        a Doppler (:meth:`doppler_update`), ``(Q,)``; none without ``cv.range_rate: doppler``."""
+        if self.range_rate != "doppler":
+            return np.zeros(len(P), dtype=bool)
+        return self.unwrap_sigmas * np.sqrt(P[:, 3, 3] + self.doppler_std ** 2) < self.rate_span / 2
+
+    def measurement_std(self, P: np.ndarray):
+        """The (angle, distance) measurement std of each track, or one pair for all: a track whose
+        range rate the Doppler holds (:meth:`locked`) weighs an amplitude distance with
+        ``cv.doppler_distance_std_m`` (its error is the level's bias, not white noise)."""
+        lock = self.locked(P)
+        if not lock.any():
+            return self.meas_std
+        std = np.tile(np.asarray(self.meas_std, dtype=float), (len(P), 1))
+        std[lock, 1] = self.doppler_distance_std
+        return std
+
+    def _association_cost(self, z: np.ndarray, obs: Observation, std=None) -> tuple[np.ndarray, float, bool]:
         """What :func:`~rfstudy.trackers.association.assign` solves (``cv.association``; the filter
         holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q (``z``
         ``(Q_tracks, Q, 2)``: the detections as each track measures them, :meth:`calibrated`), the
         gate, and whether a track may be missed instead."""
         if self.association == "mahalanobis":
-            S = self.kf.innovation_covariance(self.meas_std)
+            S = self.kf.innovation_covariance(self.meas_std if std is None else std)
             return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis, True
         return np.abs(self.kf.x[:, None, 0] - z[..., 0]), self.gate_rad, False
 
@@ -208,6 +343,7 @@ class GatedCVTracker(Tracker):
         self.kf.P[q] = np.diag(var)
         self.missed[q] = 0
         self.n_restarts += 1
+        self.drift[q] = np.nan
 
     def predict(self) -> Prediction:
         if not self.kf.initialised:
@@ -215,17 +351,24 @@ class GatedCVTracker(Tracker):
         return clipped_prediction(self.kf, self.params)
 
     def diagnostics(self) -> dict[str, float]:
-        return {"associated": self._associated, "restarts": float(self.n_restarts)}
+        out = {"associated": self._associated, "restarts": float(self.n_restarts)}
+        return {**out, "doppler": self._doppler, "unlocks": float(self.n_unlocks)} if self.range_rate == "doppler" else out
 
     def state_dict(self) -> dict[str, Any]:
         return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
-                "n_restarts": self.n_restarts, "associated": self._associated, "levels": self.levels.state()}
+                "n_restarts": self.n_restarts, "associated": self._associated, "levels": self.levels.state(),
+                "doppler": self._doppler, "truth_before": torch.from_numpy(self.truth_before.copy()), "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.levels.load(state.get("levels"))
         self.missed = state["missed"].numpy().astype(np.int64).copy()
         self.n_restarts = int(state["n_restarts"])
         self._associated = float(state["associated"])
+        self._doppler = float(state.get("doppler", float("nan")))
+        if "drift" in state:
+            self.drift = state["drift"].numpy().copy()
+            self.truth_before = state["truth_before"].numpy().copy()
+            self.n_unlocks = int(state["n_unlocks"])
         load_filter_state(self.kf, state)
 
 class GenieCVTracker(GatedCVTracker):
@@ -238,5 +381,5 @@ class GenieCVTracker(GatedCVTracker):
     name = "genie_cv"
     uses_truth = True
 
-    def _association_cost(self, z: np.ndarray, obs: Observation) -> tuple[np.ndarray, float, bool]:
+    def _association_cost(self, z: np.ndarray, obs: Observation, std=None) -> tuple[np.ndarray, float, bool]:
         return np.abs(np.asarray(obs.truth.angles, dtype=float)[:, None] - z[..., 0]), self.gate_rad, False

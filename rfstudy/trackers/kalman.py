@@ -85,7 +85,8 @@ class ConstantVelocityKF:
         self.x, self.P = self.predicted()
 
     def update(self, z, meas_std, mask=None) -> None:
-        r"""Measurement update with z (Q, 2), std (sigma_theta, sigma_d); ``mask`` (Q,) picks targets.
+        r"""Measurement update with z (Q, 2), std (sigma_theta, sigma_d) (or one pair per target,
+        ``(Q, 2)``); ``mask`` (Q,) picks targets.
 
         .. math:: \mathbf K = \mathbf P\mathbf H^T(\mathbf H\mathbf P\mathbf H^T + \mathbf R)^{-1},\
                   \mathbf x \leftarrow \mathbf x + \mathbf K(\mathbf z - \mathbf H\mathbf x),\
@@ -93,7 +94,7 @@ class ConstantVelocityKF:
                   \mathbf H)^T + \mathbf K\mathbf R\mathbf K^T\ \text{(Joseph form)}
         """
         z = np.asarray(z, dtype=float)
-        Rm = np.diag(np.asarray(meas_std, dtype=float) ** 2)
+        Rm = _noise(meas_std)
         PHt = self.P @ _H.T                                          # (Q, 4, 2)
         S = _H @ PHt + Rm                                            # innovation covariance (Q, 2, 2)
         K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)   # P H^T S^{-1}
@@ -108,9 +109,25 @@ class ConstantVelocityKF:
             self.x = np.where(m[:, None], x_new, self.x)
             self.P = np.where(m[:, None, None], P_new, self.P)
 
+    def update_rate(self, rate, std: float, mask=None) -> None:
+        r"""Measurement update with the range rate alone, :math:`z = \dot d + v`,
+        :math:`v\sim\mathcal N(0, \sigma^2)` (``rate`` (Q,), ``std`` sigma [m/s]; ``mask`` (Q,)
+        picks targets). With independent noises this after :meth:`update` is the update on
+        (theta, d, d_dot) together; through the covariance of d and d_dot it also corrects d."""
+        rate = np.asarray(rate, dtype=float)
+        m = (np.ones(len(rate), bool) if mask is None else np.asarray(mask, dtype=bool)) & np.isfinite(rate)
+        if not m.any():
+            return
+        P = self.P[m]                                                 # (M, 4, 4)
+        s = P[:, 3, 3] + float(std) ** 2                              # innovation variance (M,)
+        K = P[:, :, 3] / s[:, None]                                   # (M, 4)
+        self.x[m] = self.x[m] + K * (rate[m] - self.x[m, 3])[:, None]
+        IKH = np.eye(4) - K[:, :, None] * np.eye(4)[3][None, None, :]
+        self.P[m] = IKH @ P @ IKH.transpose(0, 2, 1) + float(std) ** 2 * K[:, :, None] * K[:, None, :]
+
     def innovation_covariance(self, meas_std) -> np.ndarray:
         """S = H P H^T + R of every target (Q, 2, 2), R = diag(sigma_theta^2, sigma_d^2)."""
-        return _H @ self.P @ _H.T + np.diag(np.asarray(meas_std, dtype=float) ** 2)
+        return _H @ self.P @ _H.T + _noise(meas_std)
 
     def innovation_nis(self, z, meas_std) -> np.ndarray:
         """Squared Mahalanobis distance of the innovation z - H x under S = H P H^T + R, per target (Q,)."""
@@ -122,6 +139,16 @@ class ConstantVelocityKF:
         """Normalised estimation error squared (x - x_true)^T P^{-1} (x - x_true) per target, (Q,)."""
         e = self.x - np.asarray(x_true, dtype=float)
         return np.einsum("qi,qi->q", e, np.linalg.solve(self.P, e[..., None])[..., 0])
+
+
+def _noise(meas_std) -> np.ndarray:
+    """R = diag(sigma_theta^2, sigma_d^2): ``(2, 2)`` for one pair of stds, ``(Q, 2, 2)`` for one per target."""
+    std = np.asarray(meas_std, dtype=float)
+    if std.ndim == 1:
+        return np.diag(std ** 2)
+    R = np.zeros((*std.shape, 2))
+    R[:, 0, 0], R[:, 1, 1] = std[:, 0] ** 2, std[:, 1] ** 2
+    return R
 
 
 def reflect_states(x, bounds) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,11 @@ detections only and gives the rows, so the rows the model learns from look like 
 inference (lost tracks, swaps and the LS distances' drift included). With
 ``cv.calibration_blocks`` the shadow's distances are calibrated in every training block with the
 levels of the last that-many training blocks so far (those of block 0 on its first), so its rows
-carry the calibrated distances the inference rows carry. Row q of block l is the filter's track q:
+carry the calibrated distances the inference rows carry. With ``cv.range_rate: doppler`` a shadow
+track that does not yet hold its range rate takes it from the Doppler unwrapped about the true
+distances' rate, as the tracks that go on do in their training blocks, so the training rows, like
+the inference rows, come from tracks whose distances integrate the Doppler. Row q of block l is
+the filter's track q:
 
 * its prediction of block l+1 (:math:`\sin\hat\theta_{l+1|l}`, :math:`\rho(\hat d_{l+1|l})`) and
   its rates (prediction minus the filtered state of block l, in the same units);
@@ -40,6 +44,7 @@ from rfstudy.trackers.cv import GatedCVTracker
 from rfstudy.trackers.kalman import clipped_prediction
 
 BASE_TRACKERS = ("none", "cv")   # plus.base_tracker
+DISTANCES_FROM = ("model", "base")   # plus.distance_from
 
 #: the coordinates of a row before the window (then du_innovation_k, associated_k for k = 1..W)
 FEATURES_HISTORY = ("u", "rho", "du_rate", "drho_rate", "du_innovation", "drho_innovation", "associated",
@@ -80,8 +85,12 @@ class CVHistory:
                 f.levels.add(f.block_levels(z, truth))
             if f.kf.initialised:
                 f.track(z, obs)
+                if f.range_rate == "doppler":        # the lock the tracks that go on have from the truth
+                    own = np.abs(f.kf.x[:, 0] - truth[:, 0]) < 2 * f.meas_std[0]   # track q still on target q
+                    f.truth_doppler_update(z, truth, tracks=~f.locked(f.kf.P) & own)
             else:
                 f.start(truth, f.truth_std)
+            f.remember_truth(truth)
         else:
             f = self.cv
             if not f.kf.initialised and truth is not None:

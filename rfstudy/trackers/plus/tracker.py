@@ -202,6 +202,9 @@ class PlusTracker(Tracker):
             x = self.norm_x.inverse(y.cpu().numpy().astype(np.float64))
             if self.plus.residual:
                 x = x + self._base[None]
+            if self.plus.distance_from == "base" and self.plus.base_tracker == "cv":   # plus.distance_from: the track's
+                x = x.copy()
+                x[..., 2] = self._base[None, :, 2]
         angles, rho = unpack_rows(x)
         # rho in [0, 1] is [d_min, d_max]: clipped first, so a wild draw (an echo without targets) is not exp's overflow
         distances = np.clip(rho_to_distance(np.clip(rho, 0.0, 1.0), **self.bounds), self.bounds["d_min"], self.bounds["d_max"])

@@ -1,0 +1,144 @@
+"""The range rate from the Doppler (``cv.range_rate: doppler``): the aliased rate of the
+angle-Doppler fit, its unwrapping, the filter's range-rate update, the lock's check and what it
+gives the distances."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rfstudy.core.params import ParamsError, load
+from rfstudy.estimators import doa
+from rfstudy.sim.scene import BlockWalk
+from rfstudy.study.closed_loop import ClosedLoop
+from rfstudy.trackers import make_tracker
+from rfstudy.trackers.kalman import ConstantVelocityKF
+
+LOUD = {"system.reflectivity_offset_db": 100.0, "clutter.total_power_dbm": -200.0}
+DOPPLER = {**LOUD, "cv.range_rate": "doppler"}
+
+
+def test_an_aliased_rate_unwraps_to_the_true_one_about_any_reference_within_half_a_span():
+    P = load("ci")
+    lam, ts = P.wavelength, P.system.slot_duration_s
+    span = lam / (2 * ts)
+    assert span == pytest.approx(5.3534, abs=1e-3)                     # 28 GHz, 1 ms slots
+    rng = np.random.default_rng(0)
+    v = rng.uniform(-20, 20, 500)
+    omega = np.angle(np.exp(2j * np.pi * (2 * v / lam) * ts))          # the Doppler phase per slot, aliased
+    aliased = doa.aliased_range_rate(omega, wavelength=lam, slot_duration_s=ts)
+    assert np.all(np.abs(aliased) <= span / 2 + 1e-12)
+    ref = v + rng.uniform(-0.49, 0.49, v.size) * span
+    np.testing.assert_allclose(doa.unwrap_range_rate(aliased, ref, span), v, atol=1e-9)
+    off = doa.unwrap_range_rate(aliased, v + 0.51 * span, span)        # a reference over half a span away
+    np.testing.assert_allclose(off - v, span, atol=1e-9)
+
+
+def test_the_relax_detections_carry_each_targets_range_rate():
+    """On loud blocks the detection nearest each target has its radial velocity modulo the span,
+    to millimetres a second for most (the quick profile's 64 slots: a median of 5e-5 m/s)."""
+    P = load("ci", **LOUD)
+    span = P.wavelength / (2 * P.system.slot_duration_s)
+    walk = BlockWalk(P, 3, seed=2)
+    err = []
+    for _ in range(8):
+        vr, th = walk.scene.radial_velocity.copy(), walk.scene.angles.copy()
+        blk, _ = walk.next()
+        est, rate = doa.relax_targets(blk.echo, blk.transmit, 3, P)
+        ref = doa.estimate_targets(blk.echo, blk.transmit, 3, P, method="relax")
+        np.testing.assert_array_equal(est.angles, ref.angles)
+        np.testing.assert_array_equal(est.distances, ref.distances)
+        j = np.argmin(np.abs(est.angles[None] - th[:, None]), axis=1)
+        err.append(doa.unwrap_range_rate(rate[j], vr, span) - vr)
+    err = np.abs(np.concatenate(err))
+    assert np.median(err) < 0.01 and np.mean(err < 0.05) > 0.7
+
+
+def test_the_range_rate_update_after_the_position_update_is_the_joint_update():
+    rng = np.random.default_rng(1)
+    kf = ConstantVelocityKF(0.064, (np.radians(300.0), 5.0))
+    kf.initialise(rng.normal(size=(4, 2)), (0.01, 1.0), (0.5, 3.0))
+    kf.predict()
+    x0, P0 = kf.x.copy(), kf.P.copy()
+    z, v = rng.normal(size=(4, 2)), rng.normal(size=4)
+    std, vstd = (0.01, 1.0), 0.05
+    kf.update(z, std)
+    kf.update_rate(v, vstd)
+    H = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    R = np.diag([std[0] ** 2, std[1] ** 2, vstd ** 2])
+    for q in range(4):                                                  # the 3-D update by hand
+        S = H @ P0[q] @ H.T + R
+        K = P0[q] @ H.T @ np.linalg.inv(S)
+        np.testing.assert_allclose(kf.x[q], x0[q] + K @ (np.r_[z[q], v[q]] - H @ x0[q]), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(kf.P[q], (np.eye(4) - K @ H) @ P0[q], rtol=1e-7, atol=1e-12)
+    before = kf.x.copy()
+    kf.update_rate(np.full(4, np.nan), vstd)                            # no rate: nothing moves
+    np.testing.assert_array_equal(kf.x, before)
+
+
+def test_the_doppler_takes_the_level_bias_out_of_the_distances():
+    """genie_cv (track q is target q): with the range rate from the Doppler the inference distances
+    are several times closer to the truth than from the calibrated amplitudes alone; the angles do
+    not move (the filter's angle and distance are separate)."""
+    inf = {}
+    for rr in ("none", "doppler"):
+        t = ClosedLoop(load("ci", **LOUD, **{"cv.range_rate": rr}), "genie_cv", 3, 1).run()
+        inf[rr] = t[t["phase"] == "inference"]
+    assert float(inf["doppler"]["rsse_distance_m_index"].mean()) < float(inf["none"]["rsse_distance_m_index"].mean()) / 3
+    assert (inf["doppler"]["diag_doppler"] > 0.5).all()
+    np.testing.assert_allclose(inf["doppler"]["rsse_angle_deg_index"], inf["none"]["rsse_angle_deg_index"], rtol=0.2)
+
+
+def test_a_track_locked_a_span_off_forgets_its_rate():
+    """The lock's check: distance innovations that run off by a span's distance a block (the rate
+    unwrapped a whole span away) reset the track's rate variance; a steady bias with noise does not."""
+    P = load("ci", **DOPPLER)
+    tr = make_tracker("cv", P, 3, seed=0)
+    tr.kf.initialise(np.array([[0.0, 20.0], [0.3, 30.0], [-0.3, 40.0]]), (0.01, 0.1), (0.1, 0.01))
+    W, step = tr.check_blocks, tr.rate_span * tr.kf.dt
+    rng = np.random.default_rng(0)
+    used = np.ones(3, bool)
+    for k in range(W):
+        tr.check_drift(np.array([step * k, 2.0 + rng.normal(0, 1.0), -step * k]), used)
+    assert tr.n_unlocks == 2
+    assert tr.kf.P[0, 3, 3] == tr.kf.P[2, 3, 3] == pytest.approx(tr.rate_std[1] ** 2)
+    assert tr.kf.P[1, 3, 3] == pytest.approx(1e-4) and tr.locked(tr.kf.P).tolist() == [False, True, False]
+
+
+def test_cv_on_the_doppler_resumes_bit_for_bit():
+    P = load("ci", **DOPPLER)
+    a = ClosedLoop(P, "cv", 3, 1)
+    a.run(P.system.n_train_blocks + 3)
+    b = ClosedLoop(P, "cv", 3, 1)
+    b.load_state_dict(a.state_dict())
+    ta, tb = a.run(), b.run()
+    cols = [c for c in ta.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(ta[cols], tb[cols])
+    assert "diag_unlocks" in ta.columns and "diag_doppler" in ta.columns
+
+
+@pytest.mark.parametrize("key,value,match", [("cv.range_rate", "sonar", "must be one of none, doppler"),
+                                             ("cv.doppler_std_mps", 0.0, "must be positive"),
+                                             ("cv.doppler_check_blocks", -1, r"must be in \[0")])
+def test_bad_doppler_settings_are_named(key, value, match):
+    with pytest.raises(ParamsError, match=key.replace(".", r"\.") + ".*" + match):
+        load("ci", **{key: value})
+
+
+def test_ddpm_plus_takes_the_tracks_distance_and_corrects_the_angles():
+    """``plus.distance_from: base``: every draw's distance is the cv track's predicted distance (the
+    base row), the angles are the model's; ``model`` keeps the model's distances."""
+    P = load("ci", **DOPPLER, **{"ddpm_plus.device": "cpu", "plus.pretrain_scenes": 0})
+    got = {}
+    for rule in ("base", "model"):
+        loop = ClosedLoop(P.with_overrides(**{"plus.distance_from": rule}), "ddpm_plus", 3, 0)
+        loop.run(P.system.n_train_blocks + 4)
+        tr = loop.tracker
+        assert tr.gate.use_echo is not False and tr.norm_c.fitted
+        pred, base = tr.predict(), tr.history.prediction()
+        got[rule] = pred, base
+    pred, base = got["base"]
+    np.testing.assert_allclose(pred.distances, np.broadcast_to(base.distances, pred.distances.shape), rtol=1e-9)
+    assert not np.allclose(pred.angles, base.angles)
+    pred, base = got["model"]
+    assert not np.allclose(pred.distances, np.broadcast_to(base.distances, pred.distances.shape))

@@ -142,3 +142,12 @@ def test_ddpm_plus_takes_the_tracks_distance_and_corrects_the_angles():
     assert not np.allclose(pred.angles, base.angles)
     pred, base = got["model"]
     assert not np.allclose(pred.distances, np.broadcast_to(base.distances, pred.distances.shape))
+
+
+def test_a_detector_without_a_doppler_leaves_the_filter_as_it_was():
+    """``cv.range_rate: doppler`` with ESPRIT detections (no range rate): no track is ever locked,
+    and the run equals ``range_rate: none`` block for block."""
+    runs = [ClosedLoop(load("ci", **LOUD, **{"cv.detector": "esprit", "cv.range_rate": rr}), "cv", 3, 0).run()
+            for rr in ("none", "doppler")]
+    cols = [c for c in runs[0].columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(runs[0][cols], runs[1][cols])

@@ -82,7 +82,7 @@ def test_training_blocks_carry_the_truth_on_and_take_the_rows_from_a_shadow_on_t
         ref.observe(obs)
         shadow.observe(obs if l == 0 else dataclasses.replace(obs, training=False, truth=None))
         truth = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
-        if l > 0 and shadow.range_rate == "doppler":   # the shadow's rate locked on the truth's (cv.range_rate)
+        if l > 0 and shadow.uses_doppler:   # the shadow's rate locked on the truth's (cv.range_rate)
             own = np.abs(shadow.kf.x[:, 0] - truth[:, 0]) < 2 * shadow.meas_std[0]
             shadow.truth_doppler_update(shadow.estimates(obs), truth, tracks=~shadow.locked(shadow.kf.P) & own)
         shadow.remember_truth(truth)

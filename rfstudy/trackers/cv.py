@@ -114,6 +114,7 @@ class GatedCVTracker(Tracker):
         if c.range_rate not in RANGE_RATES:
             raise ValueError(f"unknown cv.range_rate {c.range_rate!r}; known: {RANGE_RATES}")
         self.range_rate = c.range_rate                                    # cv.range_rate
+        self.uses_doppler = c.range_rate == "doppler" and c.detector == "relax"   # the detector that measures one
         self.doppler_std = float(c.doppler_std_mps)
         self.unwrap_sigmas = float(c.doppler_unwrap_sigmas)
         self.doppler_distance_std = float(c.doppler_distance_std_m)
@@ -167,7 +168,7 @@ class GatedCVTracker(Tracker):
         else:
             self.kf.predict()
             self.kf.update(truth, self.truth_std)
-            if z is not None and self.range_rate == "doppler":    # each target's nearest detection's Doppler
+            if z is not None and self.uses_doppler:               # each target's nearest detection's Doppler
                 self.truth_doppler_update(z, truth)
         self.remember_truth(truth)
 
@@ -215,7 +216,7 @@ class GatedCVTracker(Tracker):
         self.assigned, self.associated = idx, ok
         self.measured = zc[np.arange(self.n_targets), idx]            # (Q, 3): each track's detection
         self.kf.update(self.measured[:, :2], std, mask=ok)            # gated x_{l|l}
-        if self.range_rate == "doppler":                              # cv.range_rate
+        if self.uses_doppler:                                         # cv.range_rate
             used = self.doppler_update(self.measured[:, 2], ok, self.prior, prior_P)
             self.check_drift(self.measured[:, 1] - self.prior[:, 2], used)
         self.missed = np.where(ok, 0, self.missed + 1)
@@ -311,8 +312,9 @@ class GatedCVTracker(Tracker):
 
     def locked(self, P: np.ndarray) -> np.ndarray:
         """Which tracks (covariances ``P`` ``(Q, 4, 4)``) know their range rate well enough to unwrap
-        a Doppler (:meth:`doppler_update`), ``(Q,)``; none without ``cv.range_rate: doppler``."""
-        if self.range_rate != "doppler":
+        a Doppler (:meth:`doppler_update`), ``(Q,)``; none without ``cv.range_rate: doppler`` and
+        a detector that measures the Doppler (``cv.detector: relax``)."""
+        if not self.uses_doppler:
             return np.zeros(len(P), dtype=bool)
         return self.unwrap_sigmas * np.sqrt(P[:, 3, 3] + self.doppler_std ** 2) < self.rate_span / 2
 
@@ -352,7 +354,7 @@ class GatedCVTracker(Tracker):
 
     def diagnostics(self) -> dict[str, float]:
         out = {"associated": self._associated, "restarts": float(self.n_restarts)}
-        return {**out, "doppler": self._doppler, "unlocks": float(self.n_unlocks)} if self.range_rate == "doppler" else out
+        return {**out, "doppler": self._doppler, "unlocks": float(self.n_unlocks)} if self.uses_doppler else out
 
     def state_dict(self) -> dict[str, Any]:
         return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),

@@ -85,7 +85,7 @@ class CVHistory:
                 f.levels.add(f.block_levels(z, truth))
             if f.kf.initialised:
                 f.track(z, obs)
-                if f.range_rate == "doppler":        # the lock the tracks that go on have from the truth
+                if f.uses_doppler:                   # the lock the tracks that go on have from the truth
                     own = np.abs(f.kf.x[:, 0] - truth[:, 0]) < 2 * f.meas_std[0]   # track q still on target q
                     f.truth_doppler_update(z, truth, tracks=~f.locked(f.kf.P) & own)
             else:

@@ -84,7 +84,8 @@ def test_the_doppler_takes_the_level_bias_out_of_the_distances():
     for rr in ("none", "doppler"):
         t = ClosedLoop(load("ci", **LOUD, **{"cv.range_rate": rr}), "genie_cv", 3, 1).run()
         inf[rr] = t[t["phase"] == "inference"]
-    assert float(inf["doppler"]["rsse_distance_m_index"].mean()) < float(inf["none"]["rsse_distance_m_index"].mean()) / 3
+    dist = {rr: float(t["rsse_distance_m_index"].mean()) for rr, t in inf.items()}
+    assert dist["doppler"] < dist["none"] / 3
     assert (inf["doppler"]["diag_doppler"] > 0.5).all()
     np.testing.assert_allclose(inf["doppler"]["rsse_angle_deg_index"], inf["none"]["rsse_angle_deg_index"], rtol=0.2)
 

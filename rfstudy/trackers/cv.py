@@ -194,7 +194,8 @@ class GatedCVTracker(Tracker):
 
     def track(self, z: np.ndarray, obs: Observation) -> None:
         """One block on detections ``z`` ``(Q, 3)`` (:meth:`estimates`; ``(Q, 2)``: no range rates):
-        time update, gated association, update, restarts (the first block starts the filter on them). What happened stays readable until the next
+        time update, gated association, update (the range rate's too, ``cv.range_rate``), restarts
+        (the first block starts the filter on them). What happened stays readable until the next
         block: ``prior`` (x_{l|l-1}, ``(Q, 4)``; None on a start), ``assigned`` (the detection each
         track was given) and ``associated`` (inside the gate), ``restarted`` (Q,) flags."""
         if not self.kf.initialised:                                   # no training block: start on the estimates
@@ -232,18 +233,19 @@ class GatedCVTracker(Tracker):
             self.restarted[q] = True
             free[j] = False
 
-    def doppler_update(self, aliased, mask, prior_x: np.ndarray, prior_P: np.ndarray) -> None:
+    def doppler_update(self, aliased, mask, prior_x: np.ndarray, prior_P: np.ndarray) -> np.ndarray:
         r"""The range-rate update of ``cv.range_rate: doppler`` on each track's detection's aliased
         range rate ``aliased`` (Q,), for the tracks in ``mask``, the filter holding x_{l|l} and
         (``prior_x``, ``prior_P``) x_{l|l-1}, P_{l|l-1}. The rate is unwrapped
         (:func:`~rfstudy.estimators.doa.unwrap_range_rate`) about the predicted one plus the
-        centripetal term of straight motion, :math:`\dot d + d\dot	heta^2 T`, and used only where
+        centripetal term of straight motion, :math:`\dot d + d\dot\theta^2 T`, and used only where
         that reference is sure to lie within half the ambiguity span: ``cv.doppler_unwrap_sigmas``
         times :math:`\sqrt{P_{\dot d\dot d} + \sigma_v^2}` below ``span``/2 (a track that has just
         started learns its rate from the distances first). No gate on the rate's innovation: a turn
         changes the range rate by up to about 2 m/s a block, more than the filter's process noise
         says, and the nearest unwrapping follows it while it stays under span/2 a block (a gate
-        would leave the reference behind until it is a whole span off)."""
+        would leave the reference behind until it is a whole span off). Returns which tracks used
+        their Doppler, ``(Q,)``."""
         ref = prior_x[:, 3] + prior_x[:, 2] * prior_x[:, 1] ** 2 * self.kf.dt
         rate = doa.unwrap_range_rate(aliased, ref, self.rate_span)
         use = np.asarray(mask, bool) & np.isfinite(rate) & self.locked(prior_P)
@@ -359,7 +361,8 @@ class GatedCVTracker(Tracker):
     def state_dict(self) -> dict[str, Any]:
         return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
                 "n_restarts": self.n_restarts, "associated": self._associated, "levels": self.levels.state(),
-                "doppler": self._doppler, "truth_before": torch.from_numpy(self.truth_before.copy()), "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks}
+                "doppler": self._doppler, "truth_before": torch.from_numpy(self.truth_before.copy()),
+                "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.levels.load(state.get("levels"))

@@ -148,3 +148,32 @@ def test_summaries(small):
         assert r["crb_fitted_deg_median"] == at["crb_fitted_deg"].median() >= at["crb_full_noise_deg"].median()
         assert np.isclose(r["fitted_over_known_db"], 20 * np.log10(r["crb_fitted_deg_median"] / at["crb_full_deg"].median()))
         assert 0.0 <= r["no_info_fitted"] <= 1.0 and r["no_info_known"] == 0.0
+
+
+def test_the_sweeps_tables_survive_another_notebooks_clean_up(tmp_path):
+    """make figures runs notebooks 06 and 07 side by side on one tables folder; 07's runner removes
+    the stale temps there while 06 writes its tables, so 06 must write through a temp name unique
+    to its writer (a fixed ``.<name>.tmp`` was deleted under it: FileNotFoundError on the rename)."""
+    import threading
+
+    import numpy as np
+    import pandas as pd
+
+    from rfstudy.core import safeio
+    from rfstudy.study import sweep
+
+    table = pd.DataFrame({"x": np.arange(2_000_000, dtype=float)})
+    stop = threading.Event()
+
+    def clean():
+        while not stop.is_set():
+            safeio.remove_stale_temps(tmp_path)
+    cleaner = threading.Thread(target=clean)
+    cleaner.start()
+    try:
+        for _ in range(3):
+            sweep._write(table, tmp_path / "sensing_regimes.parquet")
+    finally:
+        stop.set()
+        cleaner.join()
+    assert len(pd.read_parquet(tmp_path / "sensing_regimes.parquet")) == len(table)

@@ -38,7 +38,6 @@ Both are written atomically.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import time
 from pathlib import Path
@@ -49,6 +48,7 @@ import pandas as pd
 from rfstudy.estimators import bounds
 from rfstudy.estimators.metrics import band95
 
+from rfstudy.core import safeio
 from rfstudy.study import diagnostics, runner
 from rfstudy.sim.array import nearest_beam, steering
 from rfstudy.study.runner import parse_list
@@ -202,9 +202,10 @@ def block_bounds(run_table: pd.DataFrame, params, *, tol_deg: float = 2.0, chunk
 
 # ------------------------------------------------------------------------ the sweep
 def _write(table: pd.DataFrame, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    table.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    """Atomically, through a temp name unique to this writer (:func:`rfstudy.core.safeio.atomic_write`):
+    a fixed ``.<name>.tmp`` is what another notebook's clean-up of stale temps in the same tables
+    folder deletes (``make figures`` runs notebooks 06 and 07 side by side)."""
+    safeio.atomic_write(path, lambda f: table.to_parquet(f, index=False))
 
 
 def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False, progress: bool | str = True,
@@ -269,10 +270,7 @@ def run_sweep(params, *, out, method_list=None, seeds=None, force: bool = False,
         "python": platform.python_version(), "host": platform.node(),
         "wall_s": round(time.perf_counter() - t0, 3), "parameters": params.to_dict(),
     }
-    mpath = tables_dir / f"{table_name}.meta.json"
-    mtmp = mpath.with_name(f".{mpath.name}.tmp")
-    mtmp.write_text(json.dumps(meta, indent=1, default=str))
-    os.replace(mtmp, mpath)
+    safeio.write_text(tables_dir / f"{table_name}.meta.json", json.dumps(meta, indent=1, default=str))
     return table
 
 

@@ -92,6 +92,7 @@ def test_cv_resumes_bit_for_bit(loud):
     ta, tb = a.run(), b.run()
     cols = [c for c in ta.columns if not c.startswith("time_")]
     pd.testing.assert_frame_equal(ta[cols], tb[cols])
+    assert loud.cv.range_rate == "doppler" and {"diag_doppler", "diag_unlocks"} <= set(ta.columns)   # its lock resumes too
 
 
 def test_mahalanobis_association_is_the_hungarian_on_the_innovation_nis(loud):

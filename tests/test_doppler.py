@@ -106,18 +106,6 @@ def test_a_track_locked_a_span_off_forgets_its_rate():
     assert tr.kf.P[1, 3, 3] == pytest.approx(1e-4) and tr.locked(tr.kf.P).tolist() == [False, True, False]
 
 
-def test_cv_on_the_doppler_resumes_bit_for_bit():
-    P = load("ci", **DOPPLER)
-    a = ClosedLoop(P, "cv", 3, 1)
-    a.run(P.system.n_train_blocks + 3)
-    b = ClosedLoop(P, "cv", 3, 1)
-    b.load_state_dict(a.state_dict())
-    ta, tb = a.run(), b.run()
-    cols = [c for c in ta.columns if not c.startswith("time_")]
-    pd.testing.assert_frame_equal(ta[cols], tb[cols])
-    assert "diag_unlocks" in ta.columns and "diag_doppler" in ta.columns
-
-
 @pytest.mark.parametrize("key,value,match", [("cv.range_rate", "sonar", "must be one of none, doppler"),
                                              ("cv.doppler_std_mps", 0.0, "must be positive"),
                                              ("cv.doppler_check_blocks", -1, r"must be in \[0")])

@@ -106,8 +106,31 @@ def test_a_track_locked_a_span_off_forgets_its_rate():
     assert tr.kf.P[1, 3, 3] == pytest.approx(1e-4) and tr.locked(tr.kf.P).tolist() == [False, True, False]
 
 
+def test_the_rate_in_the_association_keeps_a_crossing_pair_apart():
+    """Two locked tracks that cross (same angle, distances within the noise) and have different
+    range rates: on (theta, d) alone each takes the other's detection, which is nearer in both;
+    with ``cv.doppler_association_std_mps`` each takes the one with its own Doppler."""
+    P = load("ci", **DOPPLER)
+    taken = {}
+    for std in (0.0, 1.0):
+        tr = make_tracker("cv", P.with_overrides(**{"cv.doppler_association_std_mps": std}), 2, seed=0)
+        tr.kf.initialise(np.array([[0.20, 30.0], [0.20, 31.0]]), (0.01, 0.1), (0.1, 0.01))
+        tr.kf.x[:, 3] = [1.0, -1.5]                                    # range rates [m/s]
+        T = tr.kf.dt
+        pred_d = tr.kf.x[:, 2] + tr.kf.x[:, 3] * T
+        wrap = lambda v: doa.unwrap_range_rate(v, 0.0, tr.rate_span)     # aliased as a detection is
+        z = np.array([[0.2001, pred_d[1] - 0.2, wrap(1.0)],              # near track 1, track 0's Doppler
+                      [0.1999, pred_d[0] + 0.2, wrap(-1.5)]])            # near track 0, track 1's Doppler
+        assert tr.uses_doppler and tr.locked(tr.kf.P).all()
+        tr.track(z, None)
+        taken[std] = tr.assigned.tolist()
+        assert tr.associated.all()
+    assert taken == {0.0: [1, 0], 1.0: [0, 1]}
+
+
 @pytest.mark.parametrize("key,value,match", [("cv.range_rate", "sonar", "must be one of none, doppler"),
                                              ("cv.doppler_std_mps", 0.0, "must be positive"),
+                                             ("cv.doppler_association_std_mps", -1.0, "with cv.association mahalanobis"),
                                              ("cv.doppler_check_blocks", -1, r"must be in \[0")])
 def test_bad_doppler_settings_are_named(key, value, match):
     with pytest.raises(ParamsError, match=key.replace(".", r"\.") + ".*" + match):

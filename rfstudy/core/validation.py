@@ -190,6 +190,9 @@ def _cv(_, c: dict, d: dict):
     yield "cv.doppler_std_mps", c["doppler_std_mps"] > 0, "must be positive"
     yield "cv.doppler_unwrap_sigmas", c["doppler_unwrap_sigmas"] > 0, "must be positive"
     yield "cv.doppler_distance_std_m", c["doppler_distance_std_m"] > 0, "must be positive"
+    yield "cv.doppler_association_std_mps", c["doppler_association_std_mps"] == 0 or (
+        c["doppler_association_std_mps"] > 0 and c["association"] == "mahalanobis"), \
+        "must be 0 or positive with cv.association mahalanobis"
 
 
 @_section("stonesoup")

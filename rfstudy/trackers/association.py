@@ -18,7 +18,7 @@ def nis_gate(prob: float, dof: int = 2) -> float:
     return float(chi2.ppf(prob, dof)) if prob < 1 else float("inf")
 
 
-def assign(cost, gate: float = np.inf, *, misses: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def assign(cost, gate=np.inf, *, misses: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Optimal one-to-one assignment (Hungarian) of measurements (columns of ``cost``) to tracks
     (rows). Returns ``index`` (Q_tracks,) of the measurement given to each track and ``ok``
     (Q_tracks,) True where that pair's cost is below ``gate``.
@@ -27,9 +27,11 @@ def assign(cost, gate: float = np.inf, *, misses: bool = False) -> tuple[np.ndar
     outside the gate are dropped. ``misses=True``: global nearest neighbour with missed-detection
     hypotheses (as Stone Soup's ``GNNWith2DAssignment``): each track may instead be *missed* at a
     cost of ``gate``, so the assignment is optimal over pairs and misses together and a track
-    never takes a far measurement that a nearer track needs. ``index`` of a missed track is 0."""
+    never takes a far measurement that a nearer track needs. ``index`` of a missed track is 0.
+    ``gate`` may be one per track, ``(Q_tracks,)`` (tracks whose innovations differ in dimension)."""
     cost = np.asarray(cost, dtype=float)
-    if misses and np.isfinite(gate):
+    gate = np.broadcast_to(np.asarray(gate, dtype=float), cost.shape[:1])
+    if misses and np.isfinite(gate).all():
         q, m = cost.shape
         big = 1e12                                       # a pair no solution takes when a miss is possible
         miss = np.full((q, q), big)
@@ -38,7 +40,7 @@ def assign(cost, gate: float = np.inf, *, misses: bool = False) -> tuple[np.ndar
         index, ok = np.zeros(q, dtype=int), np.zeros(q, dtype=bool)
         paired = cols < m
         index[rows[paired]] = cols[paired]
-        ok[rows[paired]] = cost[rows[paired], cols[paired]] < gate
+        ok[rows[paired]] = cost[rows[paired], cols[paired]] < gate[rows[paired]]
         return index, ok
     rows, cols = linear_sum_assignment(cost)
     index = np.zeros(cost.shape[0], dtype=int)

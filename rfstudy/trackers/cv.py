@@ -54,7 +54,9 @@ array cannot), with:
   the true distances (:meth:`~GatedCVTracker.truth_doppler_update`); a lock a whole span off
   (a turn faster than the prediction, an edge) shows as distance innovations that run off, and
   the lock's check (``cv.doppler_check_blocks``, :meth:`~GatedCVTracker.check_drift`) makes
-  that track learn its rate again.
+  that track learn its rate again. ``cv.doppler_association_std_mps`` > 0 puts the wrapped rate
+  innovation in the association's cost (:meth:`~GatedCVTracker.rate_cost`; off by default: no gain on
+  the tuning seeds, where the crossing pairs that swap have the same rate modulo the span).
 
 Track q starts as target q (the training blocks), but restarts and crossings swap identities, so
 ``cv`` is scored by assignment (``keeps_identity = False``); the by-index RSSE is in the table too
@@ -119,6 +121,8 @@ class GatedCVTracker(Tracker):
         self.unwrap_sigmas = float(c.doppler_unwrap_sigmas)
         self.doppler_distance_std = float(c.doppler_distance_std_m)
         self.check_blocks = int(c.doppler_check_blocks)
+        self.association_rate_std = float(c.doppler_association_std_mps)     # 0: the rate not in the cost
+        self.gate_nis_rate = nis_gate(c.gate_prob, dof=3)
         # per track: the distance innovations of the last check_blocks Doppler blocks, newest first (NaN: none)
         self.drift = np.full((self.n_targets, max(self.check_blocks, 1)), np.nan)
         self.n_unlocks = 0
@@ -210,7 +214,7 @@ class GatedCVTracker(Tracker):
         prior_P = self.kf.P.copy()
         std = self.measurement_std(prior_P)
         zc = self.calibrated(z)                                       # (Q, M, 3): as track q measures z
-        cost, gate, misses = self._association_cost(zc[..., :2], obs, std)
+        cost, gate, misses = self._association_cost(zc, obs, std)
         idx, ok = assign(cost, gate, misses=misses)
         if self.max_step_rad > 0:                                     # cv.max_step_deg
             ok &= np.abs(z[idx, 0] - self.kf.x[:, 0]) < self.max_step_rad
@@ -246,12 +250,33 @@ class GatedCVTracker(Tracker):
         says, and the nearest unwrapping follows it while it stays under span/2 a block (a gate
         would leave the reference behind until it is a whole span off). Returns which tracks used
         their Doppler, ``(Q,)``."""
-        ref = prior_x[:, 3] + prior_x[:, 2] * prior_x[:, 1] ** 2 * self.kf.dt
+        ref = self.rate_reference(prior_x)
         rate = doa.unwrap_range_rate(aliased, ref, self.rate_span)
         use = np.asarray(mask, bool) & np.isfinite(rate) & self.locked(prior_P)
         self.kf.update_rate(rate, self.doppler_std, mask=use)
         self._doppler = float(use.mean())
         return use
+
+    def rate_reference(self, x: np.ndarray) -> np.ndarray:
+        r"""The range rate a Doppler is unwrapped about, of predicted states ``x`` ``(Q, 4)``: the
+        predicted rate plus the centripetal term of straight motion, :math:`\dot d + d\dot\theta^2 T`."""
+        return x[:, 3] + x[:, 2] * x[:, 1] ** 2 * self.kf.dt
+
+    def rate_cost(self, aliased: np.ndarray, P: np.ndarray) -> np.ndarray:
+        r"""The range rate's term of the association cost (``cv.doppler_association_std_mps`` =
+        :math:`\sigma_a` > 0), ``(Q, M)``: for a track that is :meth:`locked`, the squared wrapped
+        innovation :math:`\nu^2/(P_{\dot d\dot d} + \sigma_v^2 + \sigma_a^2)` of detection j's aliased rate
+        ``aliased`` ``(Q, M)`` about its :meth:`rate_reference` (the filter holding x_{l|l-1} with
+        covariance ``P``), 0 for the others and for detections without a Doppler. :math:`\sigma_a`
+        allows for the turns (a range rate changes by up to about 2 m/s a block, more than the process
+        noise says). Two targets that cross in angle seldom have the same Doppler modulo the span, so
+        a track that would take its neighbour's detection pays for the neighbour's rate."""
+        ref = self.rate_reference(self.kf.x)[:, None]
+        nu = doa.unwrap_range_rate(aliased, ref, self.rate_span) - ref
+        var = P[:, 3, 3] + self.doppler_std ** 2 + self.association_rate_std ** 2
+        with np.errstate(invalid="ignore"):
+            term = nu ** 2 / var[:, None]
+        return np.where(self.locked(P)[:, None] & np.isfinite(term), term, 0.0)
 
     def truth_doppler_update(self, z: np.ndarray, truth: np.ndarray, tracks=None) -> None:
         r"""A training block's range-rate update: the Doppler of the detection nearest each target in
@@ -335,10 +360,18 @@ class GatedCVTracker(Tracker):
         """What :func:`~rfstudy.trackers.association.assign` solves (``cv.association``; the filter
         holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q (``z``
         ``(Q_tracks, Q, 2)``: the detections as each track measures them, :meth:`calibrated`), the
-        gate, and whether a track may be missed instead."""
+        gate, and whether a track may be missed instead. ``z`` ``(Q_tracks, Q, 3)`` also holds each
+        detection's aliased range rate: with ``cv.doppler_association_std_mps`` > 0 a locked track's
+        cost adds its rate's term (:meth:`rate_cost`) and its gate is that of a 3-dimensional
+        innovation at ``cv.gate_prob``."""
         if self.association == "mahalanobis":
             S = self.kf.innovation_covariance(self.meas_std if std is None else std)
-            return mahalanobis_cost(self.kf.x @ _H.T, S, z), self.gate_nis, True
+            cost = mahalanobis_cost(self.kf.x @ _H.T, S, z[..., :2])
+            if self.association_rate_std > 0 and z.shape[-1] > 2 and self.uses_doppler:
+                lock = self.locked(self.kf.P)
+                return cost + self.rate_cost(z[..., 2], self.kf.P), np.where(lock, self.gate_nis_rate,
+                                                                             self.gate_nis), True
+            return cost, self.gate_nis, True
         return np.abs(self.kf.x[:, None, 0] - z[..., 0]), self.gate_rad, False
 
     def _restart(self, q: int, z) -> None:

@@ -161,6 +161,29 @@ def test_the_largest_step_keeps_a_track_from_a_far_estimate():
         load("ci", **{"cv.max_step_deg": -1.0})
 
 
+def test_a_restart_takes_only_a_free_estimate_inside_its_window():
+    """cv.restart_window_deg: a track at its last allowed miss whose only free estimate is far away
+    (a ghost of the detector, or another target) restarts on it without a window and coasts on with
+    one (0 = anywhere, the tracker as it was)."""
+    from rfstudy.trackers.cv import GatedCVTracker
+
+    start = np.column_stack([[-0.3, 0.1, 0.5], [20.0, 30.0, 40.0]])
+    z = start.copy()
+    z[1] = [0.9, 35.0]                                     # track 1's target missed; a free estimate 46 deg away
+    got = {}
+    for window in (0.0, 10.0, 60.0):
+        tr = GatedCVTracker(load("ci", **LOUD, **{"cv.restart_window_deg": window}), 3, seed=0)
+        tr.start(start, tr.meas_std)
+        tr.missed[1] = tr.restart_misses - 1
+        tr.track(z, None)
+        got[window] = (bool(tr.restarted[1]), float(tr.kf.x[1, 0]), int(tr.missed[1]))
+    assert not any(tr.associated[[1]]) and tr.associated[[0, 2]].all()
+    assert got[0.0][:2] == (True, 0.9) and got[60.0] == got[0.0]
+    assert got[10.0][0] is False and abs(got[10.0][1] - 0.1) < 1e-12 and got[10.0][2] == tr.restart_misses
+    with pytest.raises(Exception, match="cv.restart_window_deg"):
+        load("ci", **{"cv.restart_window_deg": -1.0})
+
+
 @pytest.mark.parametrize("method", ["cv", "stonesoup_gnn"])
 def test_the_angle_doppler_detector_feeds_the_trackers(loud, method):
     """``cv.detector`` / ``stonesoup.detector: relax``: the tracker's detections are those of

@@ -187,6 +187,7 @@ def _kf(_, k: dict, d: dict):
 def _cv(_, c: dict, d: dict):
     yield "cv.gate_prob", 0 < c["gate_prob"] <= 1, "must be in (0, 1] (1 = no gate)"
     yield "cv.calibrated_std_distance_m", c["calibrated_std_distance_m"] > 0, "must be positive"
+    yield "cv.restart_window_deg", c["restart_window_deg"] >= 0, "must not be negative (0 = no limit)"
     yield "cv.doppler_std_mps", c["doppler_std_mps"] > 0, "must be positive"
     yield "cv.doppler_unwrap_sigmas", c["doppler_unwrap_sigmas"] > 0, "must be positive"
     yield "cv.doppler_distance_std_m", c["doppler_distance_std_m"] > 0, "must be positive"

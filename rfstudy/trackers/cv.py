@@ -20,7 +20,8 @@ array cannot), with:
   beamwidth give one estimate and a false one takes the other track's place, that jump is how
   tracks are lost (docs/decisions.md, "`cv` in the clutter");
 * **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
-  restarts on the nearest estimate no track holds, with zero rates of std ``cv.init_rate_std_*``
+  restarts on the nearest estimate no track holds (within ``cv.restart_window_deg`` of it, if
+  that is > 0; else it coasts on), with zero rates of std ``cv.init_rate_std_*``
   (its range kept where the LS distance is the only measurement, as for every other update);
 * **the sector's edges** (``cv.reflect_at_edges``): the scene reflects a target at the edges of
   its annular sector (|theta| <= the half width, r_min <= d <= R_cell; the velocity component
@@ -104,6 +105,7 @@ class GatedCVTracker(Tracker):
         self.gate_rad = float(np.radians(c.gate_deg))
         self.gate_nis = nis_gate(c.gate_prob)
         self.restart_misses = int(c.restart_misses)
+        self.restart_window_rad = float(np.radians(c.restart_window_deg))   # 0: any free detection
         self.max_step_rad = float(np.radians(c.max_step_deg))
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
         self.n_restarts = 0
@@ -229,9 +231,11 @@ class GatedCVTracker(Tracker):
         free = np.ones(len(z), bool)
         free[idx[ok]] = False
         for q in np.flatnonzero(self.missed >= self.restart_misses):
-            if not free.any():
-                break
             cand = np.flatnonzero(free)
+            if self.restart_window_rad > 0:                           # cv.restart_window_deg
+                cand = cand[np.abs(z[cand, 0] - self.kf.x[q, 0]) < self.restart_window_rad]
+            if not cand.size:
+                continue
             j = cand[np.argmin(np.abs(z[cand, 0] - self.kf.x[q, 0]))]
             self._restart(q, zc[q, j])
             self.restarted[q] = True

@@ -164,10 +164,15 @@ class GatedCVTracker(Tracker):
         return self.levels.measures(obs)
 
     def train(self, obs: Observation, z: np.ndarray | None = None) -> None:
-        """A training block: the filter corrected with the truth; with the block's detections
-        ``z`` ``(Q, 2)``, each track's level measured on them (module docstring)."""
+        """A training block: the filter corrected with the truth; in a calibration block
+        (:meth:`calibrates`) with its detections ``z`` ``(Q, 3)``, each track's level measured on
+        them and, with the Doppler, its range rate unwrapped about the truth's (module docstring).
+        Detections given in the other training blocks are not used, whoever gives them (``cv``
+        itself estimates none there; the learned trackers' filter is given every block's)."""
         truth = np.stack([obs.truth.angles, obs.truth.distances], axis=1)
-        if z is not None and self.calibrates(obs):
+        if not self.calibrates(obs):
+            z = None
+        if z is not None:
             self.levels.add(self.block_levels(z, truth))
         if not self.kf.initialised:
             self.kf.initialise(truth, self.truth_std, self.rate_std)
@@ -232,11 +237,12 @@ class GatedCVTracker(Tracker):
         free[idx[ok]] = False
         for q in np.flatnonzero(self.missed >= self.restart_misses):
             cand = np.flatnonzero(free)
+            gap = np.abs(z[cand, 0] - self.kf.x[q, 0])
             if self.restart_window_rad > 0:                           # cv.restart_window_deg
-                cand = cand[np.abs(z[cand, 0] - self.kf.x[q, 0]) < self.restart_window_rad]
+                cand, gap = cand[gap < self.restart_window_rad], gap[gap < self.restart_window_rad]
             if not cand.size:
                 continue
-            j = cand[np.argmin(np.abs(z[cand, 0] - self.kf.x[q, 0]))]
+            j = cand[np.argmin(gap)]
             self._restart(q, zc[q, j])
             self.restarted[q] = True
             free[j] = False
@@ -363,15 +369,15 @@ class GatedCVTracker(Tracker):
     def _association_cost(self, z: np.ndarray, obs: Observation, std=None) -> tuple[np.ndarray, float, bool]:
         """What :func:`~rfstudy.trackers.association.assign` solves (``cv.association``; the filter
         holds x_{l|l-1}): the cost (Q_tracks, Q) of giving detection j to predicted track q (``z``
-        ``(Q_tracks, Q, 2)``: the detections as each track measures them, :meth:`calibrated`), the
-        gate, and whether a track may be missed instead. ``z`` ``(Q_tracks, Q, 3)`` also holds each
-        detection's aliased range rate: with ``cv.doppler_association_std_mps`` > 0 a locked track's
+        ``(Q_tracks, Q, 3)``: the detections as each track measures them, :meth:`calibrated`, with
+        their aliased range rates), the gate, and whether a track may be missed instead.
+        With ``cv.doppler_association_std_mps`` > 0 a locked track's
         cost adds its rate's term (:meth:`rate_cost`) and its gate is that of a 3-dimensional
         innovation at ``cv.gate_prob``."""
         if self.association == "mahalanobis":
             S = self.kf.innovation_covariance(self.meas_std if std is None else std)
             cost = mahalanobis_cost(self.kf.x @ _H.T, S, z[..., :2])
-            if self.association_rate_std > 0 and z.shape[-1] > 2 and self.uses_doppler:
+            if self.association_rate_std > 0 and self.uses_doppler:
                 lock = self.locked(self.kf.P)
                 return cost + self.rate_cost(z[..., 2], self.kf.P), np.where(lock, self.gate_nis_rate,
                                                                              self.gate_nis), True

@@ -79,7 +79,7 @@ class CVHistory:
         z = self.detections = self.cv.estimates(obs)
         truth = None if obs.truth is None else np.stack([obs.truth.angles, obs.truth.distances], axis=1)
         if obs.training and truth is not None:
-            self.cv.train(obs, z if self.cv.calibrates(obs) else None)   # exactly as cv's training blocks
+            self.cv.train(obs, z)                    # as cv's training blocks (it uses z only where cv does)
             f = self.shadow
             if f.calibration_blocks > 0:             # the levels of the last calibration_blocks blocks so far
                 f.levels.add(f.block_levels(z, truth))

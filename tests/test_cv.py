@@ -304,3 +304,21 @@ def test_a_calibrated_std_must_be_positive(key):
 
     with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
         load("ci", **{key: 0.0})
+
+
+def test_the_level_refit_resumes_bit_for_bit(loud):
+    """cv.level_refit_blocks: its window, its integrated rates and the refitted levels are state; a
+    run stopped in inference with windows half full and levels already refitted resumes to the
+    same numbers (a short window that takes every fit, so that the refits happen at ci sizes)."""
+    p = loud.with_overrides(**{"cv.level_refit_blocks": 4, "cv.level_refit_span_m": 0.05,
+                               "cv.level_refit_min_db": 0.0, "cv.level_refit_sigmas": 0.0})
+    full = ClosedLoop(p, "cv", 3, 1)
+    tf = full.run()
+    assert tf["diag_refits"].iloc[-1] > 0 and np.isfinite(full.tracker.refitted_db).any()
+    a = ClosedLoop(p, "cv", 3, 1)
+    a.run(p.system.n_train_blocks + 6)
+    b = ClosedLoop(p, "cv", 3, 1)
+    b.load_state_dict(a.state_dict())
+    tb = b.run()
+    cols = [c for c in tf.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(tf[cols], tb[cols])

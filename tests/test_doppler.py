@@ -131,7 +131,9 @@ def test_the_rate_in_the_association_keeps_a_crossing_pair_apart():
 @pytest.mark.parametrize("key,value,match", [("cv.range_rate", "sonar", "must be one of none, doppler"),
                                              ("cv.doppler_std_mps", 0.0, "must be positive"),
                                              ("cv.doppler_association_std_mps", -1.0, "with cv.association mahalanobis"),
-                                             ("cv.doppler_check_blocks", -1, r"must be in \[0")])
+                                             ("cv.doppler_check_blocks", -1, r"must be in \[0"),
+                                             ("cv.level_refit_blocks", 2, "must be 0 or at least 4"),
+                                             ("cv.level_refit_span_m", 0.0, "must be positive")])
 def test_bad_doppler_settings_are_named(key, value, match):
     with pytest.raises(ParamsError, match=key.replace(".", r"\.") + ".*" + match):
         load("ci", **{key: value})
@@ -163,3 +165,32 @@ def test_a_detector_without_a_doppler_leaves_the_filter_as_it_was():
             for rr in ("none", "doppler")]
     cols = [c for c in runs[0].columns if not c.startswith("time_")]
     pd.testing.assert_frame_equal(runs[0][cols], runs[1][cols])
+
+
+def test_a_locked_track_refits_a_wrong_level_and_its_distance_offset():
+    """``cv.level_refit_blocks``: a locked track whose level is 4 dB off (it follows another target
+    than the one it was calibrated on) and whose distance is 3 m off reads the amplitude distances
+    0.79 times too near; moving radially at 8 m/s, its window of (amplitude, filter) distances gives
+    the target's level and the offset, and the track takes both. A track with the right level, or
+    one that does not move radially enough, keeps its level. Without the refit the offset stays."""
+    rng = np.random.default_rng(3)
+    levels = np.array([4.0, 0.0, 4.0])                                  # the targets' true levels [dB]
+    rates = np.array([-8.0, 6.0, 0.05])                                 # [m/s]; target 2 hardly moves radially
+    got = {}
+    for W in (0, 32):
+        P = load("ci", **DOPPLER, **{"cv.level_refit_blocks": W, "cv.level_refit_span_m": 3.0})   # 4 m a window
+        tr = make_tracker("cv", P, 3, seed=0)
+        d = np.array([30.0, 20.0, 35.0])
+        tr.kf.initialise(np.column_stack([[-0.4, 0.0, 0.4], d + [3.0, 0.5, 3.0]]), (0.01, 0.1), (0.1, 0.01))
+        tr.kf.x[:, 3] = rates
+        T = tr.kf.dt
+        for _ in range(80):                                             # 10 m at 8 m/s (ci: 16 ms blocks)
+            d = d + rates * T
+            raw = d * 10 ** (-levels / 40) * (1 + 0.003 * rng.normal(size=3))
+            z = np.column_stack([[-0.4, 0.0, 0.4], raw, doa.unwrap_range_rate(rates, 0.0, tr.rate_span)])
+            tr.track(z, None)
+        got[W] = (tr.kf.x[:, 2] - d, tr.level_db.copy(), tr.diagnostics().get("refits"))
+    err, level, refits = got[32]
+    assert refits == 1 and abs(level[0] - 4.0) < 0.3 and level[1] == level[2] == 0.0
+    assert abs(err[0]) < 0.5 and abs(got[0][0][0]) > 2.0                # the offset mended only with the refit
+    assert got[0][2] is None and np.all(got[0][1] == 0.0)

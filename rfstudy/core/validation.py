@@ -194,6 +194,13 @@ def _cv(_, c: dict, d: dict):
     yield "cv.doppler_association_std_mps", c["doppler_association_std_mps"] == 0 or (
         c["doppler_association_std_mps"] > 0 and c["association"] == "mahalanobis"), \
         "must be 0 or positive with cv.association mahalanobis"
+    yield "cv.level_refit_blocks", c["level_refit_blocks"] == 0 or (
+        c["level_refit_blocks"] >= 4 and c["range_rate"] == "doppler" and c["detector"] == "relax"
+        and c["calibration_blocks"] > 0), \
+        "must be 0 or at least 4 with cv.range_rate doppler, cv.detector relax and cv.calibration_blocks > 0"
+    yield "cv.level_refit_span_m", c["level_refit_span_m"] > 0, "must be positive"
+    yield "cv.level_refit_min_db", c["level_refit_min_db"] >= 0, "must not be negative"
+    yield "cv.level_refit_sigmas", c["level_refit_sigmas"] >= 0, "must not be negative"
 
 
 @_section("stonesoup")

@@ -58,6 +58,18 @@ array cannot), with:
   that track learn its rate again. ``cv.doppler_association_std_mps`` > 0 puts the wrapped rate
   innovation in the association's cost (:meth:`~GatedCVTracker.rate_cost`; off by default: no gain on
   the tuning seeds, where the crossing pairs that swap have the same rate modulo the span).
+* **the level refitted in inference** (``cv.level_refit_blocks`` = W > 0, with the Doppler): a
+  track's level is measured in the calibration blocks on the target it then follows; a track that
+  swaps onto another target keeps it, and reads the new target's amplitude distances scaled by the
+  ratio of the two levels. The Doppler gives a locked track's distance up to a constant (the
+  integral :math:`s` of its range rate), the amplitudes give it up to a factor (the level), so the
+  last W pairs of the raw amplitude distance :math:`r` and :math:`s` obey :math:`r = g\,(s + D)`
+  with :math:`g = 10^{-\bar a/40}` the target's level and :math:`s + D` its distance; both are
+  separable once the target has moved radially (``cv.level_refit_span_m`` over the window). Where
+  the Theil-Sen line through the pairs puts the level ``cv.level_refit_min_db`` and
+  ``cv.level_refit_sigmas`` standard errors away from the track's, the track takes that level and
+  the distance :math:`s + D` (:meth:`GatedCVTracker.refit_level`). The filter's own distance is not
+  the abscissa: the amplitude distances pull it, slowly, towards the wrong level's.
 
 Track q starts as target q (the training blocks), but restarts and crossings swap identities, so
 ``cv`` is scored by assignment (``keeps_identity = False``); the by-index RSSE is in the table too
@@ -133,11 +145,22 @@ class GatedCVTracker(Tracker):
         self._doppler = float("nan")
         if self.calibration_blocks > 0:
             self.meas_std = (self.meas_std[0], float(c.calibrated_std_distance_m))
+        self.refit_blocks = int(c.level_refit_blocks)                    # 0: the calibration's level for good
+        self.refit_span = float(c.level_refit_span_m)
+        self.refit_min_db = float(c.level_refit_min_db)
+        self.refit_sigmas = float(c.level_refit_sigmas)
+        # per track: (raw amplitude distance, integrated range rate) of its last W Doppler blocks, newest first
+        self.refit_window = np.full((self.n_targets, max(self.refit_blocks, 1), 2), np.nan)
+        self.integrated = np.zeros(self.n_targets)                      # s: the range rate's integral [m]
+        self.last_rate = np.full(self.n_targets, np.nan)                # x_{l-1|l-1}'s range rate
+        self.refitted_db = np.full(self.n_targets, np.nan)              # a refit's level [dB]; NaN: none
+        self.n_refits = 0
 
     @property
     def level_db(self) -> np.ndarray:
-        """Each track's reflectivity level [dB] (:class:`LevelLog`; 0 dB before any calibration block)."""
-        return self.levels.level_db
+        """Each track's reflectivity level [dB]: its last refit's (:meth:`refit_level`), else the
+        calibration blocks' (:class:`LevelLog`; 0 dB before any calibration block)."""
+        return np.where(np.isfinite(self.refitted_db), self.refitted_db, self.levels.level_db)
 
     def estimates(self, obs: Observation) -> np.ndarray:
         """The block's detections ``(Q, 3)``: (angle [rad], LS distance [m], aliased range rate
@@ -231,6 +254,8 @@ class GatedCVTracker(Tracker):
         if self.uses_doppler:                                         # cv.range_rate
             used = self.doppler_update(self.measured[:, 2], ok, self.prior, prior_P)
             self.check_drift(self.measured[:, 1] - self.prior[:, 2], used)
+            if self.refit_blocks > 0:                                 # cv.level_refit_blocks
+                self.refit_level(z[idx, 1], used)
         self.missed = np.where(ok, 0, self.missed + 1)
         self._associated = float(ok.mean())
         free = np.ones(len(z), bool)
@@ -332,7 +357,52 @@ class GatedCVTracker(Tracker):
             self.kf.P[q, 3, 3] = self.rate_std[1] ** 2
             self.kf.P[q, 2, 2] += self.meas_std[1] ** 2
             self.drift[q] = np.nan
+            self.refit_window[q] = np.nan
             self.n_unlocks += 1
+
+    def refit_level(self, raw, used) -> None:
+        r"""The level's refit (``cv.level_refit_blocks`` = W > 0; module docstring), the filter
+        holding x_{l|l}: each track's range rate is integrated (trapezoid over the block, :math:`s`);
+        each track in ``used`` (its Doppler taken this block) adds the pair (``raw`` (Q,), its
+        detection's amplitude distance before any level, :math:`s`) to its window. A track with W
+        pairs spanning ``cv.level_refit_span_m`` or more in :math:`s` fits :math:`r = g\,(s + D)`
+        (Theil-Sen: the median of the pairwise slopes, the intercept the median residual), the
+        slope's standard error from the residuals' MAD; where :math:`-40\log_{10} g` lies
+        ``cv.level_refit_min_db`` and ``cv.level_refit_sigmas`` standard errors from the track's
+        level, the track takes it and the distance :math:`s + D` (clipped to [r_min, R_cell]), and
+        its window starts again."""
+        rate = self.kf.x[:, 3]
+        self.integrated += self.kf.dt * np.where(np.isfinite(self.last_rate), (self.last_rate + rate) / 2, rate)
+        self.last_rate = rate.copy()
+        raw = np.asarray(raw, dtype=float)
+        u = np.flatnonzero(np.asarray(used, bool) & np.isfinite(raw) & (raw > 0))
+        if not u.size:
+            return
+        pair = np.stack([raw[u], self.integrated[u]], axis=1)
+        self.refit_window[u] = np.concatenate([pair[:, None], self.refit_window[u, :-1]], axis=1)
+        full = u[np.isfinite(self.refit_window[u]).all(axis=(1, 2))]
+        if not full.size:
+            return
+        r, x = self.refit_window[full, :, 0], self.refit_window[full, :, 1]
+        spread = x.max(axis=1) - x.min(axis=1) >= self.refit_span
+        i, j = np.triu_indices(self.refit_blocks, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.nanmedian(np.where(x[:, i] != x[:, j], (r[:, i] - r[:, j]) / (x[:, i] - x[:, j]), np.nan), axis=1)
+            c = np.median(r - g[:, None] * x, axis=1)
+            res = r - g[:, None] * x - c[:, None]
+            mad = 1.4826 * np.median(np.abs(res - np.median(res, axis=1, keepdims=True)), axis=1)
+            se = mad / np.sqrt(((x - x.mean(axis=1, keepdims=True)) ** 2).sum(axis=1))
+            level = -40.0 * np.log10(g)
+        old = self.level_db[full]
+        g_old = 10.0 ** (-old / 40.0)
+        take = (spread & (g > 0) & np.isfinite(level) & (np.abs(level - old) >= self.refit_min_db)
+                & (np.abs(g - g_old) >= self.refit_sigmas * se))
+        for k in np.flatnonzero(take):
+            q = full[k]
+            self.refitted_db[q] = level[k]
+            self.kf.x[q, 2] = np.clip(self.integrated[q] + c[k] / g[k], *self._range)
+            self.refit_window[q] = np.nan
+            self.n_refits += 1
 
     def _new_step(self) -> None:
         self.prior = None
@@ -391,6 +461,7 @@ class GatedCVTracker(Tracker):
         self.missed[q] = 0
         self.n_restarts += 1
         self.drift[q] = np.nan
+        self.refit_window[q] = np.nan
 
     def predict(self) -> Prediction:
         if not self.kf.initialised:
@@ -399,13 +470,20 @@ class GatedCVTracker(Tracker):
 
     def diagnostics(self) -> dict[str, float]:
         out = {"associated": self._associated, "restarts": float(self.n_restarts)}
+        if self.refit_blocks > 0:
+            out["refits"] = float(self.n_refits)
         return {**out, "doppler": self._doppler, "unlocks": float(self.n_unlocks)} if self.uses_doppler else out
 
     def state_dict(self) -> dict[str, Any]:
         return {**filter_state(self.kf), "missed": torch.from_numpy(self.missed.copy()),
                 "n_restarts": self.n_restarts, "associated": self._associated, "levels": self.levels.state(),
                 "doppler": self._doppler, "truth_before": torch.from_numpy(self.truth_before.copy()),
-                "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks}
+                "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks,
+                **({"refit_window": torch.from_numpy(self.refit_window.copy()),
+                    "refitted_db": torch.from_numpy(self.refitted_db.copy()), "n_refits": self.n_refits,
+                    "integrated": torch.from_numpy(self.integrated.copy()),
+                    "last_rate": torch.from_numpy(self.last_rate.copy())}
+                   if self.refit_blocks > 0 else {})}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.levels.load(state.get("levels"))
@@ -417,6 +495,12 @@ class GatedCVTracker(Tracker):
             self.drift = state["drift"].numpy().copy()
             self.truth_before = state["truth_before"].numpy().copy()
             self.n_unlocks = int(state["n_unlocks"])
+        if "refit_window" in state:
+            self.refit_window = state["refit_window"].numpy().copy()
+            self.refitted_db = state["refitted_db"].numpy().copy()
+            self.n_refits = int(state["n_refits"])
+            self.integrated = state["integrated"].numpy().copy()
+            self.last_rate = state["last_rate"].numpy().copy()
         load_filter_state(self.kf, state)
 
 class GenieCVTracker(GatedCVTracker):

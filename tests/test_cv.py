@@ -322,3 +322,22 @@ def test_the_level_refit_resumes_bit_for_bit(loud):
     tb = b.run()
     cols = [c for c in tf.columns if not c.startswith("time_")]
     pd.testing.assert_frame_equal(tf[cols], tb[cols])
+
+
+def test_straight_motion_runs_resumes_and_unwraps_about_its_own_rate(loud):
+    """cv.motion straight: the loop runs and resumes bit for bit; the Doppler's reference is the
+    predicted rate itself (the straight line has the centripetal term already)."""
+    p = loud.with_overrides(**{"cv.motion": "straight"})
+    full = ClosedLoop(p, "cv", 3, 1)
+    tf = full.run()
+    x = full.tracker.kf.x
+    np.testing.assert_array_equal(full.tracker.rate_reference(x), x[:, 3])
+    a = ClosedLoop(p, "cv", 3, 1)
+    a.run(p.system.n_train_blocks + 4)
+    b = ClosedLoop(p, "cv", 3, 1)
+    b.load_state_dict(a.state_dict())
+    tb = b.run()
+    cols = [c for c in tf.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(tf[cols], tb[cols])
+    polar = ClosedLoop(loud, "cv", 3, 1).run()
+    assert not np.allclose(polar["rsse_angle_deg_assign"], tf["rsse_angle_deg_assign"])

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.stats import chi2
 
 from rfstudy.sim.array import dft_codebook
@@ -184,3 +185,59 @@ def test_the_filter_reflects_at_the_sector_edges_as_the_scene_does():
     xr2, J2 = reflect_states(plain[0], kf.bounds)
     assert np.array_equal(x_pred, xr2)
     assert np.allclose(P_pred, J2 @ plain[1] @ np.swapaxes(J2, 1, 2))
+
+
+def test_straight_motion_is_the_cartesian_line_and_its_jacobian():
+    """cv.motion straight: the polar state moved on the straight line of its Cartesian velocity, to
+    first order the polar model plus the centripetal d theta_dot^2 T and the Coriolis -2 d_dot
+    theta_dot T / d; its Jacobian is the map's (central differences)."""
+    from rfstudy.trackers.kalman import straight_motion
+
+    rng = np.random.default_rng(0)
+    x = np.column_stack([rng.uniform(-1, 1, 20), rng.uniform(-1, 1, 20), rng.uniform(10, 50, 20), rng.uniform(-15, 15, 20)])
+    T = 0.064
+    y, J = straight_motion(x, T)
+    th, w, d, r = x.T
+    u, n = np.column_stack([np.cos(th), np.sin(th)]), np.column_stack([-np.sin(th), np.cos(th)])
+    p = d[:, None] * u + (r[:, None] * u + (d * w)[:, None] * n) * T
+    np.testing.assert_allclose(y[:, 2], np.linalg.norm(p, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(y[:, 0], np.arctan2(p[:, 1], p[:, 0]), atol=1e-12)
+    eps = 1e-6
+    for k in range(4):
+        e = np.zeros(4)
+        e[k] = eps
+        np.testing.assert_allclose(J[:, :, k], (straight_motion(x + e, T)[0] - straight_motion(x - e, T)[0]) / (2 * eps),
+                                   atol=1e-6)
+    small, _ = straight_motion(x, 1e-5)
+    np.testing.assert_allclose((small[:, 3] - r) / 1e-5, d * w ** 2, rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose((small[:, 1] - w) / 1e-5, -2 * r * w / d, rtol=1e-3, atol=1e-3)
+    with pytest.raises(ValueError, match="unknown motion"):
+        ConstantVelocityKF(T, (1.0, 1.0), motion="curvy")
+
+
+def test_straight_motion_predicts_the_scenes_targets_better_than_the_polar_model():
+    """One block of the quick scene (its accelerations and turns included), from each target's true
+    state: straight motion then the edge reflection predicts the next true state with less than
+    half the polar model's median range-rate and angular-rate error."""
+    from rfstudy.sim.scene import Scene
+    from rfstudy.trackers.kalman import reflect_states, sector_bounds, straight_motion
+
+    P = load("quick")
+    sc = Scene(P, 9, seed=101)
+    T, b = sc.block_duration, sector_bounds(P)
+    kf = ConstantVelocityKF(T, (1.0, 1.0))
+
+    def state():
+        p, v = sc._pos, sc._vel
+        d = np.hypot(p[:, 0], p[:, 1])
+        return np.column_stack([np.arctan2(p[:, 1], p[:, 0]), (p[:, 0] * v[:, 1] - p[:, 1] * v[:, 0]) / d ** 2, d,
+                                (p * v).sum(1) / d])
+    err = {"straight": [], "polar": []}
+    for _ in range(200):
+        x0 = state()
+        sc.advance()
+        x1 = state()
+        err["straight"].append(np.abs(reflect_states(straight_motion(x0, T)[0], b)[0] - x1))
+        err["polar"].append(np.abs(reflect_states(x0 @ kf.F.T, b)[0] - x1))
+    med = {k: np.median(np.array(v), axis=(0, 1)) for k, v in err.items()}
+    assert med["straight"][3] < 0.5 * med["polar"][3] and med["straight"][1] < 0.5 * med["polar"][1]

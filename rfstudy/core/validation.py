@@ -54,6 +54,7 @@ CHOICES: dict[str, str] = {
     "cv.detector": "rfstudy.trackers.cv:DETECTORS",
     "cv.association": "rfstudy.trackers.cv:ASSOCIATIONS",
     "cv.range_rate": "rfstudy.trackers.cv:RANGE_RATES",
+    "cv.motion": "rfstudy.trackers.kalman:MOTIONS",
     "stonesoup.coordinates": "rfstudy.trackers.stonesoup:COORDINATES",
     "stonesoup.updater": "rfstudy.trackers.stonesoup:UPDATERS",
 }
@@ -198,6 +199,7 @@ def _cv(_, c: dict, d: dict):
         c["level_refit_blocks"] >= 4 and c["range_rate"] == "doppler" and c["detector"] == "relax"
         and c["calibration_blocks"] > 0), \
         "must be 0 or at least 4 with cv.range_rate doppler, cv.detector relax and cv.calibration_blocks > 0"
+    yield "cv.doppler_gate_mps", c["doppler_gate_mps"] >= 0, "must not be negative (0 = no gate)"
     yield "cv.level_refit_span_m", c["level_refit_span_m"] > 0, "must be positive"
     yield "cv.level_refit_min_db", c["level_refit_min_db"] >= 0, "must not be negative"
     yield "cv.level_refit_sigmas", c["level_refit_sigmas"] >= 0, "must not be negative"

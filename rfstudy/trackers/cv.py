@@ -136,6 +136,7 @@ class GatedCVTracker(Tracker):
         self.doppler_distance_std = float(c.doppler_distance_std_m)
         self.check_blocks = int(c.doppler_check_blocks)
         self.association_rate_std = float(c.doppler_association_std_mps)     # 0: the rate not in the cost
+        self.doppler_gate = float(c.doppler_gate_mps)                        # 0: every unwrapped rate taken
         self.gate_nis_rate = nis_gate(c.gate_prob, dof=3)
         # per track: the distance innovations of the last check_blocks Doppler blocks, newest first (NaN: none)
         self.drift = np.full((self.n_targets, max(self.check_blocks, 1)), np.nan)
@@ -283,18 +284,25 @@ class GatedCVTracker(Tracker):
         started learns its rate from the distances first). No gate on the rate's innovation: a turn
         changes the range rate by up to about 2 m/s a block, more than the filter's process noise
         says, and the nearest unwrapping follows it while it stays under span/2 a block (a gate
-        would leave the reference behind until it is a whole span off). Returns which tracks used
-        their Doppler, ``(Q,)``."""
+        would leave the reference behind until it is a whole span off); ``cv.doppler_gate_mps`` > 0
+        sets one nevertheless, for the straight-line prediction (``cv.motion: straight``), whose
+        rate is right to 0.07 m/s in the median. Returns which tracks used their Doppler, ``(Q,)``."""
         ref = self.rate_reference(prior_x)
         rate = doa.unwrap_range_rate(aliased, ref, self.rate_span)
         use = np.asarray(mask, bool) & np.isfinite(rate) & self.locked(prior_P)
+        if self.doppler_gate > 0:                                     # cv.doppler_gate_mps
+            with np.errstate(invalid="ignore"):
+                use &= np.abs(rate - ref) <= self.doppler_gate
         self.kf.update_rate(rate, self.doppler_std, mask=use)
         self._doppler = float(use.mean())
         return use
 
     def rate_reference(self, x: np.ndarray) -> np.ndarray:
         r"""The range rate a Doppler is unwrapped about, of predicted states ``x`` ``(Q, 4)``: the
-        predicted rate plus the centripetal term of straight motion, :math:`\dot d + d\dot\theta^2 T`."""
+        predicted rate plus the centripetal term of straight motion, :math:`\dot d + d\dot\theta^2 T`
+        (``cv.motion: straight``: the predicted rate alone, which has it already)."""
+        if self.kf.motion == "straight":
+            return x[:, 3].copy()
         return x[:, 3] + x[:, 2] * x[:, 1] ** 2 * self.kf.dt
 
     def rate_cost(self, aliased: np.ndarray, P: np.ndarray) -> np.ndarray:

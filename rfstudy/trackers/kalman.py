@@ -10,7 +10,9 @@ block period :math:`T = T_\mathrm{blk} = N T_s`,
           \sigma_{\ddot d}^2\mathbf G)),\ \mathbf G = \begin{bmatrix}T^4/4 & T^3/2\\ T^3/2 & T^2
           \end{bmatrix}
 
-(piecewise-constant white acceleration), measured as :math:`\mathbf z = \mathbf H\mathbf x +
+(piecewise-constant white acceleration; with ``motion="straight"`` the mean moves instead on the
+straight line of its Cartesian velocity, :func:`straight_motion`, and the covariance by that map's
+Jacobian), measured as :math:`\mathbf z = \mathbf H\mathbf x +
 \mathbf v`, :math:`\mathbf H` picking :math:`(\theta, d)`, :math:`\mathbf v\sim\mathcal N(\mathbf 0,
 \mathrm{diag}(\sigma_\theta^2, \sigma_d^2))`. Everything is vectorised over the Q targets
 (batched ``(Q, 4, 4)`` covariances).
@@ -29,6 +31,7 @@ from rfstudy.trackers.base import Observation, Prediction, Tracker
 
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 MODES = ("correct", "predict")    # kf.mode
+MOTIONS = ("polar", "straight")   # cv.motion
 
 
 class ConstantVelocityKF:
@@ -38,9 +41,15 @@ class ConstantVelocityKF:
     ----------
     dt : block period T [s].
     accel_std : (sigma_theta_ddot [rad/s²], sigma_d_ddot [m/s²]), the process noise.
+    motion : ``polar`` (the linear F above: theta and d each at constant rate) or ``straight``
+        (:func:`straight_motion`: each target on the straight line of its velocity, the polar rates
+        changing as that motion changes them).
     """
 
-    def __init__(self, dt: float, accel_std):
+    def __init__(self, dt: float, accel_std, motion: str = "polar"):
+        if motion not in MOTIONS:
+            raise ValueError(f"unknown motion {motion!r}; known: {MOTIONS}")
+        self.motion = motion
         self.dt = float(dt)
         T = self.dt
         F1 = np.array([[1.0, T], [0.0, 1.0]])
@@ -68,9 +77,14 @@ class ConstantVelocityKF:
         self.P = np.broadcast_to(np.diag(var), (q, 4, 4)).copy()
 
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
-        """Time update without changing the filter: x_{l+1|l} = F x, P_{l+1|l} = F P F^T + Q_w,
+        """Time update without changing the filter: x_{l+1|l} = F x, P_{l+1|l} = F P F^T + Q_w
+        (``straight``: x_{l+1|l} = f(x), P_{l+1|l} = J P J^T + Q_w, :func:`straight_motion`),
         reflected at ``bounds`` when they are set (:meth:`reflect`)."""
-        x, P = self.x @ self.F.T, self.F @ self.P @ self.F.T + self.Qw
+        if self.motion == "straight":
+            x, J = straight_motion(self.x, self.dt)
+            P = J @ self.P @ np.swapaxes(J, 1, 2) + self.Qw
+        else:
+            x, P = self.x @ self.F.T, self.F @ self.P @ self.F.T + self.Qw
         return (x, P) if self.bounds is None else self.reflect(x, P, self.bounds)
 
     @staticmethod
@@ -151,6 +165,48 @@ def _noise(meas_std) -> np.ndarray:
     return R
 
 
+def straight_motion(x, T: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""States ``x`` ``(Q, 4)`` (theta, theta_dot, d, d_dot) moved on for ``T`` seconds along the
+    straight line of their Cartesian velocity (the scene's nearly-constant velocity, decision 4):
+    with :math:`\mathbf p = d(\cos\theta, \sin\theta)` and :math:`\mathbf v = \dot d(\cos\theta,
+    \sin\theta) + d\dot\theta(-\sin\theta, \cos\theta)`, :math:`\mathbf p' = \mathbf p + \mathbf v T`,
+    :math:`d' = |\mathbf p'|`, :math:`\theta' = \operatorname{atan2}(p'_y, p'_x)`, :math:`\dot d' =
+    \mathbf p'\cdot\mathbf v/d'`, :math:`\dot\theta' = (\mathbf p'\times\mathbf v)/d'^2`. To first
+    order in T the range rate gains the centripetal :math:`d\dot\theta^2 T` and the angular rate
+    :math:`-2\dot d\dot\theta T/d`, which the linear polar model leaves to its process noise. Returns
+    ``(x', J)``, J ``(Q, 4, 4)`` the map's Jacobian at ``x``. The scene reflects a target at the
+    sector's edges after such a step (:meth:`rfstudy.sim.scene.Scene._reflect`), as
+    :func:`reflect_states` does after this map."""
+    x = np.asarray(x, dtype=float)
+    th, w, d, r = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
+    c, s = np.cos(th), np.sin(th)
+    n = len(x)
+    # (theta, theta_dot, d, d_dot) -> (px, py, vx, vy), and its Jacobian A
+    px, py = d * c, d * s
+    vx, vy = r * c - d * w * s, r * s + d * w * c
+    A = np.zeros((n, 4, 4))
+    A[:, 0, 0], A[:, 0, 2] = -d * s, c
+    A[:, 1, 0], A[:, 1, 2] = d * c, s
+    A[:, 2, 0], A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = -r * s - d * w * c, -d * s, -w * s, c
+    A[:, 3, 0], A[:, 3, 1], A[:, 3, 2], A[:, 3, 3] = r * c - d * w * s, d * c, w * c, s
+    # T seconds on: p' = p + v T (B), then back to polar (C)
+    qx, qy = px + vx * T, py + vy * T
+    d2 = qx ** 2 + qy ** 2
+    dn = np.sqrt(d2)
+    dot, crs = qx * vx + qy * vy, qx * vy - qy * vx
+    out = np.stack([np.arctan2(qy, qx), crs / d2, dn, dot / dn], axis=1)
+    C = np.zeros((n, 4, 4))                                             # d(out)/d(qx, qy, vx, vy)
+    C[:, 0, 0], C[:, 0, 1] = -qy / d2, qx / d2
+    C[:, 1, 0], C[:, 1, 1] = vy / d2 - 2 * crs * qx / d2 ** 2, -vx / d2 - 2 * crs * qy / d2 ** 2
+    C[:, 1, 2], C[:, 1, 3] = -qy / d2, qx / d2
+    C[:, 2, 0], C[:, 2, 1] = qx / dn, qy / dn
+    C[:, 3, 0], C[:, 3, 1] = vx / dn - dot * qx / dn ** 3, vy / dn - dot * qy / dn ** 3
+    C[:, 3, 2], C[:, 3, 3] = qx / dn, qy / dn
+    B = np.eye(4)
+    B[0, 2] = B[1, 3] = T
+    return out, C @ B @ A
+
+
 def reflect_states(x, bounds) -> tuple[np.ndarray, np.ndarray]:
     r"""States ``x`` ``(Q, 4)`` (theta, theta_dot, d, d_dot) reflected back into ``bounds`` =
     (theta_lo, theta_hi, d_lo, d_hi) as the scene reflects its targets
@@ -192,7 +248,8 @@ def filter_from(section, system):
     """The constant-velocity filter of a parameter section (``kf:``, ``cv:``) and its three noise
     settings in radians and metres: ``(filter, meas_std, truth_std, rate_std)``."""
     kf = ConstantVelocityKF(system.n_slots * system.slot_duration_s,
-                            (np.radians(section.accel_std_angle_deg_s2), section.accel_std_distance_mps2))
+                            (np.radians(section.accel_std_angle_deg_s2), section.accel_std_distance_mps2),
+                            motion=section.get("motion", "polar"))
     return (kf, (np.radians(section.meas_std_angle_deg), section.meas_std_distance_m),
             (np.radians(section.truth_meas_std_angle_deg), section.truth_meas_std_distance_m),
             (np.radians(section.init_rate_std_angle_deg_s), section.init_rate_std_distance_mps))

@@ -194,3 +194,27 @@ def test_a_locked_track_refits_a_wrong_level_and_its_distance_offset():
     assert refits == 1 and abs(level[0] - 4.0) < 0.3 and level[1] == level[2] == 0.0
     assert abs(err[0]) < 0.5 and abs(got[0][0][0]) > 2.0                # the offset mended only with the refit
     assert got[0][2] is None and np.all(got[0][1] == 0.0)
+
+
+def test_a_bounce_off_the_cell_edge_is_read_from_the_doppler():
+    """cv.doppler_bounce_mps: a locked track 0.3 m inside R_cell moving out at 10 m/s whose target
+    has bounced (rate -10 m/s): on its own side the aliased Doppler unwraps to 11.4 m/s, a wrong
+    alias that the lock would then hold; with the bounce read it takes the other side, -10 m/s. A
+    track far from the edges never goes over."""
+    got = {}
+    for margin in (0.0, 0.5):
+        P = load("ci", **DOPPLER, **{"cv.doppler_bounce_mps": margin})
+        tr = make_tracker("cv", P, 2, seed=0)
+        R = P.system.r_cell_m
+        tr.kf.initialise(np.array([[0.1, R - 0.3], [-0.3, 25.0]]), (0.01, 0.05), (0.01, 0.01))
+        tr.kf.x[:, 3] = [10.0, 10.0]
+        T = tr.kf.dt
+        pred = tr.kf.x[:, 2] + tr.kf.x[:, 3] * T
+        truth_rate = np.array([-10.0, 10.0])
+        z = np.column_stack([[0.1, -0.3], [R - 0.3, pred[1]], doa.unwrap_range_rate(truth_rate, 0.0, tr.rate_span)])
+        assert tr.locked(tr.kf.P).all()
+        tr.track(z, None)
+        got[margin] = (tr.kf.x[:, 3].copy(), tr.diagnostics().get("bounces"))
+    assert got[0.0][0][0] == pytest.approx(-10.0 + 4 * tr.rate_span, abs=0.05)   # 11.4: the wrong alias
+    assert got[0.5][0][0] == pytest.approx(-10.0, abs=0.05) and got[0.5][1] == 1.0
+    assert got[0.5][0][1] == pytest.approx(10.0, abs=0.05) and got[0.0][1] is None

@@ -200,6 +200,7 @@ def _cv(_, c: dict, d: dict):
         and c["calibration_blocks"] > 0), \
         "must be 0 or at least 4 with cv.range_rate doppler, cv.detector relax and cv.calibration_blocks > 0"
     yield "cv.doppler_gate_mps", c["doppler_gate_mps"] >= 0, "must not be negative (0 = no gate)"
+    yield "cv.doppler_bounce_mps", c["doppler_bounce_mps"] >= 0, "must not be negative (0 = off)"
     yield "cv.level_refit_span_m", c["level_refit_span_m"] > 0, "must be positive"
     yield "cv.level_refit_min_db", c["level_refit_min_db"] >= 0, "must not be negative"
     yield "cv.level_refit_sigmas", c["level_refit_sigmas"] >= 0, "must not be negative"

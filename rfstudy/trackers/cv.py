@@ -137,6 +137,8 @@ class GatedCVTracker(Tracker):
         self.check_blocks = int(c.doppler_check_blocks)
         self.association_rate_std = float(c.doppler_association_std_mps)     # 0: the rate not in the cost
         self.doppler_gate = float(c.doppler_gate_mps)                        # 0: every unwrapped rate taken
+        self.bounce_margin = float(c.doppler_bounce_mps)                     # 0: the prediction's side of an arc
+        self.n_bounces = 0
         self.gate_nis_rate = nis_gate(c.gate_prob, dof=3)
         # per track: the distance innovations of the last check_blocks Doppler blocks, newest first (NaN: none)
         self.drift = np.full((self.n_targets, max(self.check_blocks, 1)), np.nan)
@@ -293,9 +295,35 @@ class GatedCVTracker(Tracker):
         if self.doppler_gate > 0:                                     # cv.doppler_gate_mps
             with np.errstate(invalid="ignore"):
                 use &= np.abs(rate - ref) <= self.doppler_gate
+        if self.bounce_margin > 0 and self.kf.bounds is not None:    # cv.doppler_bounce_mps
+            rate = self.bounce(aliased, use, prior_x, prior_P, ref, rate)
         self.kf.update_rate(rate, self.doppler_std, mask=use)
         self._doppler = float(use.mean())
         return use
+
+    def bounce(self, aliased, use, prior_x, prior_P, ref, rate) -> np.ndarray:
+        r"""The bounce read from the Doppler (``cv.doppler_bounce_mps`` = m > 0): a track whose
+        predicted distance is within a block's travel of an arc of the sector (|ḋ| T plus two
+        distance stds of r_min or R_cell) may have crossed it on either side of what its prediction
+        says (the scene reflects a target there, negating its range rate), and the two sides give
+        two references, ``ref`` and the reflected :math:`-\dot d + (\mathrm{ref} - \dot d)`. The
+        Doppler ``aliased`` is unwrapped about both; where the other side's residual is smaller by
+        more than m, the track goes to the other side (its range rate, and that row and column of
+        its covariance, negated) and takes the rate unwrapped there. Returns the rates (Q,) to use."""
+        lo, hi = float(self.kf.bounds[2]), float(self.kf.bounds[3])
+        d, r = prior_x[:, 2], prior_x[:, 3]
+        reach = np.abs(r) * self.kf.dt + 2 * np.sqrt(prior_P[:, 2, 2])
+        near = (d - lo < reach) | (hi - d < reach)
+        alt_ref = -r + (ref - r)
+        alt = doa.unwrap_range_rate(aliased, alt_ref, self.rate_span)
+        with np.errstate(invalid="ignore"):
+            flip = use & near & (np.abs(alt - alt_ref) + self.bounce_margin < np.abs(rate - ref))
+        for q in np.flatnonzero(flip):
+            self.kf.x[q, 3] *= -1.0
+            self.kf.P[q, 3, :] *= -1.0
+            self.kf.P[q, :, 3] *= -1.0
+            self.n_bounces += 1
+        return np.where(flip, alt, rate)
 
     def rate_reference(self, x: np.ndarray) -> np.ndarray:
         r"""The range rate a Doppler is unwrapped about, of predicted states ``x`` ``(Q, 4)``: the
@@ -480,6 +508,8 @@ class GatedCVTracker(Tracker):
         out = {"associated": self._associated, "restarts": float(self.n_restarts)}
         if self.refit_blocks > 0:
             out["refits"] = float(self.n_refits)
+        if self.bounce_margin > 0:
+            out["bounces"] = float(self.n_bounces)
         return {**out, "doppler": self._doppler, "unlocks": float(self.n_unlocks)} if self.uses_doppler else out
 
     def state_dict(self) -> dict[str, Any]:
@@ -487,6 +517,7 @@ class GatedCVTracker(Tracker):
                 "n_restarts": self.n_restarts, "associated": self._associated, "levels": self.levels.state(),
                 "doppler": self._doppler, "truth_before": torch.from_numpy(self.truth_before.copy()),
                 "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks,
+                **({"n_bounces": self.n_bounces} if self.bounce_margin > 0 else {}),
                 **({"refit_window": torch.from_numpy(self.refit_window.copy()),
                     "refitted_db": torch.from_numpy(self.refitted_db.copy()), "n_refits": self.n_refits,
                     "integrated": torch.from_numpy(self.integrated.copy()),
@@ -503,6 +534,7 @@ class GatedCVTracker(Tracker):
             self.drift = state["drift"].numpy().copy()
             self.truth_before = state["truth_before"].numpy().copy()
             self.n_unlocks = int(state["n_unlocks"])
+        self.n_bounces = int(state.get("n_bounces", 0))
         if "refit_window" in state:
             self.refit_window = state["refit_window"].numpy().copy()
             self.refitted_db = state["refitted_db"].numpy().copy()

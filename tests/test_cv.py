@@ -84,14 +84,26 @@ def test_genie_is_given_the_truth_and_cv_is_not(loud):
     assert all(seen["genie_cv"]) and not any(seen["cv"][n_train:])
 
 
-def test_cv_resumes_bit_for_bit(loud):
-    a = ClosedLoop(loud, "cv", 3, 1)
-    a.run(loud.system.n_train_blocks + 3)
-    b = ClosedLoop(loud, "cv", 3, 1)
+def resumed(params, method: str, seed: int, stop: int):
+    """A closed loop stopped after ``stop`` blocks, and the table of a new loop that loaded its
+    state and ran to the end: ``(stopped loop, resumed table)``."""
+    a = ClosedLoop(params, method, 3, seed)
+    a.run(stop)
+    b = ClosedLoop(params, method, 3, seed)
     b.load_state_dict(a.state_dict())
-    ta, tb = a.run(), b.run()
-    cols = [c for c in ta.columns if not c.startswith("time_")]
-    pd.testing.assert_frame_equal(ta[cols], tb[cols])
+    return a, b.run()
+
+
+def assert_same_rows(want: pd.DataFrame, got: pd.DataFrame) -> None:
+    """Two result tables equal in every column but the timings."""
+    cols = [c for c in want.columns if not c.startswith("time_")]
+    pd.testing.assert_frame_equal(want[cols], got[cols])
+
+
+def test_cv_resumes_bit_for_bit(loud):
+    a, tb = resumed(loud, "cv", 1, loud.system.n_train_blocks + 3)
+    ta = a.run()
+    assert_same_rows(ta, tb)
     assert loud.cv.range_rate == "doppler" and {"diag_doppler", "diag_unlocks"} <= set(ta.columns)   # its lock resumes too
 
 
@@ -191,13 +203,9 @@ def test_the_angle_doppler_detector_feeds_the_trackers(loud, method):
     bit for bit on them."""
     key = "cv.detector" if method == "cv" else "stonesoup.detector"
     P = loud.with_overrides(**{key: "relax"})
-    a = ClosedLoop(P, method, 3, 0)
-    a.run(P.system.n_train_blocks + 2)
-    b = ClosedLoop(P, method, 3, 0)
-    b.load_state_dict(a.state_dict())
-    ta, tb = a.run(), b.run()
-    cols = [c for c in ta.columns if not c.startswith("time_")]
-    pd.testing.assert_frame_equal(ta[cols], tb[cols])
+    a, tb = resumed(P, method, 0, P.system.n_train_blocks + 2)
+    ta = a.run()
+    assert_same_rows(ta, tb)
     if method == "cv":
         from rfstudy.sim.scene import BlockWalk
         from rfstudy.estimators import doa
@@ -289,13 +297,7 @@ def test_calibration_off_is_the_unit_reflectivity_and_resumes(loud):
     assert np.all(off.tracker.level_db == 0.0)
     p = loud.with_overrides(**{"cv.calibration_blocks": 6})
     full = ClosedLoop(p, "cv", 3, 0).run()
-    a = ClosedLoop(p, "cv", 3, 0)
-    a.run(p.system.n_train_blocks - 3)
-    b = ClosedLoop(p, "cv", 3, 0)
-    b.load_state_dict(a.state_dict())
-    tb = b.run()
-    cols = [c for c in full.columns if not c.startswith("time_")]
-    pd.testing.assert_frame_equal(full[cols], tb[cols])
+    assert_same_rows(full, resumed(p, "cv", 0, p.system.n_train_blocks - 3)[1])
 
 
 @pytest.mark.parametrize("key", ["cv.calibrated_std_distance_m", "stonesoup.calibrated_std_distance_m"])
@@ -315,13 +317,7 @@ def test_the_level_refit_resumes_bit_for_bit(loud):
     full = ClosedLoop(p, "cv", 3, 1)
     tf = full.run()
     assert tf["diag_refits"].iloc[-1] > 0 and np.isfinite(full.tracker.refitted_db).any()
-    a = ClosedLoop(p, "cv", 3, 1)
-    a.run(p.system.n_train_blocks + 6)
-    b = ClosedLoop(p, "cv", 3, 1)
-    b.load_state_dict(a.state_dict())
-    tb = b.run()
-    cols = [c for c in tf.columns if not c.startswith("time_")]
-    pd.testing.assert_frame_equal(tf[cols], tb[cols])
+    assert_same_rows(tf, resumed(p, "cv", 1, p.system.n_train_blocks + 6)[1])
 
 
 def test_straight_motion_runs_resumes_and_unwraps_about_its_own_rate(loud):
@@ -332,12 +328,6 @@ def test_straight_motion_runs_resumes_and_unwraps_about_its_own_rate(loud):
     tf = full.run()
     x = full.tracker.kf.x
     np.testing.assert_array_equal(full.tracker.rate_reference(x), x[:, 3])
-    a = ClosedLoop(p, "cv", 3, 1)
-    a.run(p.system.n_train_blocks + 4)
-    b = ClosedLoop(p, "cv", 3, 1)
-    b.load_state_dict(a.state_dict())
-    tb = b.run()
-    cols = [c for c in tf.columns if not c.startswith("time_")]
-    pd.testing.assert_frame_equal(tf[cols], tb[cols])
+    assert_same_rows(tf, resumed(p, "cv", 1, p.system.n_train_blocks + 4)[1])
     polar = ClosedLoop(loud, "cv", 3, 1).run()
     assert not np.allclose(polar["rsse_angle_deg_assign"], tf["rsse_angle_deg_assign"])

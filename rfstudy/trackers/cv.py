@@ -95,6 +95,17 @@ ASSOCIATIONS = ("angle", "mahalanobis")   # cv.association
 RANGE_RATES = ("none", "doppler")         # cv.range_rate
 
 
+def theil_sen_slope(y: np.ndarray, x) -> np.ndarray:
+    """Theil-Sen slope of each row of ``y`` ``(n, W)`` against ``x`` (``(W,)`` or ``(n, W)``): the
+    median of the pairwise slopes, pairs with equal x left out (NaN where none is left)."""
+    y = np.asarray(y, dtype=float)
+    x = np.broadcast_to(np.asarray(x, dtype=float), y.shape)
+    i, j = np.triu_indices(y.shape[1], 1)
+    dx = x[:, i] - x[:, j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.nanmedian(np.where(dx != 0, (y[:, i] - y[:, j]) / dx, np.nan), axis=1)
+
+
 class GatedCVTracker(Tracker):
     """``cv``: gated, associating, restarting constant-velocity tracker (module docstring)."""
 
@@ -385,16 +396,20 @@ class GatedCVTracker(Tracker):
         full = np.isfinite(self.drift).all(axis=1)
         if not full.any():
             return
-        i, j = np.triu_indices(self.check_blocks, 1)
-        d = self.drift[full]
-        slope = np.median((d[:, i] - d[:, j]) / (j - i), axis=1)         # newest first: the drift per block
+        blocks_ago = np.arange(self.check_blocks, dtype=float)
+        slope = theil_sen_slope(self.drift[full], -blocks_ago)           # newest first: the drift per block
         off = np.flatnonzero(full)[np.abs(slope) > self.rate_span * self.kf.dt / 2]
         for q in off:
             self.kf.P[q, 3, 3] = self.rate_std[1] ** 2
             self.kf.P[q, 2, 2] += self.meas_std[1] ** 2
-            self.drift[q] = np.nan
-            self.refit_window[q] = np.nan
+            self.forget_windows(q)
             self.n_unlocks += 1
+
+    def forget_windows(self, q: int) -> None:
+        """Track ``q``'s windows start again (a restart, an unlock): the lock's check and the level's
+        refit both assume one track on one target with one rate lock throughout their window."""
+        self.drift[q] = np.nan
+        self.refit_window[q] = np.nan
 
     def refit_level(self, raw, used) -> None:
         r"""The level's refit (``cv.level_refit_blocks`` = W > 0; module docstring), the filter
@@ -421,9 +436,8 @@ class GatedCVTracker(Tracker):
             return
         r, x = self.refit_window[full, :, 0], self.refit_window[full, :, 1]
         spread = x.max(axis=1) - x.min(axis=1) >= self.refit_span
-        i, j = np.triu_indices(self.refit_blocks, 1)
+        g = theil_sen_slope(r, x)
         with np.errstate(divide="ignore", invalid="ignore"):
-            g = np.nanmedian(np.where(x[:, i] != x[:, j], (r[:, i] - r[:, j]) / (x[:, i] - x[:, j]), np.nan), axis=1)
             c = np.median(r - g[:, None] * x, axis=1)
             res = r - g[:, None] * x - c[:, None]
             mad = 1.4826 * np.median(np.abs(res - np.median(res, axis=1, keepdims=True)), axis=1)
@@ -496,8 +510,7 @@ class GatedCVTracker(Tracker):
         self.kf.P[q] = np.diag(var)
         self.missed[q] = 0
         self.n_restarts += 1
-        self.drift[q] = np.nan
-        self.refit_window[q] = np.nan
+        self.forget_windows(q)
 
     def predict(self) -> Prediction:
         if not self.kf.initialised:

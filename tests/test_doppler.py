@@ -218,3 +218,61 @@ def test_a_bounce_off_the_cell_edge_is_read_from_the_doppler():
     assert got[0.0][0][0] == pytest.approx(-10.0 + 4 * tr.rate_span, abs=0.05)   # 11.4: the wrong alias
     assert got[0.5][0][0] == pytest.approx(-10.0, abs=0.05) and got[0.5][1] == 1.0
     assert got[0.5][0][1] == pytest.approx(10.0, abs=0.05) and got[0.0][1] is None
+
+
+def test_a_spurious_detection_of_an_unresolved_pair_is_not_taken():
+    """cv.merge_deg: two locked tracks 0.8 deg apart (tuning seed 100, block 204) get one merged
+    detection between them and a spurious one 1.5 deg beyond, a sidelobe with the merged one's
+    Doppler. Without the key the track given the spurious one is updated onto it (its angular
+    rate taken from the jump); with it that track coasts on its prediction, without a miss, and
+    the track given the merged one is updated. A spurious-looking detection with another Doppler
+    is a target the angle-Doppler fit resolved, and is taken; a track far from any other never
+    coasts; bad values are named."""
+    P0 = load("ci", **DOPPLER)
+    start = np.radians([22.2, 21.4, -30.0])
+    z = np.column_stack([np.radians([21.65, 23.7, -30.0]), [40.0, 45.0, 30.0], [1.05, 1.04, 2.0]])
+
+    def step(merge, rates=None):
+        tr = make_tracker("cv", P0.with_overrides(**{"cv.merge_deg": merge}), 3, seed=0)
+        tr.kf.initialise(np.column_stack([start, [40.0, 49.0, 30.0]]), (0.01, 0.05), (0.01, 0.01))
+        assert tr.locked(tr.kf.P).all()
+        zz = z.copy() if rates is None else np.column_stack([z[:, :2], rates])
+        tr.track(zz, None)
+        return tr
+
+    off, on = step(0.0), step(1.0)
+    assert list(off.assigned[:2]) == [1, 0] and list(on.assigned[:2]) == [1, 0]  # the spurious one to track 0
+    assert off.associated.all() and abs(off.kf.x[0, 0] - start[0]) > np.radians(0.5)
+    assert list(on.associated) == [False, True, True] and on.kf.x[0, 0] == pytest.approx(start[0], abs=1e-12)
+    assert on.missed[0] == 0 and on.coasting[0] == 1 and on.diagnostics()["coasts"] == 1.0
+    assert "coasts" not in off.diagnostics()
+    resolved = step(1.0, rates=[1.05, 2.2, 2.0])                    # another Doppler: a second target
+    assert resolved.associated.all() and resolved.coasting[0] == 0
+    assert not step(0.1).coasting.any()                              # the pair is 0.8 deg apart
+    for key, value in (("cv.merge_deg", -1.0), ("cv.merge_step_deg", -1.0), ("cv.merge_rate_mps", -0.1),
+                       ("cv.merge_blocks", 0)):
+        with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
+            load("ci", **{key: value})
+
+
+def test_a_pair_coasts_at_most_merge_blocks_in_a_row():
+    """cv.merge_blocks: the same unresolved pair block after block coasts its track that many
+    blocks, then that track is updated again, and a block in which it is not coasted starts its
+    count again."""
+    P = load("ci", **DOPPLER, **{"cv.merge_deg": 1.0, "cv.merge_blocks": 2})
+    tr = make_tracker("cv", P, 2, seed=0)
+    start = np.radians([22.2, 21.4])
+    tr.kf.initialise(np.column_stack([start, [40.0, 49.0]]), (0.01, 0.05), (0.01, 0.01))
+    def block(t):
+        x = t.kf.x.copy()
+        pred = x[:, 0] + x[:, 1] * t.kf.dt
+        t.track(np.column_stack([[pred[1] + 0.004, pred[0] + np.radians(1.5)], [40.0, 45.0], [1.05, 1.04]]), None)
+        return bool(t.associated[0])
+
+    seen = [block(tr)]
+    again = make_tracker("cv", P, 2, seed=0)            # the run of coasts is state: a resumed track goes on counting
+    again.load_state_dict(tr.state_dict())
+    assert again.coasting[0] == 1 and again.n_coasts == 1
+    seen += [block(tr), block(tr)]
+    assert seen == [False, False, True] and tr.coasting[0] == 0
+    assert [block(again), block(again)] == [False, True]

@@ -19,6 +19,16 @@ array cannot), with:
   block accepts an estimate 9 deg away); in the paper's clutter, where two targets within a
   beamwidth give one estimate and a false one takes the other track's place, that jump is how
   tracks are lost (docs/decisions.md, "`cv` in the clutter");
+* **an unresolved pair coasts** (``cv.merge_deg`` > 0, beyond the paper): where two targets
+  are closer than the detector resolves with the same Doppler (tuning seed 100: 0.76 deg apart, a
+  fifth of the array's beamwidth), the block gives one merged detection between them and a
+  spurious one near it, a sidelobe with the merged one's Doppler; the assignment hands one track
+  the merged detection and the other the spurious one, whose update takes that track's angular
+  rate, and after the pair separates the two tracks go on with each other's targets
+  (docs/decisions.md, "An unresolved pair coasts"). A track within ``cv.merge_deg`` of another
+  track's prediction whose detection lies farther than ``cv.merge_step_deg`` from it and carries
+  the Doppler of the other track's detection (within ``cv.merge_rate_mps``) coasts on its
+  prediction, for at most ``cv.merge_blocks`` blocks in a row, without counting a miss;
 * **restart**: a track that went ``cv.restart_misses`` blocks in a row without an estimate
   restarts on the nearest estimate no track holds (within ``cv.restart_window_deg`` of it, if
   that is > 0; else it coasts on), with zero rates of std ``cv.init_rate_std_*``
@@ -130,6 +140,12 @@ class GatedCVTracker(Tracker):
         self.restart_misses = int(c.restart_misses)
         self.restart_window_rad = float(np.radians(c.restart_window_deg))   # 0: any free detection
         self.max_step_rad = float(np.radians(c.max_step_deg))
+        self.merge_rad = float(np.radians(c.merge_deg))                     # 0: a close pair is updated
+        self.merge_blocks = int(c.merge_blocks)
+        self.merge_step_rad = float(np.radians(c.merge_step_deg))
+        self.merge_rate = float(c.merge_rate_mps)                          # 0: any Doppler
+        self.coasting = np.zeros(self.n_targets, dtype=np.int64)            # blocks in a row a track coasted so
+        self.n_coasts = 0
         self.missed = np.zeros(self.n_targets, dtype=np.int64)
         self.n_restarts = 0
         self._associated = float("nan")
@@ -262,6 +278,9 @@ class GatedCVTracker(Tracker):
         idx, ok = assign(cost, gate, misses=misses)
         if self.max_step_rad > 0:                                     # cv.max_step_deg
             ok &= np.abs(z[idx, 0] - self.kf.x[:, 0]) < self.max_step_rad
+        coast = (self.merged(self.prior, z[idx, 0] - self.prior[:, 0], z[idx, 2]) if self.merge_rad > 0
+                 else np.zeros(self.n_targets, dtype=bool))
+        ok &= ~coast
         self.assigned, self.associated = idx, ok
         self.measured = zc[np.arange(self.n_targets), idx]            # (Q, 3): each track's detection
         self.kf.update(self.measured[:, :2], std, mask=ok)            # gated x_{l|l}
@@ -270,7 +289,7 @@ class GatedCVTracker(Tracker):
             self.check_drift(self.measured[:, 1] - self.prior[:, 2], used)
             if self.refit_blocks > 0:                                 # cv.level_refit_blocks
                 self.refit_level(z[idx, 1], used)
-        self.missed = np.where(ok, 0, self.missed + 1)
+        self.missed = np.where(ok, 0, np.where(coast, self.missed, self.missed + 1))   # a pair's coast is no miss
         self._associated = float(ok.mean())
         free = np.ones(len(z), bool)
         free[idx[ok]] = False
@@ -285,6 +304,33 @@ class GatedCVTracker(Tracker):
             self._restart(q, zc[q, j])
             self.restarted[q] = True
             free[j] = False
+
+    def merged(self, prior_x: np.ndarray, innovation: np.ndarray, aliased: np.ndarray) -> np.ndarray:
+        """Which tracks coast this block (``cv.merge_deg`` > 0; module docstring), of predicted
+        states ``prior_x`` ``(Q, 4)`` whose assigned detections lie ``innovation`` (Q,) [rad] from
+        them in angle with aliased range rates ``aliased`` (Q,): a track within ``cv.merge_deg`` of
+        another track's prediction whose detection lies more than ``cv.merge_step_deg`` away and,
+        with ``cv.merge_rate_mps`` > 0, carries the Doppler of the other track's detection (within
+        that, modulo the span), unless it has coasted ``cv.merge_blocks`` blocks in a row already.
+        That is the spurious detection of an unresolved pair: a sidelobe of the merged one, with its
+        Doppler to a hundredth of a metre a second, where two targets the angle-Doppler fit resolves
+        differ by more than its Doppler resolution (λ/(2 N T_s), 0.08 m/s); the track given the
+        merged detection, between the two, is updated. The step is in degrees, not innovation stds:
+        the filter's predicted angle std (about 1.4 deg at 300 deg/s² of process noise) is several
+        times its steady-state error (0.3 deg), so a spurious detection 1.5 deg off is one predicted
+        std away (tuning seed 100, block 204). Counts each track's run."""
+        close = np.abs(prior_x[:, None, 0] - prior_x[None, :, 0]) < self.merge_rad
+        np.fill_diagonal(close, False)
+        if self.merge_rate > 0:
+            span = self.rate_span
+            with np.errstate(invalid="ignore"):
+                d = np.abs(np.remainder(aliased[:, None] - aliased[None, :] + span / 2, span) - span / 2)
+                close &= d < self.merge_rate
+        with np.errstate(invalid="ignore"):
+            coast = close.any(axis=1) & (np.abs(innovation) > self.merge_step_rad) & (self.coasting < self.merge_blocks)
+        self.coasting = np.where(coast, self.coasting + 1, 0)
+        self.n_coasts += int(coast.sum())
+        return coast
 
     def doppler_update(self, aliased, mask, prior_x: np.ndarray, prior_P: np.ndarray) -> np.ndarray:
         r"""The range-rate update of ``cv.range_rate: doppler`` on each track's detection's aliased
@@ -523,6 +569,8 @@ class GatedCVTracker(Tracker):
             out["refits"] = float(self.n_refits)
         if self.bounce_margin > 0:
             out["bounces"] = float(self.n_bounces)
+        if self.merge_rad > 0:
+            out["coasts"] = float(self.n_coasts)
         return {**out, "doppler": self._doppler, "unlocks": float(self.n_unlocks)} if self.uses_doppler else out
 
     def state_dict(self) -> dict[str, Any]:
@@ -531,6 +579,8 @@ class GatedCVTracker(Tracker):
                 "doppler": self._doppler, "truth_before": torch.from_numpy(self.truth_before.copy()),
                 "drift": torch.from_numpy(self.drift.copy()), "n_unlocks": self.n_unlocks,
                 **({"n_bounces": self.n_bounces} if self.bounce_margin > 0 else {}),
+                **({"coasting": torch.from_numpy(self.coasting.copy()), "n_coasts": self.n_coasts}
+                   if self.merge_rad > 0 else {}),
                 **({"refit_window": torch.from_numpy(self.refit_window.copy()),
                     "refitted_db": torch.from_numpy(self.refitted_db.copy()), "n_refits": self.n_refits,
                     "integrated": torch.from_numpy(self.integrated.copy()),
@@ -548,6 +598,9 @@ class GatedCVTracker(Tracker):
             self.truth_before = state["truth_before"].numpy().copy()
             self.n_unlocks = int(state["n_unlocks"])
         self.n_bounces = int(state.get("n_bounces", 0))
+        if self.merge_rad > 0:
+            self.coasting = state["coasting"].numpy().astype(np.int64).copy()
+            self.n_coasts = int(state["n_coasts"])
         if "refit_window" in state:
             self.refit_window = state["refit_window"].numpy().copy()
             self.refitted_db = state["refitted_db"].numpy().copy()

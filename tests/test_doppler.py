@@ -276,3 +276,17 @@ def test_a_pair_coasts_at_most_merge_blocks_in_a_row():
     seen += [block(tr), block(tr)]
     assert seen == [False, False, True] and tr.coasting[0] == 0
     assert [block(again), block(again)] == [False, True]
+
+
+def test_a_missed_track_of_a_close_pair_counts_its_miss():
+    """cv.merge_deg: a track of a close pair that the assignment leaves without a detection (none
+    inside its gate) misses as always (its miss counted, towards its restart), and it does not make
+    its neighbour coast: the coast is for a track given the pair's sidelobe."""
+    P = load("ci", **DOPPLER, **{"cv.merge_deg": 1.0})
+    tr = make_tracker("cv", P, 2, seed=0)
+    start = np.radians([22.2, 21.4])
+    tr.kf.initialise(np.column_stack([start, [40.0, 49.0]]), (0.01, 0.05), (0.01, 0.01))
+    z = np.column_stack([np.radians([21.0, -40.0]), [49.0, 30.0], [1.05, 1.05]])   # track 0: none of its own
+    tr.track(z, None)
+    assert list(tr.associated) == [False, True] and list(tr.missed) == [1, 0]
+    assert not tr.coasting.any() and tr.n_coasts == 0

@@ -278,7 +278,7 @@ class GatedCVTracker(Tracker):
         idx, ok = assign(cost, gate, misses=misses)
         if self.max_step_rad > 0:                                     # cv.max_step_deg
             ok &= np.abs(z[idx, 0] - self.kf.x[:, 0]) < self.max_step_rad
-        coast = (self.merged(self.prior, z[idx, 0] - self.prior[:, 0], z[idx, 2]) if self.merge_rad > 0
+        coast = (self.merged(self.prior, z[idx, 0] - self.prior[:, 0], z[idx, 2], ok) if self.merge_rad > 0
                  else np.zeros(self.n_targets, dtype=bool))
         ok &= ~coast
         self.assigned, self.associated = idx, ok
@@ -305,13 +305,15 @@ class GatedCVTracker(Tracker):
             self.restarted[q] = True
             free[j] = False
 
-    def merged(self, prior_x: np.ndarray, innovation: np.ndarray, aliased: np.ndarray) -> np.ndarray:
+    def merged(self, prior_x: np.ndarray, innovation: np.ndarray, aliased: np.ndarray, given) -> np.ndarray:
         """Which tracks coast this block (``cv.merge_deg`` > 0; module docstring), of predicted
-        states ``prior_x`` ``(Q, 4)`` whose assigned detections lie ``innovation`` (Q,) [rad] from
-        them in angle with aliased range rates ``aliased`` (Q,): a track within ``cv.merge_deg`` of
-        another track's prediction whose detection lies more than ``cv.merge_step_deg`` away and,
-        with ``cv.merge_rate_mps`` > 0, carries the Doppler of the other track's detection (within
-        that, modulo the span), unless it has coasted ``cv.merge_blocks`` blocks in a row already.
+        states ``prior_x`` ``(Q, 4)`` given a detection (``given`` (Q,) bool: assigned, inside the
+        gate) that lies ``innovation`` (Q,) [rad] from them in angle with aliased range rate
+        ``aliased`` (Q,): a track within ``cv.merge_deg`` of another given track's prediction whose
+        detection lies more than ``cv.merge_step_deg`` away and, with ``cv.merge_rate_mps`` > 0,
+        carries the Doppler of the other track's detection (within that, modulo the span; a
+        detector without a Doppler never coasts a track so), unless it has coasted
+        ``cv.merge_blocks`` blocks in a row already.
         That is the spurious detection of an unresolved pair: a sidelobe of the merged one, with its
         Doppler to a hundredth of a metre a second, where two targets the angle-Doppler fit resolves
         differ by more than its Doppler resolution (λ/(2 N T_s), 0.08 m/s); the track given the
@@ -319,7 +321,8 @@ class GatedCVTracker(Tracker):
         the filter's predicted angle std (about 1.4 deg at 300 deg/s² of process noise) is several
         times its steady-state error (0.3 deg), so a spurious detection 1.5 deg off is one predicted
         std away (tuning seed 100, block 204). Counts each track's run."""
-        close = np.abs(prior_x[:, None, 0] - prior_x[None, :, 0]) < self.merge_rad
+        given = np.asarray(given, dtype=bool)
+        close = (np.abs(prior_x[:, None, 0] - prior_x[None, :, 0]) < self.merge_rad) & given[:, None] & given[None, :]
         np.fill_diagonal(close, False)
         if self.merge_rate > 0:
             span = self.rate_span

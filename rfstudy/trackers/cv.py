@@ -324,11 +324,10 @@ class GatedCVTracker(Tracker):
         given = np.asarray(given, dtype=bool)
         close = (np.abs(prior_x[:, None, 0] - prior_x[None, :, 0]) < self.merge_rad) & given[:, None] & given[None, :]
         np.fill_diagonal(close, False)
-        if self.merge_rate > 0:
-            span = self.rate_span
+        if self.merge_rate > 0:                                   # the wrapped difference of the two Dopplers
+            other = aliased[None, :]
             with np.errstate(invalid="ignore"):
-                d = np.abs(np.remainder(aliased[:, None] - aliased[None, :] + span / 2, span) - span / 2)
-                close &= d < self.merge_rate
+                close &= np.abs(doa.unwrap_range_rate(aliased[:, None], other, self.rate_span) - other) < self.merge_rate
         with np.errstate(invalid="ignore"):
             coast = close.any(axis=1) & (np.abs(innovation) > self.merge_step_rad) & (self.coasting < self.merge_blocks)
         self.coasting = np.where(coast, self.coasting + 1, 0)
